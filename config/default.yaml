@@ -188,6 +188,7 @@ control:
 
 station:
   control_period_s: 0.041          # paper eq. 4: dt = 0.041 s (24 Hz, Table 1)
+  control_trigger: frame           # chosen: step on each vision result (p95 frame->PCMD 41 -> ~5 ms measured, docs/results.md); `period`: the paper's fixed rate
   status_tty_period_s: 0.2         # chosen: a live line 5 times a second
   status_plain_period_s: 2.0       # chosen: a log or pipe gets one line every 2 s
   preflight_min_battery_pct: 30.0  # chosen: a landing from 1.3 m needs ~1 min of a ~12 min pack

@@ -25,7 +25,7 @@ def test_dry_run_latency_splits_into_its_parts(tmp_path):
     # Each frame's latency is the sum of its parts, so the means add up.
     if parts["vision"]["n"] == stats["n"]:
         assert sum(parts[name]["mean_ms"] for name in latency.PARTS) == pytest.approx(stats["mean_ms"], abs=0.01)
-    # The fixed-period control loop bounds the wait for a tick.
+    # The control loop takes a result at the latest one control period after it is ready.
     assert parts["wait_tick"]["max_ms"] <= 1000 * load_config().station.control_period_s + 50
     assert document["event_driven_bound"]["p95_ms"] <= stats["max_ms"]
     assert document["flights"][0]["frames_processed"] >= stats["n"]

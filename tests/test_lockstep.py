@@ -173,3 +173,36 @@ def test_the_optional_h264_round_trip_still_sees_the_marker():
     assert vision.frames >= 40  # 30 fps for 1.5 s, through libx264 and the decoder
     assert vision.fixes >= 0.8 * vision.frames
     assert pilot.frames_processed == vision.frames
+
+
+@pytest.mark.parametrize("trigger", ["frame", "period"])
+def test_the_control_step_follows_the_configured_trigger(trigger):
+    """`frame`: a step at every vision result's hand-over (latency = the vision's own time), and
+    commands at least every control period; `period`: the paper's fixed rate, a result waiting
+    for the next tick."""
+    config = load_config(overrides={"station": {"control_trigger": trigger}})
+
+    class Controls:
+        def __init__(self):
+            self.times = []
+
+        def raw(self, channel, t_s, data):
+            pass
+
+        def derived(self, topic, t_s, message):
+            if topic == "control":
+                self.times.append(t_s)
+
+    controls = Controls()
+    runtime = LockstepRuntime(config, SimWorld(config, 2), Autopilot(config, "predictive"), recorder=controls)
+    runtime.run(max_time_s=3.0)
+    period = config.station.control_period_s
+    latency = config.station.lockstep_vision_latency_s
+    gaps = np.diff(controls.times)
+    assert runtime._latencies and gaps.max() <= period + config.station.lockstep_world_step_s
+    if trigger == "frame":
+        assert np.allclose(runtime._latencies, latency)
+        assert len(controls.times) >= 3.0 * config.server.video_fps * 0.9  # ~one step per frame
+    else:
+        assert max(runtime._latencies) > 2 * latency  # some results wait for the tick
+        assert np.allclose(gaps, period)

@@ -9,7 +9,9 @@ objects (the station's code is not changed):
 
   decode + hand-off   arrival -> vision starts on it (H.264 decode in the link, queueing)
   vision              detect + pose (VisionPipeline.process)
-  wait for the tick   vision done -> the control loop picks the result up (fixed period)
+  wait for the step   vision done -> the control loop hands the result to the autopilot
+                      (woken by it with `station.control_trigger: frame`; up to one period with
+                      `period`, the paper's fixed rate)
   step + send         autopilot step, PCMD handed to the sender, datagram sent
 """
 
@@ -147,13 +149,14 @@ def run_latency_bench(config, *, flights: int = 1, strategy: str | None = None, 
                      "vision_hz": summary["vision_hz"], "latency_ms_p50": summary["latency_ms_p50"],
                      "latency_ms_p95": summary["latency_ms_p95"], "frames_dropped": flight.frames_dropped,
                      "sim_truth": flight.sim_truth})
-    # What the same frames would see if the control step ran on each vision result at once.
+    # What the same frames would see without the wait for the step (the processing alone).
     event_driven = [a + b + c for a, b, c in zip(parts["decode_handoff"], parts["vision"], parts["step_send"])]
     return {
         "flights": runs,
         "strategy": strategy or config.control.strategy,
         "dry_run_s": dry_run_s,
         "control_period_s": config.station.control_period_s,
+        "control_trigger": config.station.control_trigger,
         "at_interval_s": config.link.at_interval_s,
         "latency": _ms_stats(totals),
         "parts": {name: _ms_stats(values) for name, values in parts.items()},
@@ -166,7 +169,8 @@ def markdown_report(result: dict) -> str:
     lat = result["latency"]
     lines = [
         f"Frame arrival -> AT datagram sent, real-time station vs the simulated drone on loopback, "
-        f"strategy `{result['strategy']}`, control period {1000 * result['control_period_s']:.0f} ms, "
+        f"strategy `{result['strategy']}`, control on `{result.get('control_trigger', 'period')}` "
+        f"(period {1000 * result['control_period_s']:.0f} ms), "
         f"{len(result['flights'])} flight(s), {lat['n']} frames.",
         "",
         "| | p50 | p95 | mean | max |",
@@ -179,10 +183,10 @@ def markdown_report(result: dict) -> str:
 
     lines.append(row("**arrival → datagram sent**", lat))
     labels = {"decode_handoff": "arrival → vision starts (decode, hand-off)", "vision": "vision (detect + pose)",
-              "wait_tick": "vision done → control tick", "step_send": "control step + send"}
+              "wait_tick": "vision done → control step takes it", "step_send": "control step + send"}
     for name in PARTS:
         lines.append(row(labels[name], result["parts"][name]))
-    lines.append(row("without the tick wait (event-driven bound)", result["event_driven_bound"]))
+    lines.append(row("without that wait (processing alone)", result["event_driven_bound"]))
     lines.append("")
     for run in result["flights"]:
         truth = run["sim_truth"] or {}

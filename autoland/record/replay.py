@@ -675,6 +675,7 @@ def replay_recording(recording: Recording, config=None, *, realtime: bool = Fals
     )
 
     latest_sample = [None]  # the newest sample delivered to the autopilot
+    latest_received = [None]  # the newest sample received: the station's attitude hint for vision
     # Inputs wait here until the time the original station delivered them: (due, order, kind, value).
     pending: list[tuple[float, int, str, object]] = []
     order = iter(range(1 << 62))
@@ -693,6 +694,7 @@ def replay_recording(recording: Recording, config=None, *, realtime: bool = Fals
         sample = nav_sample_from_navdata(navdata, t_recv_s, navdata_delay_s)
         if sample is not None:
             report.nav_samples += 1
+            latest_received[0] = sample
             due = navdata_at.get(round(t_recv_s - recorded_navdata_delay_s, 6), t_recv_s)
             bisect.insort(pending, (max(due, t_recv_s), next(order), "nav", sample))
 
@@ -701,8 +703,8 @@ def replay_recording(recording: Recording, config=None, *, realtime: bool = Fals
         if not process_all_frames and key not in marker_at:
             return  # the original station never processed this frame (it was behind)
         t_capture = frame.t_recv_s - video_delay_s
-        deliver_inputs(frame.t_recv_s)  # the attitude hint: navdata the station had by then
-        sample = latest_sample[0]
+        deliver_inputs(frame.t_recv_s)
+        sample = latest_received[0]  # the station hints vision with the newest navdata received
         hint = None if sample is None else (sample.roll_rad, sample.pitch_rad)
         fix = vision.process(frame.gray, t_capture, hint)
         report.frames_processed += 1

@@ -6,8 +6,10 @@ The autopilot gets the same inputs as over the link, delayed as the world delays
   simulated server's rate (demo ~15 Hz, or full ~200 Hz when `link.navdata_demo` is false);
 - video: `SimWorld.render_bottom()` at the camera rate (optionally through the real H.264 codec),
   then the VisionPipeline; its result reaches the autopilot after the configured vision latency;
-- control: `Autopilot.step` every `station.control_period_s`, its command and action applied to
-  the world at once (the world adds its own command delay).
+- control: as the real-time station steps it (`station.control_trigger`): on every vision result
+  and at the latest `station.control_period_s` after the previous step (`frame`), or every
+  `control_period_s` (`period`); its command and action applied to the world at once (the world
+  adds its own command delay).
 
 Used by the trials, the tests and anyone tuning the controller without waiting in real time.
 """
@@ -77,6 +79,7 @@ class LockstepRuntime:
         station = config.station
         self.world_step_s = station.lockstep_world_step_s
         self.control_period_s = station.control_period_s
+        self.step_on_frame = station.control_trigger == "frame"
         self.frame_stride = station.lockstep_frame_stride
         self.vision_latency_s = station.lockstep_vision_latency_s
         demo = config.link.navdata_demo
@@ -151,16 +154,19 @@ class LockstepRuntime:
         fix = self.vision.process(gray, t_capture, hint)
         self._vision_queue.append((t_s + self.vision_latency_s, t_capture, fix, t_s))
 
-    def _deliver_vision(self, t_s: float) -> None:
+    def _deliver_vision(self, t_s: float) -> bool:
+        delivered = False
         while self._vision_queue and self._vision_queue[0][0] <= t_s + 1e-9:
             _, t_capture, fix, t_arrival = self._vision_queue.popleft()
             self.autopilot.on_frame(t_capture, fix)
             self._frame_times.append(t_arrival)
             self._pending_arrivals.append(t_arrival)
+            delivered = True
             if self.recorder is not None:
                 from autoland.record.messages import marker_message
 
                 self.recorder.derived("marker", t_s, marker_message(t_capture, fix))
+        return delivered
 
     # ------------------------------------------------------------------ loop
 
@@ -201,11 +207,11 @@ class LockstepRuntime:
             if t + 1e-9 >= next_frame:
                 self._capture_frame(t)
                 next_frame += self.frame_period_s
-            self._deliver_vision(t)
-            if t + 1e-9 >= next_control:
+            vision_arrived = self._deliver_vision(t)
+            if t + 1e-9 >= next_control or (vision_arrived and self.step_on_frame):
                 out = self.autopilot.step(t)
                 self._apply(t, out)
-                next_control += self.control_period_s
+                next_control = t + self.control_period_s if self.step_on_frame else next_control + self.control_period_s
                 if self._trace_enabled:
                     truth = self.world.truth
                     c = out.command
@@ -218,6 +224,8 @@ class LockstepRuntime:
                         self.recorder.derived("transition", tr.t_s, transition_message(tr.t_s, tr.state, tr.reason))
                     transitions_seen = len(self.autopilot.transitions)
             step_to = min(next_nav, next_frame, next_control, t + self.world_step_s)
+            if self._vision_queue:
+                step_to = min(step_to, max(self._vision_queue[0][0], t + 1e-6))  # step at its hand-over
             self.world.step(max(1e-6, step_to - t))
         # Let the world finish a motor cut's fall so its touchdown is scored.
         settle_until = self.world.t_s + 1.0

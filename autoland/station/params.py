@@ -9,8 +9,11 @@ _POSITIVE = {"min": 0, "min_exclusive": True}
 
 @dataclass(frozen=True)
 class StationParams:
-    # The control loop's fixed period, real time and lock-step alike (paper eq. 4: dt = 0.041 s).
+    # The control loop's period, real time and lock-step alike (paper eq. 4: dt = 0.041 s): its
+    # fixed rate with `control_trigger: period`; with `frame` the loop steps on every vision
+    # result and at the latest this long after its previous step.
     control_period_s: float = field(metadata={"min": 0.005, "max": 0.5})
+    control_trigger: str = field(metadata={"choices": ("frame", "period")})
     # Live status: rewritten in place this often on a TTY, a plain line this often otherwise.
     status_tty_period_s: float = field(metadata=_POSITIVE)
     status_plain_period_s: float = field(metadata=_POSITIVE)

@@ -5,12 +5,16 @@ Threads:
 - the link's own (AT sender, navdata, video receive and decode);
 - vision: detect + pose on the newest decoded frame (latest frame wins, older ones are dropped);
 - actions: the link's blocking calls (takeoff, land, emergency, reset) so the loop never waits;
-- the control loop, in the caller's thread, at a fixed period (`station.control_period_s`):
-  drain navdata and vision results into the autopilot, step it, send the PCMD.
+- the control loop, in the caller's thread: drain navdata and vision results into the autopilot,
+  step it, send the PCMD. With `station.control_trigger: frame` (default) it steps as soon as a
+  vision result is ready, and at the latest `station.control_period_s` after its last step (so a
+  lost marker or a stalled video still gets commands at the paper's rate); with `period` it steps
+  at the paper's fixed 41 ms, and a result waits up to one period for its tick.
 
-The autopilot is only ever touched from the control loop, so it needs no lock. The latency from
-a frame's arrival (its last PaVE byte) to the command computed with it being sent is measured
-for every processed frame.
+The autopilot is only ever touched from the control loop, so it needs no lock. Navdata and
+vision results are logged when the loop hands them to the autopilot, so a replay can re-deliver
+them at the same instants. The latency from a frame's arrival (its last PaVE byte) to the
+command computed with it being sent is measured for every processed frame.
 """
 
 from __future__ import annotations
@@ -58,6 +62,7 @@ class RealtimeStation:
         self._video_delay_s = config.estimator.video_delay_s
         self._nav_in: collections.deque = collections.deque(maxlen=512)  # bounded: ~2.5 s at 200 Hz
         self._vision_out: collections.deque = collections.deque(maxlen=64)
+        self._vision_ready = threading.Event()  # set by vision: wakes an event-driven control loop
         self._frame_cond = threading.Condition()
         self._latest_frame = None
         self._frames_dropped = 0
@@ -89,14 +94,8 @@ class RealtimeStation:
         if sample is None:
             return
         self._last_sample = sample
-        self._nav_in.append(sample)
-        if self.recorder is not None:
-            from autoland.record.messages import navdata_message
-
-            demo = navdata.demo
-            self.recorder.derived("navdata", t_recv_s, navdata_message(
-                sample, t_recv_s=t_recv_s, sequence=navdata.sequence,
-                ctrl_state_minor=demo.ctrl_state_minor if demo is not None else None))
+        demo = navdata.demo
+        self._nav_in.append((sample, t_recv_s, navdata.sequence, demo.ctrl_state_minor if demo is not None else None))
 
     def _on_frame(self, frame) -> None:
         with self._frame_cond:
@@ -123,12 +122,9 @@ class RealtimeStation:
             except Exception:  # noqa: BLE001 - one bad frame must not end the flight
                 log.exception("vision failed on frame %s", getattr(frame, "frame_number", "?"))
                 fix = None
-            self._vision_out.append((t_capture, fix, frame.t_recv_s))
+            self._vision_out.append((t_capture, fix, frame.t_recv_s, frame.frame_number))
             self._vision_times.append(self.clock())
-            if self.recorder is not None:
-                from autoland.record.messages import marker_message
-
-                self.recorder.derived("marker", self.clock(), marker_message(t_capture, fix, frame_number=frame.frame_number))
+            self._vision_ready.set()
 
     def _action_loop(self) -> None:
         calls = {
@@ -198,6 +194,7 @@ class RealtimeStation:
         for worker in workers:
             worker.start()
         period = config.station.control_period_s
+        on_frame = config.station.control_trigger == "frame"
         t0 = self.clock()
         next_tick = t0
         seen_transitions = 0
@@ -205,20 +202,22 @@ class RealtimeStation:
         try:
             while not self._stop.is_set():
                 now = self.clock()
-                if self._aborts > self._aborts_seen:
+                new_abort = self._aborts > self._aborts_seen
+                if on_frame and not new_abort and now < next_tick:
+                    self._vision_ready.clear()  # before looking, so a result appended now still wakes us
+                    if not self._vision_out:
+                        self._wait_for_vision(next_tick - now)
+                        continue
+                if new_abort:
                     for _ in range(self._aborts - self._aborts_seen):
                         self.autopilot.request_abort(now)
                     self._aborts_seen = self._aborts
                 if self.dry_run and now - t0 >= dry_run_s and not self.autopilot.finished and self._aborts_seen == 0:
                     self.autopilot.request_abort(now)  # a dry run ends like an abort before takeoff
                     self._aborts_seen = self._aborts = 1
-                while self._nav_in:
-                    self.autopilot.on_navdata(self._nav_in.popleft())
-                arrivals = []
-                while self._vision_out:
-                    t_capture, fix, t_recv = self._vision_out.popleft()
-                    self.autopilot.on_frame(t_capture, fix)
-                    arrivals.append(t_recv)
+                self._hand_over(now)
+                arrivals = self._hand_over_vision(now)
+                next_tick = now + period if on_frame else next_tick + period
                 try:
                     out = self.autopilot.step(now)
                     self._failures = 0
@@ -232,8 +231,8 @@ class RealtimeStation:
                         self._dispatch(FlightAction.LAND)
                         break
                     self.link.set_pilot(PilotCommand.hovering())
-                    next_tick += period
-                    time.sleep(max(0.0, next_tick - self.clock()))
+                    next_tick = now + period  # retry at the paper's rate, not on every frame
+                    self._sleep_until(next_tick)
                     continue
                 if out.action is not FlightAction.NONE:
                     self._dispatch(out.action)
@@ -254,12 +253,10 @@ class RealtimeStation:
                     self.autopilot.request_abort(now)
                 if now - t0 > max_s + 30.0:
                     break
-                next_tick += period
-                delay = next_tick - self.clock()
-                if delay < -period:  # fell behind (a stall): do not burst to catch up
-                    next_tick = self.clock()
-                elif delay > 0:
-                    time.sleep(delay)
+                if not on_frame:
+                    if next_tick - self.clock() < -period:  # fell behind (a stall): do not burst to catch up
+                        next_tick = self.clock()
+                    self._sleep_until(next_tick)
         finally:
             self._stop.set()
             for worker in workers:
@@ -274,6 +271,39 @@ class RealtimeStation:
             self.recorder.derived("summary", self.clock(), summary_message(self.clock(), outcome.result if outcome else None, **summary))
         return RealtimeResult(summary=summary, outcome=self.autopilot.outcome, latencies_s=list(self._latencies),
                               action_errors=list(self._action_errors), frames_dropped=self._frames_dropped)
+
+    def _wait_for_vision(self, timeout_s: float) -> None:
+        # Short slices so a Ctrl-C (an int the signal handler bumps) is seen within ~10 ms.
+        self._vision_ready.wait(min(timeout_s, 0.01))
+
+    def _sleep_until(self, t_s: float) -> None:
+        delay = t_s - self.clock()
+        if delay > 0:
+            time.sleep(delay)
+
+    def _hand_over(self, now: float) -> None:
+        """Navdata to the autopilot, logged at the hand-over instant (what a replay re-delivers)."""
+        while self._nav_in:
+            sample, t_recv_s, sequence, ctrl_state_minor = self._nav_in.popleft()
+            self.autopilot.on_navdata(sample)
+            if self.recorder is not None:
+                from autoland.record.messages import navdata_message
+
+                self.recorder.derived("navdata", now, navdata_message(sample, t_recv_s=t_recv_s, sequence=sequence,
+                                                                      ctrl_state_minor=ctrl_state_minor))
+
+    def _hand_over_vision(self, now: float) -> list[float]:
+        """Vision results to the autopilot, logged at the hand-over; their frames' arrival times."""
+        arrivals = []
+        while self._vision_out:
+            t_capture, fix, t_recv, frame_number = self._vision_out.popleft()
+            self.autopilot.on_frame(t_capture, fix)
+            arrivals.append(t_recv)
+            if self.recorder is not None:
+                from autoland.record.messages import marker_message
+
+                self.recorder.derived("marker", now, marker_message(t_capture, fix, frame_number=frame_number))
+        return arrivals
 
     def _record(self, now: float, out, seen_transitions: int) -> None:
         new = self.autopilot.transitions[seen_transitions:]
