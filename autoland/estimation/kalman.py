@@ -18,23 +18,182 @@ Every measurement carries its capture time. The filter keeps a short history of 
 of its state after each; a late one (video arrives ~100 ms after capture, navdata ~40 ms) is
 inserted at its own time and everything after it re-applied. `predict(t)` extrapolates without
 changing the filter, e.g. to now + command delay for the controller.
+
+The model lives in a filterpy KalmanFilter (x, P, and eq. 4's F, eq. 7's Q, eq. 10's H and R).
+Its generic predict/update are replaced by their closed form for this model's fixed shapes,
+which are exactly equivalent (tests/test_kalman_equivalence.py compares both, and the whole
+estimator against the generic one it replaced). F couples each position only with its own
+velocity, every H selects state components with a diagonal R, and the yaw corrections rotate
+(vx, vy) only: so from the diagonal P0, P stays block-diagonal, one block over (x, y, vx, vy) and
+one over (z, vz), the cross terms exactly zero. Each update is then at most a 2x2 innovation per
+block, and a joint measurement's chi-square is the sum of its blocks'. The state and the two
+symmetric blocks are kept as one tuple of floats (cheap, immutable snapshots for the replays);
+the KalmanFilter's x and P are written from it after every measurement.
 """
 
 from __future__ import annotations
 
 import bisect
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from autoland.control.params import ControlParams
 from autoland.estimation.params import EstimatorParams
-from autoland.frames import ground_from_body, rot_z, wrap_angle
+from autoland.frames import wrap_angle
 from autoland.types import MarkerFix, NavSample
 
+# Eq. 10: the navdata measures [z vx vy vz]; vision [x y] or [x y z]. Each H selects components.
 _H_NAVDATA = np.hstack([np.zeros((4, 2)), np.eye(4)])  # eq. 4: H = [O_4x2 I_4]
+_H_VISION_XY = np.hstack([np.eye(2), np.zeros((2, 4))])
+_H_VISION_XYZ = np.hstack([np.eye(3), np.zeros((3, 3))])
+
+# The state tuple: x (6) | the (x, y, vx, vy) block's upper triangle (10) | the (z, vz) block's (3).
+# Local indices in the xy block: 0 x, 1 y, 2 vx, 3 vy; in the z block: 0 z, 1 vz.
+_XY_INDEX = (0, 1, 3, 4)  # the xy block's rows in the 6-state
+_UPPER4 = ((0, 0), (0, 1), (0, 2), (0, 3), (1, 1), (1, 2), (1, 3), (2, 2), (2, 3), (3, 3))
+
+
+def state_from_filter(x: np.ndarray, cov: np.ndarray) -> tuple:
+    """The state tuple of a filter's (x, P), which must have the block structure (see above)."""
+    x = np.asarray(x, dtype=np.float64).reshape(6)
+    cov = np.asarray(cov, dtype=np.float64).reshape(6, 6)
+    mask = np.zeros((6, 6), dtype=bool)
+    for a in _XY_INDEX:
+        for b in _XY_INDEX:
+            mask[a, b] = True
+    mask[np.ix_((2, 5), (2, 5))] = True
+    if np.any(cov[~mask] != 0.0):
+        raise ValueError("P couples (x, y, vx, vy) with (z, vz)")
+    xy = tuple(float(cov[_XY_INDEX[a], _XY_INDEX[b]]) for a, b in _UPPER4)
+    return (*map(float, x), *xy, float(cov[2, 2]), float(cov[2, 5]), float(cov[5, 5]))
+
+
+def filter_from_state(s: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """(x (6,), P (6, 6)) of a state tuple."""
+    a00, a01, a02, a03, a11, a12, a13, a22, a23, a33, z00, z01, z11 = s[6:]
+    cov = np.array([
+        [a00, a01, 0.0, a02, a03, 0.0],
+        [a01, a11, 0.0, a12, a13, 0.0],
+        [0.0, 0.0, z00, 0.0, 0.0, z01],
+        [a02, a12, 0.0, a22, a23, 0.0],
+        [a03, a13, 0.0, a23, a33, 0.0],
+        [0.0, 0.0, z01, 0.0, 0.0, z11],
+    ])
+    return np.array(s[:6]), cov
+
+
+def predict_state(s: tuple, dt: float, q_position: float, q_velocity: float) -> tuple:
+    """filterpy's predict with eq. 4's F(dt) and Q = diag(q_position I3, q_velocity I3):
+    x' = F x, P' = F P F^T + Q, written out per block."""
+    px, py, pz, vx, vy, vz, a00, a01, a02, a03, a11, a12, a13, a22, a23, a33, z00, z01, z11 = s
+    return (
+        px + dt * vx, py + dt * vy, pz + dt * vz, vx, vy, vz,
+        a00 + dt * a02 + dt * (a02 + dt * a22) + q_position,
+        a01 + dt * a12 + dt * (a03 + dt * a23),
+        a02 + dt * a22,
+        a03 + dt * a23,
+        a11 + dt * a13 + dt * (a13 + dt * a33) + q_position,
+        a12 + dt * a23,
+        a13 + dt * a33,
+        a22 + q_velocity, a23, a33 + q_velocity,
+        z00 + dt * z01 + dt * (z01 + dt * z11) + q_position,
+        z01 + dt * z11,
+        z11 + q_velocity,
+    )
+
+
+def _innovation(m, xs, i: int, j: int, zi: float, zj: float, ri: float, rj: float):
+    """chi-square and the pieces of a 2-D measurement of components i, j of block (m, xs)."""
+    s00, s01, s11 = m[i][i] + ri, m[i][j], m[j][j] + rj
+    det = s00 * s11 - s01 * s01
+    i00, i01, i11 = s11 / det, -s01 / det, s00 / det  # S^-1
+    y0, y1 = zi - xs[i], zj - xs[j]
+    w0, w1 = i00 * y0 + i01 * y1, i01 * y0 + i11 * y1  # S^-1 y
+    return y0 * w0 + y1 * w1, (i, j, w0, w1, i00, i01, i11)
+
+
+def _apply_innovation(m, xs, innovation):
+    """filterpy's update restricted to the block: x += K y, P -= K H P, K = P H^T S^-1."""
+    i, j, w0, w1, i00, i01, i11 = innovation
+    ci, cj = m[i], m[j]  # rows i, j of the symmetric block = its columns P H^T
+    n = len(xs)
+    k0 = [ci[a] * i00 + cj[a] * i01 for a in range(n)]
+    k1 = [ci[a] * i01 + cj[a] * i11 for a in range(n)]
+    xs = [xs[a] + ci[a] * w0 + cj[a] * w1 for a in range(n)]
+    m = [[m[a][b] - (k0[a] * ci[b] + k1[a] * cj[b]) for b in range(n)] for a in range(n)]
+    return m, xs
+
+
+def _xy_block(s: tuple):
+    a00, a01, a02, a03, a11, a12, a13, a22, a23, a33 = s[6:16]
+    m = [[a00, a01, a02, a03], [a01, a11, a12, a13], [a02, a12, a22, a23], [a03, a13, a23, a33]]
+    return m, [s[0], s[1], s[3], s[4]]
+
+
+def _z_block(s: tuple):
+    return [[s[16], s[17]], [s[17], s[18]]], [s[2], s[5]]
+
+
+def _with_blocks(s: tuple, xy=None, z=None) -> tuple:
+    px, py, pz, vx, vy, vz = s[:6]
+    a = s[6:16]
+    c = s[16:19]
+    if xy is not None:
+        m, (px, py, vx, vy) = xy
+        a = (m[0][0], m[0][1], m[0][2], m[0][3], m[1][1], m[1][2], m[1][3], m[2][2], m[2][3], m[3][3])
+    if z is not None:
+        m, (pz, vz) = z
+        c = (m[0][0], m[0][1], m[1][1])
+    return (px, py, pz, vx, vy, vz, *a, *c)
+
+
+def update_navdata(s: tuple, z: tuple, r: tuple, gate: float) -> tuple | None:
+    """Eq. 10's update with m = [z vx vy vz], R = diag(r); None when the chi-square exceeds `gate`."""
+    mz, xz = _z_block(s)
+    mxy, xxy = _xy_block(s)
+    chi_z, inn_z = _innovation(mz, xz, 0, 1, z[0], z[3], r[0], r[3])
+    chi_xy, inn_xy = _innovation(mxy, xxy, 2, 3, z[1], z[2], r[1], r[2])
+    if chi_z + chi_xy > gate:
+        return None
+    return _with_blocks(s, _apply_innovation(mxy, xxy, inn_xy), _apply_innovation(mz, xz, inn_z))
+
+
+def update_vision(s: tuple, position: tuple, variances: tuple, gate: float) -> tuple | None:
+    """A marker fix's update: [x y] (two variances) or [x y z] (three); None when gated out."""
+    mxy, xxy = _xy_block(s)
+    chi, inn_xy = _innovation(mxy, xxy, 0, 1, position[0], position[1], variances[0], variances[1])
+    if len(variances) == 2:
+        if chi > gate:
+            return None
+        return _with_blocks(s, _apply_innovation(mxy, xxy, inn_xy))
+    z00, z01, z11 = s[16:19]
+    sz = z00 + variances[2]
+    y = position[2] - s[2]
+    chi += y * y / sz
+    if chi > gate:
+        return None
+    k0, k1 = z00 / sz, z01 / sz
+    z_block = ([[z00 - k0 * z00, z01 - k0 * z01], [z01 - k0 * z01, z11 - k1 * z01]], [s[2] + k0 * y, s[5] + k1 * y])
+    return _with_blocks(s, _apply_innovation(mxy, xxy, inn_xy), z_block)
+
+
+def turn_velocity(s: tuple, angle_rad: float) -> tuple:
+    """(vx, vy) and their covariance re-expressed after G turned by `angle_rad` about z:
+    x' = T x, P' = T P T^T with T = diag(I3, rot_z)."""
+    c, si = math.cos(angle_rad), math.sin(angle_rad)
+    px, py, pz, vx, vy, vz, a00, a01, a02, a03, a11, a12, a13, a22, a23, a33 = s[:16]
+    m00, m01 = c * a22 - si * a23, c * a23 - si * a33  # rot_z B_vv
+    m10, m11 = si * a22 + c * a23, si * a23 + c * a33
+    return (
+        px, py, pz, c * vx - si * vy, si * vx + c * vy, vz,
+        a00, a01, c * a02 - si * a03, si * a02 + c * a03, a11, c * a12 - si * a13, si * a12 + c * a13,
+        m00 * c - m01 * si, m00 * si + m01 * c, m10 * si + m11 * c,
+        *s[16:19],
+    )
 
 
 @dataclass(frozen=True)
@@ -69,9 +228,8 @@ class EstimatorCounters:
     snaps: int = 0  # first fix + re-snaps
 
 
-@dataclass(frozen=True)
-class _Aux:
-    """Filter state beside x and P that a replay must restore."""
+class _Aux(NamedTuple):
+    """Filter state beside x and P that a replay must restore (immutable: snapshots share it)."""
 
     yaw_offset_rad: float = 0.0
     vision_locked: bool = False
@@ -82,19 +240,27 @@ class _Aux:
     last_nav: NavSample | None = None
 
 
-@dataclass
 class _Entry:
-    t_s: float
-    order: int
-    kind: str  # "nav" | "fix"
-    payload: NavSample | MarkerFix
-    outcome: str | None = None  # what applying it did last time (for the counters)
-    snapshot: tuple | None = field(default=None, repr=False)  # (t, x, P, aux) after it
+    __slots__ = ("t_s", "kind", "payload", "key", "outcome", "snapshot", "level_velocity")
 
-    @property
-    def key(self) -> tuple[float, int, int]:
+    def __init__(self, t_s: float, order: int, kind: str, payload: NavSample | MarkerFix):
+        self.t_s = t_s
+        self.kind = kind  # "nav" | "fix"
+        self.payload = payload
         # Equal capture times: navdata first, then arrival order, whatever order they arrive in.
-        return (self.t_s, 0 if self.kind == "nav" else 1, self.order)
+        self.key = (t_s, 0 if kind == "nav" else 1, order)
+        self.outcome: str | None = None  # what applying it did last time (for the counters)
+        self.snapshot: tuple | None = None  # (t, state, aux) after it
+        self.level_velocity: tuple[float, float, float] | None = None  # navdata: R(theta) R(phi) V_B
+
+
+def _level_velocity(nav: NavSample) -> tuple[float, float, float]:
+    """R(theta) R(phi) V_B of eq. 9: the body velocity in the yaw-aligned level frame."""
+    vx, vy, vz = nav.velocity_body_m_s
+    cr, sr = math.cos(nav.roll_rad), math.sin(nav.roll_rad)
+    cp, sp = math.cos(nav.pitch_rad), math.sin(nav.pitch_rad)
+    uy, uz = cr * vy - sr * vz, sr * vy + cr * vz  # R(phi) V_B
+    return cp * vx + sp * uz, uy, -sp * vx + cp * uz  # R(theta) ...
 
 
 class LandingEstimator:
@@ -103,18 +269,20 @@ class LandingEstimator:
     def __init__(self, params: EstimatorParams, control: ControlParams):
         self.params = params
         p = params
-        self._kf = KalmanFilter(dim_x=6, dim_z=4)  # navdata updates, eq. 10
-        self._kf_xy = KalmanFilter(dim_x=6, dim_z=2)  # vision x, y
-        self._kf_xyz = KalmanFilter(dim_x=6, dim_z=3)  # vision x, y, z (fused height)
+        self._kf = KalmanFilter(dim_x=6, dim_z=4)  # the model; navdata updates, eq. 10
         guess_x, guess_y = control.marker_guess_m
         # The takeoff point relative to the marker, in the assumed G.
         self._kf.x = np.array([-guess_x, -guess_y, 0.0, 0.0, 0.0, 0.0])
         self._kf.P = np.diag([p.initial_position_std_m**2] * 3 + [p.initial_velocity_std_m_s**2] * 3)
+        self._kf.F = _transition(p.q_reference_dt_s)
+        self._kf.Q = self._process_noise(p.q_reference_dt_s)
         self._kf.H = _H_NAVDATA
         self._kf.R = np.diag(p.r_navdata)
+        self._r_navdata = tuple(float(r) for r in p.r_navdata)
+        self._state = state_from_filter(self._kf.x, self._kf.P)
         self._t: float | None = None
         self._aux = _Aux()
-        self._base: tuple = (None, self._kf.x.copy(), self._kf.P.copy(), self._aux)
+        self._base: tuple = (None, self._state, self._aux)
         self._entries: list[_Entry] = []
         self._order = 0
         self._nav_yaw: list[tuple[float, float]] = []  # (t, navdata yaw), sorted, bounded
@@ -144,13 +312,16 @@ class LandingEstimator:
 
     def predict(self, t_s: float) -> Estimate:
         """The estimate extrapolated to `t_s` (the filter itself is unchanged)."""
-        x, cov = self._kf.x.copy(), self._kf.P.copy()
+        state = self._state
         if self._t is not None and t_s != self._t:
             dt = t_s - self._t
-            f = _transition(dt)
-            x = f @ x
             if dt > 0:
-                cov = f @ cov @ f.T + self._process_noise(dt)
+                scale = dt / self.params.q_reference_dt_s
+                state = predict_state(state, dt, self.params.q_position * scale, self.params.q_velocity * scale)
+            else:  # back in time: the position moves back, the covariance stays
+                px, py, pz, vx, vy, vz = state[:6]
+                state = (px + dt * vx, py + dt * vy, pz + dt * vz, *state[3:])
+        x, cov = filter_from_state(state)
         aux = self._aux
         nav = aux.last_nav
         yaw_nav = nav.yaw_rad if nav is not None else 0.0
@@ -203,35 +374,39 @@ class LandingEstimator:
                 t_s = max(t_s, self._t)
         entry = _Entry(t_s, self._order, kind, payload)
         key = entry.key
-        if not self._entries or key > self._entries[-1].key:
-            self._entries.append(entry)
+        entries = self._entries
+        if not entries or key > entries[-1].key:
+            entries.append(entry)
             self._apply(entry)
         else:
             base_t = self._base[0]
             if base_t is not None and t_s < base_t:
                 self.counters.too_late += 1
                 return
-            index = bisect.bisect_right([e.key for e in self._entries], key)
-            self._entries.insert(index, entry)
+            index = len(entries) - 1  # late ones land near the end: search from there
+            while index > 0 and entries[index - 1].key > key:
+                index -= 1
+            entries.insert(index, entry)
             self.counters.replays += 1
-            self._restore(self._entries[index - 1].snapshot if index > 0 else self._base)
-            for later in self._entries[index:]:
+            self._restore(entries[index - 1].snapshot if index > 0 else self._base)
+            for later in entries[index:]:
                 self._apply(later)
         self._trim()
+        self._kf.x, self._kf.P = filter_from_state(self._state)
 
     def _restore(self, snapshot: tuple) -> None:
-        t, x, cov, aux = snapshot
-        self._t = t
-        self._kf.x = x.copy()
-        self._kf.P = cov.copy()
-        self._aux = aux
+        self._t, self._state, self._aux = snapshot
 
     def _trim(self) -> None:
-        newest = self._entries[-1].t_s
+        entries = self._entries
+        newest = entries[-1].t_s
         limit = self.params.history_max_entries
-        while len(self._entries) > limit or (len(self._entries) > 1 and self._entries[0].t_s < newest - self.params.history_s):
-            dropped = self._entries.pop(0)
-            self._base = dropped.snapshot
+        drop = 0
+        while len(entries) - drop > limit or (len(entries) - drop > 1 and entries[drop].t_s < newest - self.params.history_s):
+            drop += 1
+        if drop:
+            self._base = entries[drop - 1].snapshot
+            del entries[:drop]
 
     # -- the filter -------------------------------------------------------------------------------
 
@@ -245,22 +420,22 @@ class LandingEstimator:
             return
         dt = t_s - self._t
         if dt > 0:
-            self._kf.predict(F=_transition(dt), Q=self._process_noise(dt))
+            scale = dt / self.params.q_reference_dt_s
+            self._state = predict_state(self._state, dt, self.params.q_position * scale, self.params.q_velocity * scale)
             self._t = t_s
 
     def _apply(self, entry: _Entry) -> None:
         self._predict_to(entry.t_s)
         if entry.kind == "nav":
-            outcome = self._apply_navdata(entry.payload)
+            outcome = self._apply_navdata(entry)
         else:
             outcome = self._apply_fix(entry.payload)
-        self._count(entry.outcome, outcome)
-        entry.outcome = outcome
-        entry.snapshot = (self._t, self._kf.x.copy(), self._kf.P.copy(), self._aux)
+        if entry.outcome != outcome:
+            self._count(entry.outcome, outcome)
+            entry.outcome = outcome
+        entry.snapshot = (self._t, self._state, self._aux)
 
     def _count(self, before: str | None, after: str) -> None:
-        if before == after:
-            return
         c = self.counters
         for outcome, sign in ((before, -1), (after, +1)):
             for part in (outcome or "").split("+"):
@@ -276,31 +451,27 @@ class LandingEstimator:
                 elif part == "yaw_rejected":
                     c.rejected_yaw += sign
 
-    def _gate_and_update(self, kf: KalmanFilter, z: np.ndarray, h: np.ndarray, r: np.ndarray, gate: float) -> bool:
-        x, cov = self._kf.x, self._kf.P
-        innovation = z - h @ x
-        s = h @ cov @ h.T + r
-        if float(innovation @ np.linalg.solve(s, innovation)) > gate:
-            return False
-        kf.x, kf.P = x, cov
-        kf.update(z, R=r, H=h)
-        self._kf.x, self._kf.P = kf.x, kf.P
-        return True
-
-    def _apply_navdata(self, nav: NavSample) -> str:
+    def _apply_navdata(self, entry: _Entry) -> str:
         p = self.params
+        nav = entry.payload
         aux = self._aux
+        if entry.level_velocity is None:
+            entry.level_velocity = _level_velocity(nav)
+        lx, ly, lz = entry.level_velocity
         yaw_g = nav.yaw_rad + aux.yaw_offset_rad
-        velocity_g = ground_from_body(nav.roll_rad, nav.pitch_rad, yaw_g) @ np.asarray(nav.velocity_body_m_s)  # eq. 9
+        c, s = math.cos(yaw_g), math.sin(yaw_g)
+        velocity_g = (c * lx - s * ly, s * lx + c * ly, lz)  # eq. 9: R(psi) R(theta) R(phi) V_B
         height = nav.height_m
         if p.height_mode == "paper_eq23" and aux.vision_height is not None:
             t_v, z_v = aux.vision_height
             if nav.t_capture_s - t_v <= p.eq23_max_vision_age_s:
                 height = p.height_weight_ultrasound * nav.height_m + p.height_weight_vision * z_v  # eq. 23
-        z = np.array([height, *velocity_g])
-        self._aux = replace(aux, last_nav=nav)
-        ok = self._gate_and_update(self._kf, z, _H_NAVDATA, np.diag(p.r_navdata), p.gate_chi2_navdata)
-        return "nav_fused" if ok else "nav_rejected"
+        self._aux = aux._replace(last_nav=nav)
+        updated = update_navdata(self._state, (height, *velocity_g), self._r_navdata, p.gate_chi2_navdata)
+        if updated is None:
+            return "nav_rejected"
+        self._state = updated
+        return "nav_fused"
 
     def _nav_yaw_at(self, t_s: float) -> float:
         """Navdata yaw at a fix's capture time, from the reports captured up to it only (so the
@@ -332,20 +503,16 @@ class LandingEstimator:
         """Re-express the velocity after the assumed G turned by `angle_rad` about z."""
         if angle_rad == 0.0:
             return
-        t = np.eye(6)
-        t[3:, 3:] = rot_z(angle_rad)
-        self._kf.x = t @ self._kf.x
-        self._kf.P = t @ self._kf.P @ t.T
+        self._state = turn_velocity(self._state, angle_rad)
 
     def _apply_fix(self, fix: MarkerFix) -> str:
         p = self.params
         aux = self._aux
-        position = np.asarray(fix.position_g_m, dtype=np.float64)
-        sigma_lateral, sigma_height = self._vision_noise(position[2])
+        px, py, pz = (float(v) for v in fix.position_g_m)
+        sigma_lateral, sigma_height = self._vision_noise(pz)
         yaw_nav = self._nav_yaw_at(fix.t_capture_s)
-        fused_height = p.height_mode == "fused"
         if not aux.vision_locked or aux.rejections_in_row >= p.resnap_after_rejections:
-            return self._snap(fix, position, yaw_nav, sigma_lateral, sigma_height)
+            return self._snap(fix, (px, py, pz), yaw_nav, sigma_lateral, sigma_height)
         outcome = []
         yaw_error = wrap_angle(fix.yaw_rad - yaw_nav - aux.yaw_offset_rad)
         if abs(yaw_error) > p.yaw_gate_rad:
@@ -353,43 +520,39 @@ class LandingEstimator:
         else:
             step = p.yaw_offset_gain * yaw_error
             self._turn_velocity(step)
-            aux = replace(aux, yaw_offset_rad=wrap_angle(aux.yaw_offset_rad + step))
-        if fused_height:
-            kf, h, z = self._kf_xyz, np.hstack([np.eye(3), np.zeros((3, 3))]), position
-            r = np.diag([sigma_lateral**2, sigma_lateral**2, sigma_height**2])
+            aux = aux._replace(yaw_offset_rad=wrap_angle(aux.yaw_offset_rad + step))
+        lateral = sigma_lateral**2
+        if p.height_mode == "fused":
+            updated = update_vision(self._state, (px, py, pz), (lateral, lateral, sigma_height**2), p.gate_chi2_vision)
         else:
-            kf, h, z = self._kf_xy, np.hstack([np.eye(2), np.zeros((2, 4))]), position[:2]
-            r = np.diag([sigma_lateral**2, sigma_lateral**2])
-        self._aux = aux
-        if self._gate_and_update(kf, z, h, r, p.gate_chi2_vision):
-            self._aux = replace(
-                aux, last_fix_t_s=fix.t_capture_s, vision_height=(fix.t_capture_s, float(position[2])), rejections_in_row=0
-            )
+            updated = update_vision(self._state, (px, py), (lateral, lateral), p.gate_chi2_vision)
+        if updated is not None:
+            self._state = updated
+            self._aux = aux._replace(last_fix_t_s=fix.t_capture_s, vision_height=(fix.t_capture_s, pz), rejections_in_row=0)
             outcome.append("fix_fused")
         else:
-            self._aux = replace(aux, rejections_in_row=aux.rejections_in_row + 1)
+            self._aux = aux._replace(rejections_in_row=aux.rejections_in_row + 1)
             outcome.append("fix_rejected")
         return "+".join(outcome)
 
-    def _snap(self, fix: MarkerFix, position: np.ndarray, yaw_nav: float, sigma_lateral: float, sigma_height: float) -> str:
+    def _snap(self, fix: MarkerFix, position: tuple, yaw_nav: float, sigma_lateral: float, sigma_height: float) -> str:
         """Adopt the fix as the truth about G: position reset, velocity turned, no transient."""
         aux = self._aux
         offset = wrap_angle(fix.yaw_rad - yaw_nav)
         self._turn_velocity(wrap_angle(offset - aux.yaw_offset_rad))
-        x, cov = self._kf.x.copy(), self._kf.P.copy()
-        axes = 3 if self.params.height_mode == "fused" else 2
-        x[:axes] = position[:axes]
-        cov[:axes, :] = 0.0
-        cov[:, :axes] = 0.0
-        variances = [sigma_lateral**2, sigma_lateral**2, sigma_height**2][:axes]
-        cov[np.arange(axes), np.arange(axes)] = variances
-        self._kf.x, self._kf.P = x, cov
-        self._aux = replace(
-            aux,
+        s = self._state
+        lateral = sigma_lateral**2
+        # Rows and columns of x, y (and z when fused) zeroed, their variances the fix's.
+        xy = (lateral, 0.0, 0.0, 0.0, lateral, 0.0, 0.0, *s[13:16])
+        if self.params.height_mode == "fused":
+            self._state = (*position, *s[3:6], *xy, sigma_height**2, 0.0, s[18])
+        else:
+            self._state = (position[0], position[1], *s[2:6], *xy, *s[16:19])
+        self._aux = aux._replace(
             yaw_offset_rad=offset,
             vision_locked=True,
             last_fix_t_s=fix.t_capture_s,
-            vision_height=(fix.t_capture_s, float(position[2])),
+            vision_height=(fix.t_capture_s, position[2]),
             rejections_in_row=0,
             frame_resets=aux.frame_resets + 1,
         )
