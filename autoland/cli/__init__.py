@@ -16,6 +16,18 @@ class UserFacingError(click.ClickException):
         click.echo(f"autoland: error: {self.format_message()}", err=True)
 
 
+def write_output(path: str | None, text: str) -> None:
+    """Write a report the user asked for (`--json`, `--markdown`); nothing when `path` is None."""
+    from pathlib import Path
+
+    if path is None:
+        return
+    try:
+        Path(path).write_text(text, encoding="utf-8")
+    except OSError as exc:
+        raise UserFacingError(f"{path}: cannot write: {exc.strerror or exc}") from None
+
+
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="autoland")
 def main() -> None:

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import click
+
+from autoland.cli import write_output
 
 from autoland.config import ConfigError, load_config
 
@@ -17,17 +18,6 @@ def _config(path: str | None):
         return load_config(path)
     except ConfigError as exc:
         raise UserFacingError(str(exc)) from None
-
-
-def _write(path: str | None, text: str) -> None:
-    from autoland.cli import UserFacingError
-
-    if path is None:
-        return
-    try:
-        Path(path).write_text(text, encoding="utf-8")
-    except OSError as exc:
-        raise UserFacingError(f"{path}: cannot write: {exc.strerror or exc}") from None
 
 
 def _parse_value(text: str):
@@ -91,8 +81,8 @@ def bench_vision(config_path, frames_per_band, seed, marker_free_frames, solvers
     else:
         result = benchmark.run_vision_bench(config, settings, progress)
         text = benchmark.markdown_report(result)
-    _write(json_path, json.dumps(result, indent=1) + "\n")
-    _write(markdown_path, text)
+    write_output(json_path, json.dumps(result, indent=1) + "\n")
+    write_output(markdown_path, text)
     click.echo(text, nl=False)
 
 
@@ -124,8 +114,8 @@ def bench_estimator(config_path, seeds, fixes, json_path, markdown_path) -> None
     result = benchmark.run_estimator_bench(config, factory, seed_list)
     result["fixes"] = fixes
     text = benchmark.markdown_report(result)
-    _write(json_path, json.dumps(result, indent=1) + "\n")
-    _write(markdown_path, text)
+    write_output(json_path, json.dumps(result, indent=1) + "\n")
+    write_output(markdown_path, text)
     click.echo(text, nl=False)
 
 
@@ -177,8 +167,8 @@ def bench_pipeline(config_path, frames, rounds, sizes, seed, cpu, json_path, mar
     result["machine"] = machine_info()
     result["cpu"] = cpu
     text = pipeline.markdown_report(result)
-    _write(json_path, json.dumps(result, indent=1) + "\n")
-    _write(markdown_path, text)
+    write_output(json_path, json.dumps(result, indent=1) + "\n")
+    write_output(markdown_path, text)
     click.echo(text, nl=False)
 
 
@@ -206,6 +196,6 @@ def bench_latency(config_path, flights, strategy, seed, dry_run_s, json_path, ma
         raise UserFacingError(f"bench latency: {exc}") from None
     result["machine"] = machine_info()
     text = latency.markdown_report(result)
-    _write(json_path, json.dumps(result, indent=1) + "\n")
-    _write(markdown_path, text)
+    write_output(json_path, json.dumps(result, indent=1) + "\n")
+    write_output(markdown_path, text)
     click.echo(text, nl=False)

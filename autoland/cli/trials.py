@@ -9,6 +9,8 @@ from pathlib import Path
 
 import click
 
+from autoland.cli import write_output
+
 
 def machine_info() -> dict:
     """What the figures were measured on."""
@@ -38,17 +40,6 @@ def _command_line() -> str | None:
     if not sys.argv or not sys.argv[0].endswith(("autoland", "__main__.py")):
         return None
     return "autoland " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-
-
-def _write(path: str | None, text: str) -> None:
-    from autoland.cli import UserFacingError
-
-    if path is None:
-        return
-    try:
-        Path(path).write_text(text, encoding="utf-8")
-    except OSError as exc:
-        raise UserFacingError(f"{path}: cannot write: {exc.strerror or exc}") from None
 
 
 @click.command("trials")
@@ -108,8 +99,8 @@ def trials_command(trials, strategy, seed, config_path, profile, workers, json_p
     }
     document = trials_report.build_report(records, names, run)
     table = trials_report.markdown_table(document)
-    _write(json_path, json.dumps(document, indent=1) + "\n")
-    _write(markdown_path, table)
+    write_output(json_path, json.dumps(document, indent=1) + "\n")
+    write_output(markdown_path, table)
     if plot_path is not None:
         try:
             trials_report.plot_final_positions(document, plot_path, config.marker.size_m, config.trials.success_error_m)
