@@ -524,3 +524,56 @@ def test_short_history_too_late_and_trimmed_match_the_reference():
     twins = _flight(params, 5, video_delay_s=0.2, navdata_delay_s=0.01)
     c = twins.new.counters
     assert c.too_late > 50 and c.fixes_fused > 50 and len(twins.new._entries) <= 8
+
+
+def _random_block_filter(rng):
+    """A filterpy KalmanFilter with a random state and a random P of the estimator's block structure."""
+    kf = KalmanFilter(dim_x=6, dim_z=4)
+    kf.x = rng.normal(0.0, 1.0, 6)
+    cov = np.zeros((6, 6))
+    for index in ((0, 1, 3, 4), (2, 5)):
+        a = rng.normal(0.0, 0.3, (len(index), len(index)))
+        cov[np.ix_(index, index)] = a @ a.T + 0.01 * np.eye(len(index))
+    kf.P = cov
+    return kf
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_closed_forms_equal_filterpys_generic_predict_and_update(seed):
+    rng = np.random.default_rng(seed)
+    kf = _random_block_filter(rng)
+    state = kalman.state_from_filter(kf.x, kf.P)
+    # predict: eq. 4's F, eq. 7's Q
+    dt, qp, qv = rng.uniform(0.001, 0.2), rng.uniform(0, 0.5), rng.uniform(0, 0.5)
+    f = np.eye(6)
+    f[:3, 3:] = dt * np.eye(3)
+    kf.predict(F=f, Q=np.diag([qp] * 3 + [qv] * 3))
+    state = kalman.predict_state(state, dt, qp, qv)
+    for a, b in zip(kalman.filter_from_state(state), (kf.x, kf.P)):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+    # the yaw correction's rotation of (vx, vy)
+    angle = rng.uniform(-0.5, 0.5)
+    turn = np.eye(6)
+    turn[3:, 3:] = rot_z(angle)
+    kf.x, kf.P = turn @ kf.x, turn @ kf.P @ turn.T
+    state = kalman.turn_velocity(state, angle)
+    # navdata, then vision x y, then vision x y z: each filterpy's update with its H and R
+    r = tuple(rng.uniform(0.01, 0.2, 4))
+    z = kf.x[2:] + rng.normal(0.0, 0.1, 4)
+    updated = kalman.update_navdata(state, tuple(z), r, gate=1e9)
+    chi2 = (z - kf.x[2:]) @ np.linalg.solve(kf.P[2:, 2:] + np.diag(r), z - kf.x[2:])
+    assert kalman.update_navdata(state, tuple(z), r, gate=chi2 * (1 - 1e-9)) is None  # the same chi-square
+    assert kalman.update_navdata(state, tuple(z), r, gate=chi2 * (1 + 1e-9)) is not None
+    kf.update(z, R=np.diag(r), H=kalman._H_NAVDATA)
+    state = updated
+    for h in (kalman._H_VISION_XY, kalman._H_VISION_XYZ):
+        m = h.shape[0]
+        variances = tuple(rng.uniform(1e-4, 1e-2, m))
+        position = h @ kf.x + rng.normal(0.0, 0.05, m)
+        state = kalman.update_vision(state, tuple(position), variances, gate=1e9)
+        vision = KalmanFilter(dim_x=6, dim_z=m)
+        vision.x, vision.P = kf.x, kf.P
+        vision.update(position, R=np.diag(variances), H=h)
+        kf.x, kf.P = vision.x, vision.P
+    for a, b in zip(kalman.filter_from_state(state), (kf.x, kf.P)):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
