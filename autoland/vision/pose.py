@@ -31,6 +31,36 @@ from autoland.vision.params import MarkerParams, VisionParams
 SOLVERS = {"epnp": cv2.SOLVEPNP_EPNP, "ippe_square": cv2.SOLVEPNP_IPPE_SQUARE}
 _IDENTITY = np.eye(3)
 _RETRY_TURN_RAD = 0.3
+_ZERO3 = np.zeros(3)
+
+
+def _transpose3(m: list) -> list:
+    return [[m[0][0], m[1][0], m[2][0]], [m[0][1], m[1][1], m[2][1]], [m[0][2], m[1][2], m[2][2]]]
+
+
+def _mul3(a: list, b: list) -> list:
+    return [[a[i][0] * b[0][j] + a[i][1] * b[1][j] + a[i][2] * b[2][j] for j in range(3)] for i in range(3)]
+
+
+def _apply3(m: list, v: list) -> list:
+    return [m[i][0] * v[0] + m[i][1] * v[1] + m[i][2] * v[2] for i in range(3)]
+
+
+def _hinted_up(hint: tuple[float, float]) -> tuple[float, float, float]:
+    """z_G in B for the navdata roll and pitch: row 2 of R(theta) R(phi) (independent of yaw)."""
+    cr, sr = math.cos(hint[0]), math.sin(hint[0])
+    cp, sp = math.cos(hint[1]), math.sin(hint[1])
+    return -sp, cp * sr, cp * cr
+
+
+def _tilt_disagreement(r_cg: list, body_from_camera: list, hinted: tuple[float, float, float]) -> float:
+    """_tilt_disagreement_rad of a solution given as R_CG: z_G in B, row 2 of R_GB = R_CG^T R_CB,
+    is R_BC applied to R_CG's last column."""
+    up_c = (r_cg[0][2], r_cg[1][2], r_cg[2][2])
+    up = [body_from_camera[i][0] * up_c[0] + body_from_camera[i][1] * up_c[1] + body_from_camera[i][2] * up_c[2]
+          for i in range(3)]
+    dot = up[0] * hinted[0] + up[1] * hinted[1] + up[2] * hinted[2]
+    return math.acos(max(-1.0, min(1.0, dot)))
 
 
 def _matrix(rvec: np.ndarray) -> np.ndarray:
@@ -117,6 +147,9 @@ class PoseEstimator:
         self.vision = vision
         self._flag = SOLVERS[vision.pose_solver]
         self._object = marker_object_points(marker.size_m)
+        self._body_from_camera = np.asarray(camera.body_from_camera, dtype=np.float64).tolist()  # R_BC
+        self._camera_from_body = _transpose3(self._body_from_camera)  # R_CB
+        self._camera_offset = np.asarray(camera.camera_offset_body_m, dtype=np.float64).tolist()
         k = camera.camera_matrix
         self._focal_px = np.array([k[0, 0], k[1, 1]])
         self._principal_px = np.array([k[0, 2], k[1, 2]])
@@ -199,7 +232,93 @@ class PoseEstimator:
     def estimate(
         self, detection: Detection, t_capture_s: float, attitude_hint: tuple[float, float] | None = None
     ) -> MarkerFix:
-        """The drone's pose in G at the frame's capture time; raises PoseError when none is valid."""
+        """The drone's pose in G at the frame's capture time; raises PoseError when none is valid.
+
+        The same as candidates -> choose -> final_pose (`estimate_generic`), computed with less:
+        IPPE's two solutions reprojected in one call, only the chosen one's ground pose, the
+        3x3 arithmetic on floats. Cases off that path (EPnP, IPPE's NaN retry, a solution behind
+        the camera) take the generic one."""
+        fast = self._estimate_ippe(detection, t_capture_s, attitude_hint) if self._flag == cv2.SOLVEPNP_IPPE_SQUARE else None
+        return fast if fast is not None else self.estimate_generic(detection, t_capture_s, attitude_hint)
+
+    def _estimate_ippe(
+        self, detection: Detection, t_capture_s: float, attitude_hint: tuple[float, float] | None
+    ) -> MarkerFix | None:
+        corners = np.asarray(detection.corners_px, dtype=np.float64).reshape(4, 2)
+        flat = corners.ravel().tolist()
+        if not all(map(math.isfinite, flat)):
+            raise PoseError("corners are not finite")
+        camera = self.camera
+        # As candidates(): undistortPoints without P would save a step but differs by ~1e-10 m.
+        normalized = (camera.undistort_pixels(corners) - self._principal_px) / self._focal_px
+        try:
+            count, rvecs, tvecs, _ = cv2.solvePnPGeneric(self._object, normalized, _IDENTITY, None, flags=self._flag)
+        except cv2.error as exc:
+            raise PoseError(f"solvePnP failed: {' '.join(str(exc).split())}") from None
+        if count != 2:
+            return None
+        r0, r1 = rvecs[0].reshape(3), rvecs[1].reshape(3)
+        t0, t1 = tvecs[0].reshape(3), tvecs[1].reshape(3)
+        numbers = [*r0.tolist(), *r1.tolist(), *t0.tolist(), *t1.tolist()]
+        if not all(map(math.isfinite, numbers)) or numbers[8] <= 0 or numbers[11] <= 0:
+            return None
+        m0, m1 = cv2.Rodrigues(r0)[0], cv2.Rodrigues(r1)[0]
+        # The four corners of both solutions and both marker centres, in C, projected at once.
+        points = np.empty((10, 3))
+        points[0:4] = self._object @ m0.T + t0
+        points[4:8] = self._object @ m1.T + t1
+        points[8], points[9] = t0, t1
+        projected = cv2.projectPoints(points, _ZERO3, _ZERO3, camera.camera_matrix, camera.distortion)[0].ravel().tolist()
+        errors = []
+        for k in (0, 8):
+            squares = [(projected[k + 2 * i] - flat[2 * i]) ** 2 + (projected[k + 2 * i + 1] - flat[2 * i + 1]) ** 2
+                       for i in range(4)]
+            errors.append(math.sqrt(sum(squares) / 4.0))
+        # choose(): the solver ranks in normalized units, we in pixels; the hint's pick if clearly better.
+        order = (0, 1) if errors[0] <= errors[1] else (1, 0)
+        matrices = (m0.tolist(), m1.tolist())
+        chosen, flipped = order[0], False
+        if attitude_hint is not None and self.vision.use_attitude_hint:
+            hinted = _hinted_up(attitude_hint)
+            first, second = (_tilt_disagreement(matrices[i], self._body_from_camera, hinted) for i in order)
+            if second < first and first - second > self.vision.attitude_hint_margin_rad:
+                chosen, flipped = order[1], True
+        self.solved += 1
+        self.flips_avoided += int(flipped)
+        self.without_hint += int(attitude_hint is None)
+        r_cg, t = matrices[chosen], (t0, t1)[chosen].tolist()
+        r_gb = _mul3(_transpose3(r_cg), self._camera_from_body)  # R_GC R_CB
+        if self.vision.position_tilt == "imu" and attitude_hint is not None:
+            # final_pose(): the IMU's tilt with the solver's yaw, the solver's t.
+            yaw = math.atan2(r_gb[1][0], r_gb[0][0])
+            r_gb = ground_from_body(attitude_hint[0], attitude_hint[1], yaw).tolist()
+            r_gc = _mul3(r_gb, self._body_from_camera)
+        else:
+            r_gc = _transpose3(r_cg)
+        camera_position = [-v for v in _apply3(r_gc, t)]  # eq. 14
+        offset = _apply3(r_gb, self._camera_offset)
+        position = np.array([camera_position[i] - offset[i] for i in range(3)])
+        roll = math.atan2(r_gb[2][1], r_gb[2][2])  # eqs. 16-17, as euler_from_ground_from_body
+        pitch = math.atan2(-r_gb[2][0], math.hypot(r_gb[2][1], r_gb[2][2]))
+        yaw = math.atan2(r_gb[1][0], r_gb[0][0])
+        centre = 16 + 2 * chosen
+        return MarkerFix(
+            t_capture_s=float(t_capture_s),
+            position_g_m=position,
+            camera_position_g_m=np.array(camera_position),
+            roll_rad=roll,
+            pitch_rad=pitch,
+            yaw_rad=yaw,
+            corners_px=corners.copy(),
+            reprojection_error_px=errors[chosen],
+            center_px=(projected[centre], projected[centre + 1]),
+            flip_avoided=flipped,
+        )
+
+    def estimate_generic(
+        self, detection: Detection, t_capture_s: float, attitude_hint: tuple[float, float] | None = None
+    ) -> MarkerFix:
+        """estimate() through candidates -> choose -> final_pose, as the vision benchmark scores them."""
         candidates = self.candidates(detection.corners_px)
         chosen, flipped = self.choose(candidates, attitude_hint)
         self.solved += 1
