@@ -106,79 +106,71 @@ def predict_state(s: tuple, dt: float, q_position: float, q_velocity: float) -> 
     )
 
 
-def _innovation(m, xs, i: int, j: int, zi: float, zj: float, ri: float, rj: float):
-    """chi-square and the pieces of a 2-D measurement of components i, j of block (m, xs)."""
-    s00, s01, s11 = m[i][i] + ri, m[i][j], m[j][j] + rj
+def _gain2(s00: float, s01: float, s11: float, y0: float, y1: float):
+    """For a 2x2 innovation covariance S and innovation y: y^T S^-1 y, S^-1 and S^-1 y."""
     det = s00 * s11 - s01 * s01
-    i00, i01, i11 = s11 / det, -s01 / det, s00 / det  # S^-1
-    y0, y1 = zi - xs[i], zj - xs[j]
-    w0, w1 = i00 * y0 + i01 * y1, i01 * y0 + i11 * y1  # S^-1 y
-    return y0 * w0 + y1 * w1, (i, j, w0, w1, i00, i01, i11)
+    i00, i01, i11 = s11 / det, -s01 / det, s00 / det
+    w0, w1 = i00 * y0 + i01 * y1, i01 * y0 + i11 * y1
+    return y0 * w0 + y1 * w1, i00, i01, i11, w0, w1
 
 
-def _apply_innovation(m, xs, innovation):
-    """filterpy's update restricted to the block: x += K y, P -= K H P, K = P H^T S^-1."""
-    i, j, w0, w1, i00, i01, i11 = innovation
-    ci, cj = m[i], m[j]  # rows i, j of the symmetric block = its columns P H^T
-    n = len(xs)
-    k0 = [ci[a] * i00 + cj[a] * i01 for a in range(n)]
-    k1 = [ci[a] * i01 + cj[a] * i11 for a in range(n)]
-    xs = [xs[a] + ci[a] * w0 + cj[a] * w1 for a in range(n)]
-    m = [[m[a][b] - (k0[a] * ci[b] + k1[a] * cj[b]) for b in range(n)] for a in range(n)]
-    return m, xs
-
-
-def _xy_block(s: tuple):
+def _xy_block_updated(s: tuple, ci: tuple, cj: tuple, gain: tuple) -> list:
+    """filterpy's update restricted to the (x, y, vx, vy) block, two components measured:
+    x += K y = P H^T S^-1 y, P -= K H P. ci, cj: the block's columns of the measured components
+    (P H^T), which by symmetry are also its rows (H P). Returns x, y, vx, vy and the 10 entries."""
+    _, i00, i01, i11, w0, w1 = gain
+    c0, c1, c2, c3 = ci
+    d0, d1, d2, d3 = cj
+    k00, k01 = c0 * i00 + d0 * i01, c0 * i01 + d0 * i11  # K's rows
+    k10, k11 = c1 * i00 + d1 * i01, c1 * i01 + d1 * i11
+    k20, k21 = c2 * i00 + d2 * i01, c2 * i01 + d2 * i11
+    k30, k31 = c3 * i00 + d3 * i01, c3 * i01 + d3 * i11
     a00, a01, a02, a03, a11, a12, a13, a22, a23, a33 = s[6:16]
-    m = [[a00, a01, a02, a03], [a01, a11, a12, a13], [a02, a12, a22, a23], [a03, a13, a23, a33]]
-    return m, [s[0], s[1], s[3], s[4]]
-
-
-def _z_block(s: tuple):
-    return [[s[16], s[17]], [s[17], s[18]]], [s[2], s[5]]
-
-
-def _with_blocks(s: tuple, xy=None, z=None) -> tuple:
-    px, py, pz, vx, vy, vz = s[:6]
-    a = s[6:16]
-    c = s[16:19]
-    if xy is not None:
-        m, (px, py, vx, vy) = xy
-        a = (m[0][0], m[0][1], m[0][2], m[0][3], m[1][1], m[1][2], m[1][3], m[2][2], m[2][3], m[3][3])
-    if z is not None:
-        m, (pz, vz) = z
-        c = (m[0][0], m[0][1], m[1][1])
-    return (px, py, pz, vx, vy, vz, *a, *c)
+    return [
+        s[0] + c0 * w0 + d0 * w1, s[1] + c1 * w0 + d1 * w1, s[3] + c2 * w0 + d2 * w1, s[4] + c3 * w0 + d3 * w1,
+        a00 - (k00 * c0 + k01 * d0), a01 - (k00 * c1 + k01 * d1), a02 - (k00 * c2 + k01 * d2), a03 - (k00 * c3 + k01 * d3),
+        a11 - (k10 * c1 + k11 * d1), a12 - (k10 * c2 + k11 * d2), a13 - (k10 * c3 + k11 * d3),
+        a22 - (k20 * c2 + k21 * d2), a23 - (k20 * c3 + k21 * d3),
+        a33 - (k30 * c3 + k31 * d3),
+    ]
 
 
 def update_navdata(s: tuple, z: tuple, r: tuple, gate: float) -> tuple | None:
-    """Eq. 10's update with m = [z vx vy vz], R = diag(r); None when the chi-square exceeds `gate`."""
-    mz, xz = _z_block(s)
-    mxy, xxy = _xy_block(s)
-    chi_z, inn_z = _innovation(mz, xz, 0, 1, z[0], z[3], r[0], r[3])
-    chi_xy, inn_xy = _innovation(mxy, xxy, 2, 3, z[1], z[2], r[1], r[2])
-    if chi_z + chi_xy > gate:
+    """Eq. 10's update with m = [z vx vy vz], R = diag(r); None when the chi-square exceeds `gate`.
+    S is block-diagonal like P: the (z, vz) block's 2x2 and the (vx, vy) part of the xy block's."""
+    a02, a03, a12, a13, a22, a23, a33 = s[8], s[9], s[11], s[12], s[13], s[14], s[15]
+    z00, z01, z11 = s[16:19]
+    gain_z = _gain2(z00 + r[0], z01, z11 + r[3], z[0] - s[2], z[3] - s[5])
+    gain_xy = _gain2(a22 + r[1], a23, a33 + r[2], z[1] - s[3], z[2] - s[4])
+    if gain_z[0] + gain_xy[0] > gate:
         return None
-    return _with_blocks(s, _apply_innovation(mxy, xxy, inn_xy), _apply_innovation(mz, xz, inn_z))
+    px, py, vx, vy, *xy = _xy_block_updated(s, (a02, a12, a22, a23), (a03, a13, a23, a33), gain_xy)
+    _, i00, i01, i11, w0, w1 = gain_z
+    k00, k01 = z00 * i00 + z01 * i01, z00 * i01 + z01 * i11
+    k10, k11 = z01 * i00 + z11 * i01, z01 * i01 + z11 * i11
+    return (
+        px, py, s[2] + z00 * w0 + z01 * w1, vx, vy, s[5] + z01 * w0 + z11 * w1, *xy,
+        z00 - (k00 * z00 + k01 * z01), z01 - (k00 * z01 + k01 * z11), z11 - (k10 * z01 + k11 * z11),
+    )
 
 
 def update_vision(s: tuple, position: tuple, variances: tuple, gate: float) -> tuple | None:
     """A marker fix's update: [x y] (two variances) or [x y z] (three); None when gated out."""
-    mxy, xxy = _xy_block(s)
-    chi, inn_xy = _innovation(mxy, xxy, 0, 1, position[0], position[1], variances[0], variances[1])
-    if len(variances) == 2:
-        if chi > gate:
-            return None
-        return _with_blocks(s, _apply_innovation(mxy, xxy, inn_xy))
-    z00, z01, z11 = s[16:19]
-    sz = z00 + variances[2]
-    y = position[2] - s[2]
-    chi += y * y / sz
+    a00, a01, a02, a03, a11, a12, a13 = s[6:13]
+    gain = _gain2(a00 + variances[0], a01, a11 + variances[1], position[0] - s[0], position[1] - s[1])
+    chi = gain[0]
+    if len(variances) == 3:
+        z00, z01, z11 = s[16:19]
+        sz = z00 + variances[2]
+        y = position[2] - s[2]
+        chi += y * y / sz
     if chi > gate:
         return None
-    k0, k1 = z00 / sz, z01 / sz
-    z_block = ([[z00 - k0 * z00, z01 - k0 * z01], [z01 - k0 * z01, z11 - k1 * z01]], [s[2] + k0 * y, s[5] + k1 * y])
-    return _with_blocks(s, _apply_innovation(mxy, xxy, inn_xy), z_block)
+    px, py, vx, vy, *xy = _xy_block_updated(s, (a00, a01, a02, a03), (a01, a11, a12, a13), gain)
+    if len(variances) == 2:
+        return (px, py, s[2], vx, vy, s[5], *xy, *s[16:19])
+    k0, k1 = z00 / sz, z01 / sz  # the scalar update of z on the (z, vz) block
+    return (px, py, s[2] + k0 * y, vx, vy, s[5] + k1 * y, *xy, z00 - k0 * z00, z01 - k0 * z01, z11 - k1 * z01)
 
 
 def turn_velocity(s: tuple, angle_rad: float) -> tuple:
