@@ -108,6 +108,9 @@ control:
     precision_descent_command: 0.25  # measured (docs/control.md): 0.6 s more, centred at the blind height
     vertical_brake: 1.0            # gaz per m/s of vertical speed while centring
     level_below_m: 0.2             # paper, section 4.4: near-ground effect below 20 cm
+    blind_flow_window_s: 0.0
+    descend_stall_s: 8.0           # chosen: DESCEND that has not sunk 2 cm in 8 s re-centres
+    descend_progress_m: 0.02
     touchdown_timeout_s: 3.0
     landed_timeout_s: 3.0
     mission_timeout_s: 120.0
@@ -126,6 +129,13 @@ control:
     descent_kp: 0.5                # eq. 22's proportional law while descending, plus damping
     descent_kd: 0.5
     descent_limit: 0.1
+    descent_ki: 0.25               # chosen: wind trim, ki/kp = 0.5 /s
+    trim_limit: 0.06               # chosen: a 10 cm/s draught needs ~0.03 (sin(0.03 * 12 deg) * 17.8 m/s)
+    trim_zone_m: 0.1
+    active_halt: true              # measured: the own hover drifts 5-6 cm/s in a draught and loses the marker low down
+    halt_kv: 0.6                   # chosen: ~ the own hover's brake (2.5 / 17.8 m/s per sin 12 deg)
+    halt_ki: 0.3                   # chosen: trim learnt in ~2 s
+    halt_settle_s: 0.5             # measured: braking a slice's momentum takes ~0.5 s
   pid:                             # the Figure 12 baseline: the approach PID kept on vision
     gains: {kp: 0.4, ki: 0.001, kd: 0.01, output_limit: 0.4, integral_limit: 0.1}  # paper eq. 21
   predictive:                      # ours: PD on the delay-compensated prediction

@@ -287,3 +287,48 @@ def test_touchdown_can_be_the_drones_own_landing_instead_of_a_cut(config):
     assert actions == [FlightAction.TAKEOFF, FlightAction.LAND]  # no cut, so nothing to reset
     assert pilot.outcome.result == "landed" and pilot.outcome.on_marker
     assert "the drone reports landed" in pilot.transitions[-2].reason
+
+
+# ---------------------------------------------------------------- a draught against the holds
+
+
+class WindyDrone(KinematicDrone):
+    """The stand-in in a steady draught: flag 1 flies at command + wind; its own hover brakes
+    to a third of the wind (the AR.Drone's flag-0 hover holds its optical flow, not the marker)."""
+
+    def __init__(self, wind_g_m_s, **kwargs):
+        super().__init__(**kwargs)
+        self.wind = np.array([*wind_g_m_s, 0.0])
+
+    def apply(self, action, command) -> None:
+        super().apply(action, command)
+        self.target_velocity += self.wind if not command.hover else self.wind / 3.0
+
+
+def _paper_holds(config):
+    """Slicing as it was: the own hover in the halts, P-D descent hold without the wind trim."""
+    import dataclasses
+
+    control = config.control
+    slicing = dataclasses.replace(control.slicing, active_halt=False, descent_ki=0.0)
+    return dataclasses.replace(config, control=dataclasses.replace(control, slicing=slicing))
+
+
+def test_descend_stall_rule_re_centres_a_descent_held_off_centre_by_a_draught(config):
+    # 6.75 cm/s against the P-D hold (kp 0.5, 3 m/s per unit here) parks it 4.5 cm off: between
+    # the no-descent and the re-centre radii below ~0.8 m, where the descent used to wait forever.
+    pilot, drone, _ = fly(_paper_holds(config), drone=WindyDrone((0.0675, 0.0)), duration_s=60)
+    stalls = [tr for tr in pilot.transitions if tr.state == "CENTRE" and "descent stalled" in tr.reason]
+    assert stalls, pilot.transitions
+    before = pilot.transitions[pilot.transitions.index(stalls[0]) - 1]
+    assert before.state == "DESCEND"
+    assert stalls[0].t_s - before.t_s >= config.control.phases.descend_stall_s
+
+
+def test_wind_trim_removes_the_steady_offset_and_lands_without_stalling(config):
+    pilot, drone, _ = fly(config, drone=WindyDrone((0.0675, 0.0)), duration_s=60)
+    assert pilot.outcome is not None and pilot.outcome.result == "landed", pilot.transitions
+    assert not any("descent stalled" in tr.reason for tr in pilot.transitions)
+    assert np.hypot(*drone.touchdown[:2]) < 0.02
+    trim = pilot.strategy.trim
+    assert trim[0] < -0.01 and abs(trim[1]) < 0.005  # against the draught, in frame G

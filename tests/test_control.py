@@ -136,8 +136,14 @@ def _situation(t, xy, v=(0.0, 0.0), fixes=()):
     )
 
 
+def _own_hover_halts(config):
+    """The paper's halt slot: the drone's own hover (flag 0)."""
+    control = config.control
+    return dataclasses.replace(control, slicing=dataclasses.replace(control.slicing, active_halt=False))
+
+
 def test_slicing_halts_until_still_measures_during_the_halt_then_moves_for_T(config):
-    slicer = MovementSlicer(config.control)
+    slicer = MovementSlicer(_own_hover_halts(config))
     p, ph = config.control.slicing, config.control.phases
     slicer.reset(0.0)
     # Moving: halt (flag 0), no measurement yet.
@@ -158,7 +164,7 @@ def test_slicing_halts_until_still_measures_during_the_halt_then_moves_for_T(con
 
 def test_slicing_aims_off_for_the_drift_measured_in_the_halt(config):
     p = config.control.slicing
-    slicer = MovementSlicer(config.control)
+    slicer = MovementSlicer(_own_hover_halts(config))
     slicer.reset(0.0)
     # Still (per the drone's own flow), but vision sees it drift +x at 4 cm/s, now at x = 0.10 m.
     fixes = [(0.5 + 0.033 * i, (0.10 - 0.04 * 0.033 * (p.measure_fixes - 1 - i), 0.0)) for i in range(p.measure_fixes)]
@@ -172,12 +178,62 @@ def test_slicing_aims_off_for_the_drift_measured_in_the_halt(config):
 
 
 def test_slicing_reports_centred_from_a_halt_measurement(config):
-    slicer = MovementSlicer(config.control)
+    slicer = MovementSlicer(_own_hover_halts(config))
     slicer.reset(0.0)
     fixes = [(0.1 * i, (0.005, -0.004)) for i in range(10)]
     assert not slicer.centre(_situation(0.2, (0.005, -0.004), fixes=fixes)).centred  # still, dwell not over
     out = slicer.centre(_situation(0.5, (0.005, -0.004), fixes=fixes))
     assert out.hover and out.centred
+
+
+def test_active_halt_brakes_on_velocity_and_learns_a_trim_against_the_drift(config):
+    p = config.control.slicing
+    assert p.active_halt and p.halt_kv > 0 and p.halt_ki > 0
+    slicer = MovementSlicer(config.control)
+    slicer.reset(0.0)
+    # A draught pushes +x at 3 cm/s during the halt: flag 1, braking on it, the trim growing against it.
+    first = slicer.centre(_situation(0.0, (0.01, 0.0), v=(0.03, 0.0)))
+    assert not first.hover and first.demand_g[0] == pytest.approx(-p.halt_kv * 0.03)
+    # Braking the move's momentum (fast, or early in the halt) teaches nothing.
+    slicer.centre(_situation(0.05, (0.01, 0.0), v=(0.3, 0.0)))
+    assert not slicer.trim.any()
+    for i in range(2, 21):
+        out = slicer.centre(_situation(0.05 * i, (0.01, 0.0), v=(0.03, 0.0)))
+    step = p.halt_ki * 0.03 * 0.05  # the first settled step integrates from the previous one
+    assert slicer.trim[0] == pytest.approx(-p.halt_ki * 0.03 * (1.0 - p.halt_settle_s), abs=step + 1e-9)
+    assert slicer.trim[0] < 0 and slicer.trim[1] == 0
+    assert out.demand_g[0] == pytest.approx(slicer.trim[0] - p.halt_kv * 0.03)
+    # The next move slot carries the trim, so the slice moves as it would in still air.
+    fixes = [(1.0 + 0.03 * i, (0.2, 0.0)) for i in range(p.measure_fixes + 2)]
+    t = fixes[-1][0]
+    slicer.centre(_situation(t - 0.2, (0.2, 0.0), fixes=fixes))
+    move = slicer.centre(_situation(t, (0.2, 0.0), fixes=fixes))
+    planned, _ = slicer.plan(np.array([-0.2, 0.0]))
+    assert move.demand_g[0] == pytest.approx(planned[0] + slicer.trim[0], abs=0.02)
+    assert move.demand_g[0] < planned[0] < 0
+
+
+def test_slicing_hold_integrates_a_wind_trim_that_removes_the_steady_offset(config):
+    """The descent hold's P-D law parks a draught's offset; its integral (the trim) takes it away."""
+    p = config.control.slicing
+    slicer = MovementSlicer(config.control)
+    slicer.reset(0.0)
+    # Identified model (docs/simulator.md): v' = (3.73 u + wind - v) / 1.72 s, a 9 cm/s draught.
+    x, v, wind, dt = np.zeros(2), np.zeros(2), np.array([0.09, 0.0]), 0.041
+    for i in range(int(40 / dt)):
+        u = slicer.hold(_situation(i * dt, x, v=v))
+        v = v + (3.73 * u + wind - v) / 1.72 * dt
+        x = x + v * dt
+    assert float(np.hypot(*x)) < 0.003
+    assert slicer.trim[0] == pytest.approx(-0.09 / 3.73, rel=0.05)
+    without = dataclasses.replace(config.control, slicing=dataclasses.replace(p, descent_ki=0.0))
+    plain = MovementSlicer(without)
+    x, v = np.zeros(2), np.zeros(2)
+    for i in range(int(40 / dt)):
+        u = plain.hold(_situation(i * dt, x, v=v))
+        v = v + (3.73 * u + wind - v) / 1.72 * dt
+        x = x + v * dt
+    assert float(np.hypot(*x)) > 0.03  # the offset the stall came from
 
 
 def test_unknown_strategy_is_refused(config):

@@ -131,6 +131,8 @@ class Autopilot:
         self._precision_done = False  # the descent's stop at precision_height_m happened
         self._blind_early = False  # lost below the precision height, centred: descending blind
         self._cut_used = False
+        self._levelled = False  # below level_below_m in this descent: flown level to the cut
+        self._progress = (0.0, math.inf)
         self._climb_target_m = config.control.climb_height_m
         self._hold_xy = np.zeros(2)
         self._started_s: float | None = None
@@ -257,10 +259,17 @@ class Autopilot:
         return observer.bias_g(self._yaw()) if self._bias_enabled else np.zeros(2)
 
     def _flow_velocity_xy(self) -> np.ndarray:
+        """The optical flow in G minus its learnt bias, averaged over `blind_flow_window_s` (one
+        sample is noisy: 3 cm/s, three times that below 20 cm)."""
         if self._nav is None:
             return np.zeros(2)
-        vx, vy, _ = self._nav.velocity_body_m_s
-        return rot_z(self._yaw())[:2, :2] @ np.array([vx, vy]) - self._bias(self._flow_bias)
+        latest = self._nav_window[-1][0] if self._nav_window else self._nav.t_capture_s
+        window = self.phases.blind_flow_window_s
+        recent = [(vx, vy) for t, vx, vy in self._nav_window if t >= latest - window]
+        if not recent:
+            vx, vy, _ = self._nav.velocity_body_m_s
+            recent = [(vx, vy)]
+        return rot_z(self._yaw())[:2, :2] @ np.mean(np.asarray(recent), axis=0) - self._bias(self._flow_bias)
 
     def _camera_xy(self, estimate=None) -> np.ndarray | None:
         if estimate is None and self._estimate is not None and self._blind():
@@ -330,15 +339,19 @@ class Autopilot:
         height = self._height() or 0.0
         return max(1.0, height / self.phases.precision_height_m) ** self.phases.radius_height_exponent
 
-    def _nav_speed(self) -> float:
+    def _nav_speed(self, corrected: bool = False) -> float:
         """The drone's own optical-flow speed, averaged over `still_window_s`: "still" is judged
-        on it (paper, section 5.2: "the drone waits until the speed is declined to almost zero")."""
+        on it (paper, section 5.2: "the drone waits until the speed is declined to almost zero").
+        `corrected`: minus the learnt flow bias (the own hover zeroes the biased flow, so its
+        "still" is the raw flow's; a hold of our own zeroes the true velocity)."""
         if not self._nav_window:
             return 0.0
         latest = self._nav_window[-1][0]
         recent = [(vx, vy) for t, vx, vy in self._nav_window if t >= latest - self.phases.still_window_s]
-        vx, vy = np.mean(np.asarray(recent), axis=0)
-        return float(math.hypot(vx, vy))
+        mean = np.mean(np.asarray(recent), axis=0)
+        if corrected:
+            mean = mean - rot_z(self._yaw())[:2, :2].T @ self._bias(self._flow_bias)
+        return float(math.hypot(*mean))
 
     def _navdata_age(self, now_s: float) -> float:
         if self._nav is None:
@@ -379,6 +392,7 @@ class Autopilot:
             yaw_rad=self._yaw(),
             marker_seen=self._marker_seen(now_s),
             nav_speed_m_s=self._nav_speed(),
+            flow_speed_m_s=self._nav_speed(corrected=True),
             radius_m=self.phases.centre_radius_m * self._scale(),
             hold_radius_m=self.phases.descent_hold_radius_m * self._scale(),
             blind=self._blind(),
@@ -665,6 +679,8 @@ class Autopilot:
     def _enter_descend(self, now_s: float) -> FlightAction:
         self.strategy.reset(now_s)
         self._reset_pids(self._descent_pid, self._yaw_pid)
+        self._progress = (now_s, self._height())  # last time the descent sank descend_progress_m
+        self._levelled = False
         return FlightAction.NONE
 
     def _step_descend(self, now_s: float) -> PilotCommand | Go:
@@ -695,6 +711,12 @@ class Autopilot:
                 return Go("CENTRE", f"precision centring at {height:.2f} m (error {error:.3f} m)")
         if error > self.phases.recentre_radius_m * scale and not blind:
             return Go("CENTRE", f"off-centre {error:.3f} m > {self.phases.recentre_radius_m * scale:.3f} m: re-centring")
+        if height <= self._progress[1] - self.phases.descend_progress_m:
+            self._progress = (now_s, height)
+        elif now_s - self._progress[0] > self.phases.descend_stall_s and not blind:
+            # Held between the no-descent and the re-centre radii (a draught against the hold):
+            # measure and re-centre rather than wait for the mission timeout.
+            return Go("CENTRE", f"descent stalled at {height:.2f} m for {self.phases.descend_stall_s:g} s (error {error:.3f} m): re-centring")
         demand = self.strategy.hold(self._situation(now_s))
         climb = 0.0
         if blind:
@@ -713,7 +735,8 @@ class Autopilot:
                 limit = min(limit, self.phases.precision_descent_command)
             climb = max(-limit, min(limit, climb))
         yaw_rate = self._yaw_command(now_s) if self._reference_point_valid(now_s) else 0.0
-        if lowest < self.phases.level_below_m:
+        self._levelled = self._levelled or lowest < self.phases.level_below_m  # latched: the ultrasound is noisy there
+        if self._levelled:
             demand = np.zeros(2)
         return self._command(demand, climb, yaw_rate)
 

@@ -72,6 +72,12 @@ class PhaseParams:
     # Paper, section 4.4: "near ground effect" below 20 cm; the flow is wild there, so the last
     # centimetres before the cut are flown level rather than corrected on it.
     level_below_m: float = field(metadata=_NON_NEGATIVE)
+    # Below the blind height the flow velocity is averaged over this window (0: the last sample).
+    blind_flow_window_s: float = field(metadata=_NON_NEGATIVE)
+    # DESCEND without losing height_progress_m for this long (held off-centre between the hold
+    # and re-centre radii): back to CENTRE to measure and re-centre.
+    descend_stall_s: float = field(metadata=_POSITIVE)
+    descend_progress_m: float = field(metadata=_POSITIVE)
     # While centring or aligning, gaz = -vertical_brake * vz (m/s): height is held, not coasted.
     vertical_brake: float = field(metadata=_NON_NEGATIVE)
     touchdown_timeout_s: float = field(metadata=_POSITIVE)
@@ -110,6 +116,18 @@ class SlicingParams:
     descent_kp: float = field(metadata=_NON_NEGATIVE)
     descent_kd: float = field(metadata=_NON_NEGATIVE)
     descent_limit: float = field(metadata=_FRACTION)
+    # Wind trim: an integral of the hold's error (command per metre second), kept in frame G for
+    # the whole flight (a draught is steady; the P-D hold alone parks kd-free offsets of cm),
+    # bounded to trim_limit and only integrated within trim_zone_m of the marker.
+    descent_ki: float = field(metadata=_NON_NEGATIVE)
+    trim_limit: float = field(metadata=_FRACTION)
+    trim_zone_m: float = field(metadata=_POSITIVE)
+    # The halt slot: False, the drone's own hover (flag 0, the paper's); True, a hold of our own
+    # (flag 1): trim - halt_kv * velocity, the trim learnt by halt_ki * the velocity's integral.
+    active_halt: bool
+    halt_kv: float = field(metadata=_NON_NEGATIVE)  # command per m/s
+    halt_ki: float = field(metadata=_NON_NEGATIVE)  # command per m (of drift)
+    halt_settle_s: float = field(metadata=_NON_NEGATIVE)  # no trim learning this early in a halt
 
     def validate(self) -> str | None:
         if self.min_command > self.max_command:

@@ -34,6 +34,7 @@ class Situation:
     marker_seen: bool
     # The drone's own optical-flow speed (navdata): what "still" is judged on, as in the paper.
     nav_speed_m_s: float = 0.0
+    flow_speed_m_s: float = 0.0  # the same minus the learnt flow bias
     # The acceptance and no-descent radii at this height (they grow with height, as vision's error).
     radius_m: float = 0.025
     hold_radius_m: float = 0.05
@@ -126,9 +127,9 @@ class Strategy:
     def approach_limit(self) -> float:
         return self.control.approach.output_limit
 
-    def _still_tracker(self, s: Situation) -> bool:
+    def _still_tracker(self, s: Situation, corrected: bool = False) -> bool:
         """True once the drone's speed has stayed under the still threshold for the dwell."""
-        if s.nav_speed_m_s < self.phases.still_speed_m_s:
+        if (s.flow_speed_m_s if corrected else s.nav_speed_m_s) < self.phases.still_speed_m_s:
             if self._still_since is None:
                 self._still_since = s.now_s
             return s.now_s - self._still_since >= self.phases.still_dwell_s
@@ -151,6 +152,10 @@ class MovementSlicer(Strategy):
         super().__init__(control)
         self.p = control.slicing
         self.slices = 0
+        # The command that holds the drone still against a draught (frame G), learnt by the
+        # hold's integral and kept across states: the wind does not change when the state does.
+        self.trim = np.zeros(2)
+        self._trim_t: float | None = None
         self.reset(0.0)
 
     def reset(self, now_s: float) -> None:
@@ -162,6 +167,7 @@ class MovementSlicer(Strategy):
         self._duration = np.zeros(2)
         self.last_measured_error = None
         self.last_drift = np.zeros(2)
+        self._trim_t = None  # no integration across the gap between two holds
 
     def plan(self, error_g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Eqs. 22 and 24 per axis: V = Kp e, T = Kpt e, clamped; inside the tolerance no move."""
@@ -177,36 +183,57 @@ class MovementSlicer(Strategy):
             duration[axis] = min(p.max_move_s, max(p.min_move_s, p.kpt * abs(e)))
         return velocity, duration
 
+    def _halt(self, s: Situation, centred: bool = False, note: str = "") -> Horizontal:
+        """The halt slot: the drone's own hover (flag 0, the paper's), or with `active_halt` a
+        hold of our own: flag 1, braking on the estimate's velocity plus the wind trim, whose
+        integral of the velocity learns the trim (the own hover drifts with the draught and the
+        flow bias, cm/s: enough to lose the marker at the precision height)."""
+        if not self.p.active_halt:
+            return Horizontal.halt(centred=centred, note=note)
+        velocity = s.velocity_xy_g_m_s
+        # Learn from the drift only, not from braking the move's momentum (which would teach
+        # a trim against the last move): the halt's first half second and fast phases are out.
+        settled = s.now_s - self._halt_since >= self.p.halt_settle_s and s.speed_m_s <= 2 * self.phases.still_speed_m_s
+        if self._trim_t is not None and settled and s.marker_seen and not s.blind and s.error_m <= self.p.trim_zone_m:
+            dt = min(0.1, max(0.0, s.now_s - self._trim_t))
+            self.trim = _clip_norm(self.trim - self.p.halt_ki * velocity * dt, self.p.trim_limit)
+        self._trim_t = s.now_s
+        demand = _clip_norm(self.trim - self.p.halt_kv * velocity, self.p.max_command)
+        return Horizontal(hover=False, demand_g=demand, centred=centred, note=note)
+
     def centre(self, s: Situation) -> Horizontal:
         if not self._halting:
             elapsed = s.now_s - self._move_since
             if elapsed < float(self._duration.max()):
                 demand = np.where(elapsed < self._duration, self._velocity, 0.0)
+                if self.p.active_halt:
+                    demand = demand + self.trim  # the slice as in still air
+                self._trim_t = None
                 return Horizontal(hover=False, demand_g=demand, note=f"move slot {self.slices}")
             self._halting = True
             self._halt_since = s.now_s
             self._still_since = None
-        still = self._still_tracker(s)
+        still = self._still_tracker(s, corrected=self.p.active_halt)
         timed_out = s.now_s - self._halt_since >= self.p.halt_timeout_s
         if not (still or timed_out):
-            return Horizontal.halt(note="halt slot: waiting until still")
+            return self._halt(s, note="halt slot: waiting until still")
         # Measure during the still part of the halt (or the whole halt after its timeout).
         since = self._still_since if still else self._halt_since
         fixes = s.fixes_since(since)
         if len(fixes) < self.p.measure_fixes:
-            return Horizontal.halt(note="halt slot: measuring")
+            return self._halt(s, note="halt slot: measuring")
         camera_xy, drift = self._measure(np.asarray(fixes, dtype=float))
         error = -camera_xy  # the setpoint is the marker centre, (0, 0)
         self.last_measured_error = float(np.hypot(*error))
         self.last_drift = drift
         if self.last_measured_error <= s.radius_m:
-            return Horizontal.halt(centred=True, note=f"measured {self.last_measured_error:.3f} m inside {s.radius_m:.3f} m")
+            return self._halt(s, centred=True, note=f"measured {self.last_measured_error:.3f} m inside {s.radius_m:.3f} m")
         # The drone's own hover drifts (it holds the biased optical flow at zero): aim at where
         # the drift will have taken it by the end of the move and the next halt.
         self._velocity, self._duration = self.plan(error)
         self._velocity, self._duration = self.plan(error - drift * (float(self._duration.max()) + self.p.drift_horizon_s))
         if not self._duration.any():
-            return Horizontal.halt(centred=True, note="every axis inside its tolerance")
+            return self._halt(s, centred=True, note="every axis inside its tolerance")
         self._halting = False
         self._move_since = s.now_s
         self.slices += 1
@@ -227,7 +254,20 @@ class MovementSlicer(Strategy):
         return position, velocity
 
     def hold(self, s: Situation) -> np.ndarray:
-        demand = self.p.descent_kp * -s.camera_xy_g_m - self.p.descent_kd * s.velocity_xy_g_m_s
+        error = -s.camera_xy_g_m
+        # Integrate on vision only (a dead-reckoned blind position drifts at the flow bias) and
+        # only near the marker (far off, a slice or the re-centring does the work).
+        if (
+            self._trim_t is not None
+            and self.p.descent_ki > 0
+            and not s.blind
+            and s.marker_seen
+            and float(np.hypot(*error)) <= self.p.trim_zone_m
+        ):
+            dt = min(0.1, max(0.0, s.now_s - self._trim_t))
+            self.trim = _clip_norm(self.trim + self.p.descent_ki * error * dt, self.p.trim_limit)
+        self._trim_t = s.now_s
+        demand = self.p.descent_kp * error - self.p.descent_kd * s.velocity_xy_g_m_s + self.trim
         return _clip_norm(demand, self.p.descent_limit)
 
 
