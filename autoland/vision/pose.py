@@ -39,11 +39,32 @@ def _transpose3(m: list) -> list:
 
 
 def _mul3(a: list, b: list) -> list:
-    return [[a[i][0] * b[0][j] + a[i][1] * b[1][j] + a[i][2] * b[2][j] for j in range(3)] for i in range(3)]
+    """a b for 3x3 matrices as nested lists."""
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = a
+    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = b
+    return [
+        [a00 * b00 + a01 * b10 + a02 * b20, a00 * b01 + a01 * b11 + a02 * b21, a00 * b02 + a01 * b12 + a02 * b22],
+        [a10 * b00 + a11 * b10 + a12 * b20, a10 * b01 + a11 * b11 + a12 * b21, a10 * b02 + a11 * b12 + a12 * b22],
+        [a20 * b00 + a21 * b10 + a22 * b20, a20 * b01 + a21 * b11 + a22 * b21, a20 * b02 + a21 * b12 + a22 * b22],
+    ]
 
 
 def _apply3(m: list, v: list) -> list:
-    return [m[i][0] * v[0] + m[i][1] * v[1] + m[i][2] * v[2] for i in range(3)]
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = m
+    v0, v1, v2 = v
+    return [m00 * v0 + m01 * v1 + m02 * v2, m10 * v0 + m11 * v1 + m12 * v2, m20 * v0 + m21 * v1 + m22 * v2]
+
+
+def _ground_from_body(roll_rad: float, pitch_rad: float, yaw_rad: float) -> list:
+    """autoland.frames.ground_from_body, R(psi) R(theta) R(phi), written out on floats."""
+    cr, sr = math.cos(roll_rad), math.sin(roll_rad)
+    cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
+    cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
+    return [
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ]
 
 
 def _hinted_up(hint: tuple[float, float]) -> tuple[float, float, float]:
@@ -56,9 +77,7 @@ def _hinted_up(hint: tuple[float, float]) -> tuple[float, float, float]:
 def _tilt_disagreement(r_cg: list, body_from_camera: list, hinted: tuple[float, float, float]) -> float:
     """_tilt_disagreement_rad of a solution given as R_CG: z_G in B, row 2 of R_GB = R_CG^T R_CB,
     is R_BC applied to R_CG's last column."""
-    up_c = (r_cg[0][2], r_cg[1][2], r_cg[2][2])
-    up = [body_from_camera[i][0] * up_c[0] + body_from_camera[i][1] * up_c[1] + body_from_camera[i][2] * up_c[2]
-          for i in range(3)]
+    up = _apply3(body_from_camera, (r_cg[0][2], r_cg[1][2], r_cg[2][2]))
     dot = up[0] * hinted[0] + up[1] * hinted[1] + up[2] * hinted[2]
     return math.acos(max(-1.0, min(1.0, dot)))
 
@@ -147,12 +166,14 @@ class PoseEstimator:
         self.vision = vision
         self._flag = SOLVERS[vision.pose_solver]
         self._object = marker_object_points(marker.size_m)
+        self._half_size_m = marker.size_m / 2.0
         self._body_from_camera = np.asarray(camera.body_from_camera, dtype=np.float64).tolist()  # R_BC
         self._camera_from_body = _transpose3(self._body_from_camera)  # R_CB
         self._camera_offset = np.asarray(camera.camera_offset_body_m, dtype=np.float64).tolist()
         k = camera.camera_matrix
         self._focal_px = np.array([k[0, 0], k[1, 1]])
         self._principal_px = np.array([k[0, 2], k[1, 2]])
+        self._focal, self._principal = (float(k[0, 0]), float(k[1, 1])), (float(k[0, 2]), float(k[1, 2]))
         if abs(k[0, 1]) > 1e-9:
             raise ValueError("camera matrices with skew are not supported")
         self.solved = 0
@@ -250,33 +271,41 @@ class PoseEstimator:
             raise PoseError("corners are not finite")
         camera = self.camera
         # As candidates(): undistortPoints without P would save a step but differs by ~1e-10 m.
-        normalized = (camera.undistort_pixels(corners) - self._principal_px) / self._focal_px
+        ideal = cv2.undistortPoints(corners.reshape(4, 1, 2), camera.camera_matrix, camera.distortion, P=camera.camera_matrix)
+        (fx, fy), (cx, cy) = self._focal, self._principal
+        normalized = np.array([((u - cx) / fx, (v - cy) / fy) for u, v in ideal.reshape(4, 2).tolist()])
         try:
             count, rvecs, tvecs, _ = cv2.solvePnPGeneric(self._object, normalized, _IDENTITY, None, flags=self._flag)
         except cv2.error as exc:
             raise PoseError(f"solvePnP failed: {' '.join(str(exc).split())}") from None
         if count != 2:
             return None
-        r0, r1 = rvecs[0].reshape(3), rvecs[1].reshape(3)
-        t0, t1 = tvecs[0].reshape(3), tvecs[1].reshape(3)
-        numbers = [*r0.tolist(), *r1.tolist(), *t0.tolist(), *t1.tolist()]
-        if not all(map(math.isfinite, numbers)) or numbers[8] <= 0 or numbers[11] <= 0:
+        ts = (tvecs[0].ravel().tolist(), tvecs[1].ravel().tolist())
+        numbers = [*rvecs[0].ravel().tolist(), *rvecs[1].ravel().tolist(), *ts[0], *ts[1]]
+        if not all(map(math.isfinite, numbers)) or ts[0][2] <= 0 or ts[1][2] <= 0:
             return None
-        m0, m1 = cv2.Rodrigues(r0)[0], cv2.Rodrigues(r1)[0]
-        # The four corners of both solutions and both marker centres, in C, projected at once.
-        points = np.empty((10, 3))
-        points[0:4] = self._object @ m0.T + t0
-        points[4:8] = self._object @ m1.T + t1
-        points[8], points[9] = t0, t1
-        projected = cv2.projectPoints(points, _ZERO3, _ZERO3, camera.camera_matrix, camera.distortion)[0].ravel().tolist()
+        matrices = (cv2.Rodrigues(rvecs[0])[0].tolist(), cv2.Rodrigues(rvecs[1])[0].tolist())
+        # The four corners of both solutions (R_CG x + t for x = (-+h, +-h, 0) in ArUco order) and
+        # both marker centres (t), in C, projected at once.
+        h = self._half_size_m
+        points = []
+        for m, (tx, ty, tz) in zip(matrices, ts):
+            ax, ay, az = m[0][0] * h, m[1][0] * h, m[2][0] * h
+            bx, by, bz = m[0][1] * h, m[1][1] * h, m[2][1] * h
+            points += [(tx - ax + bx, ty - ay + by, tz - az + bz), (tx + ax + bx, ty + ay + by, tz + az + bz),
+                       (tx + ax - bx, ty + ay - by, tz + az - bz), (tx - ax - bx, ty - ay - by, tz - az - bz)]
+        points += ts
+        projected = cv2.projectPoints(np.array(points), _ZERO3, _ZERO3, camera.camera_matrix, camera.distortion)[0]
+        projected = projected.ravel().tolist()
+        x0, y0, x1, y1, x2, y2, x3, y3 = flat
         errors = []
-        for k in (0, 8):
-            squares = [(projected[k + 2 * i] - flat[2 * i]) ** 2 + (projected[k + 2 * i + 1] - flat[2 * i + 1]) ** 2
-                       for i in range(4)]
-            errors.append(math.sqrt(sum(squares) / 4.0))
+        for k in (0, 8):  # RMS over the four corners, as candidates()
+            u0, v0, u1, v1, u2, v2, u3, v3 = projected[k:k + 8]
+            squares = (u0 - x0) ** 2 + (v0 - y0) ** 2 + (u1 - x1) ** 2 + (v1 - y1) ** 2
+            squares += (u2 - x2) ** 2 + (v2 - y2) ** 2 + (u3 - x3) ** 2 + (v3 - y3) ** 2
+            errors.append(math.sqrt(squares / 4.0))
         # choose(): the solver ranks in normalized units, we in pixels; the hint's pick if clearly better.
         order = (0, 1) if errors[0] <= errors[1] else (1, 0)
-        matrices = (m0.tolist(), m1.tolist())
         chosen, flipped = order[0], False
         if attitude_hint is not None and self.vision.use_attitude_hint:
             hinted = _hinted_up(attitude_hint)
@@ -286,12 +315,12 @@ class PoseEstimator:
         self.solved += 1
         self.flips_avoided += int(flipped)
         self.without_hint += int(attitude_hint is None)
-        r_cg, t = matrices[chosen], (t0, t1)[chosen].tolist()
+        r_cg, t = matrices[chosen], ts[chosen]
         r_gb = _mul3(_transpose3(r_cg), self._camera_from_body)  # R_GC R_CB
         if self.vision.position_tilt == "imu" and attitude_hint is not None:
             # final_pose(): the IMU's tilt with the solver's yaw, the solver's t.
             yaw = math.atan2(r_gb[1][0], r_gb[0][0])
-            r_gb = ground_from_body(attitude_hint[0], attitude_hint[1], yaw).tolist()
+            r_gb = _ground_from_body(attitude_hint[0], attitude_hint[1], yaw)
             r_gc = _mul3(r_gb, self._body_from_camera)
         else:
             r_gc = _transpose3(r_cg)
