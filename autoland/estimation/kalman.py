@@ -72,18 +72,21 @@ def state_from_filter(x: np.ndarray, cov: np.ndarray) -> tuple:
     return (*map(float, x), *xy, float(cov[2, 2]), float(cov[2, 5]), float(cov[5, 5]))
 
 
+# Where each of P's 36 entries comes from in the state tuple + (0.0,): index 19 is the zero.
+_COVARIANCE_FROM_STATE = np.array([
+    6, 7, 19, 8, 9, 19,
+    7, 10, 19, 11, 12, 19,
+    19, 19, 16, 19, 19, 17,
+    8, 11, 19, 13, 14, 19,
+    9, 12, 19, 14, 15, 19,
+    19, 19, 17, 19, 19, 18,
+])
+
+
 def filter_from_state(s: tuple) -> tuple[np.ndarray, np.ndarray]:
     """(x (6,), P (6, 6)) of a state tuple."""
-    a00, a01, a02, a03, a11, a12, a13, a22, a23, a33, z00, z01, z11 = s[6:]
-    cov = np.array([
-        [a00, a01, 0.0, a02, a03, 0.0],
-        [a01, a11, 0.0, a12, a13, 0.0],
-        [0.0, 0.0, z00, 0.0, 0.0, z01],
-        [a02, a12, 0.0, a22, a23, 0.0],
-        [a03, a13, 0.0, a23, a33, 0.0],
-        [0.0, 0.0, z01, 0.0, 0.0, z11],
-    ])
-    return np.array(s[:6]), cov
+    values = np.array(s + (0.0,))
+    return values[:6].copy(), values.take(_COVARIANCE_FROM_STATE).reshape(6, 6)
 
 
 def predict_state(s: tuple, dt: float, q_position: float, q_velocity: float) -> tuple:
