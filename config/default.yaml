@@ -108,6 +108,7 @@ control:
     precision_descent_command: 0.25  # measured (docs/control.md): 0.6 s more, centred at the blind height
     vertical_brake: 1.0            # gaz per m/s of vertical speed while centring
     level_below_m: 0.2             # paper, section 4.4: near-ground effect below 20 cm
+    level_keeps_trim: true
     blind_flow_window_s: 0.0
     descend_stall_s: 8.0           # chosen: DESCEND that has not sunk 2 cm in 8 s re-centres
     descend_progress_m: 0.02
@@ -147,6 +148,8 @@ control:
     integral_limit: 0.05
     output_limit: 0.5
     lookahead_s: 0.1
+    velocity_time_constant_s: 0.0
+    precision_radii_m: [0.02, 0.03]
     blind_position_time_constant_s: 0.5
     descent_target_m: -0.5
     descent_limit: 0.6

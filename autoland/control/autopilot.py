@@ -105,7 +105,9 @@ class Autopilot:
         approach_xy = dataclasses.replace(gains, output_limit=self.strategy.approach_limit())
         self._approach_pids = (Pid(approach_xy), Pid(approach_xy), Pid(gains))  # eqs. 18-20, x y z
         self._yaw_pid = Pid(self.strategy.yaw_gains(), angle=True)  # eq. 26
-        self._descent_pid = Pid(config.control.descent)  # eq. 28
+        # Eq. 28; clamped at the strategy's own descent limit (the paper's output_limit for
+        # slicing and pid; predictive descends faster high up).
+        self._descent_pid = Pid(dataclasses.replace(config.control.descent, output_limit=self.strategy.descent_limit()))
 
         self._nav: NavSample | None = None
         self._estimate = None
@@ -721,24 +723,33 @@ class Autopilot:
         climb = 0.0
         if blind:
             climb = -self.phases.blind_descent_command
-        elif error > self.phases.descent_hold_radius_m * scale:  # no descent while off-centre
+        elif error > self._hold_radius(height, scale):  # no descent while off-centre
             climb = self._vertical_brake()
         else:
-            gains = self.control.descent
             vz = float(self._estimate.velocity_g_m_s[2])
             climb = self._descent_pid.update(self.strategy.descent_target_m(), height, now_s, vz)
             # Slow down smoothly between the acceptance radius and the no-descent radius.
             radius, hold = self.phases.centre_radius_m * scale, self.phases.descent_hold_radius_m * scale
+            if height <= self.phases.precision_height_m:
+                radius, hold = self.strategy.precision_radii_m(radius, hold)
             slow = 1.0 if error <= radius or hold <= radius else (hold - error) / (hold - radius)
-            limit = min(gains.output_limit, self.strategy.descent_limit()) * slow
+            limit = self.strategy.descent_limit() * slow
             if height <= self.phases.precision_height_m:
                 limit = min(limit, self.phases.precision_descent_command)
             climb = max(-limit, min(limit, climb))
         yaw_rate = self._yaw_command(now_s) if self._reference_point_valid(now_s) else 0.0
         self._levelled = self._levelled or lowest < self.phases.level_below_m  # latched: the ultrasound is noisy there
         if self._levelled:
-            demand = np.zeros(2)
+            # Level, but still trimmed: dropping a learnt trim of a few hundredths accelerates
+            # the drone by cm/s within the last half second (measured).
+            demand = self.strategy.feed_forward() if self.phases.level_keeps_trim else np.zeros(2)
         return self._command(demand, climb, yaw_rate)
+
+    def _hold_radius(self, height: float, scale: float) -> float:
+        hold = self.phases.descent_hold_radius_m * scale
+        if height <= self.phases.precision_height_m:
+            hold = self.strategy.precision_radii_m(self.phases.centre_radius_m * scale, hold)[1]
+        return hold
 
     def _enter_touchdown(self, now_s: float) -> FlightAction:
         self._record_touchdown(now_s)

@@ -72,6 +72,7 @@ class PhaseParams:
     # Paper, section 4.4: "near ground effect" below 20 cm; the flow is wild there, so the last
     # centimetres before the cut are flown level rather than corrected on it.
     level_below_m: float = field(metadata=_NON_NEGATIVE)
+    level_keeps_trim: bool  # the level flight keeps the strategy's learnt trim (feed-forward)
     # Below the blind height the flow velocity is averaged over this window (0: the last sample).
     blind_flow_window_s: float = field(metadata=_NON_NEGATIVE)
     # DESCEND without losing height_progress_m for this long (held off-centre between the hold
@@ -155,6 +156,11 @@ class PredictiveParams:
     integral_limit: float = field(metadata=_FRACTION)
     output_limit: float = field(metadata=_FRACTION)
     lookahead_s: float = field(metadata=_NON_NEGATIVE)  # added to control.command_delay_s
+    # DESCEND's full-speed and no-descent radii below phases.precision_height_m (at most the
+    # phases' own): the blind end starts from whatever offset is left at the blind height.
+    precision_radii_m: tuple[float, float]
+    # Low-pass of the estimate's velocity used to damp and to extrapolate (0: none).
+    velocity_time_constant_s: float = field(metadata=_NON_NEGATIVE)
     # Blind: the position term fades with the last fix's age (dead reckoning drifts at the bias).
     blind_position_time_constant_s: float = field(metadata=_POSITIVE)
     descent_target_m: float  # height setpoint of the descent PID (below the floor: keeps sinking)

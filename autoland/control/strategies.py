@@ -121,6 +121,15 @@ class Strategy:
         """The strategy's own descent (the baselines); None: the autopilot's (Figures 8-9)."""
         return None
 
+    def precision_radii_m(self, radius_m: float, hold_radius_m: float) -> tuple[float, float]:
+        """DESCEND's (full-speed, no-descent) radii below the precision height."""
+        return radius_m, hold_radius_m
+
+    def feed_forward(self) -> np.ndarray:
+        """The learnt part of the hold (frame G) that holds the drone still against a draught, a
+        tilt trim error or a residual bias: kept when the last centimetres are flown level."""
+        return np.zeros(2)
+
     def yaw_gains(self):
         return self.control.yaw  # eq. 27
 
@@ -253,6 +262,9 @@ class MovementSlicer(Strategy):
             velocity = velocity * (self.p.max_drift_m_s / norm)
         return position, velocity
 
+    def feed_forward(self) -> np.ndarray:
+        return self.trim.copy()
+
     def hold(self, s: Situation) -> np.ndarray:
         error = -s.camera_xy_g_m
         # Integrate on vision only (a dead-reckoned blind position drifts at the flow bias) and
@@ -324,11 +336,26 @@ class Predictive(Strategy):
     def on_acquire(self, now_s: float) -> None:
         self._integral = np.zeros(2)  # of the predicted error, m s
         self._integral_t: float | None = None
+        self._velocity_f: np.ndarray | None = None
+        self._velocity_t: float | None = None
 
     def _predicted(self, s: Situation) -> tuple[np.ndarray, np.ndarray]:
         if s.predict is None:
             return s.camera_xy_g_m, s.velocity_xy_g_m_s
-        return s.predict(s.now_s + self.control.command_delay_s + self.p.lookahead_s)
+        horizon = self.control.command_delay_s + self.p.lookahead_s
+        xy, velocity = s.predict(s.now_s + horizon)
+        tau = self.p.velocity_time_constant_s
+        if tau <= 0:
+            return xy, velocity
+        # The estimate's velocity carries the flow's noise (~4 cm/s a report): low-passed, it
+        # damps and extrapolates without shaking the drone (kd * noise is a random push).
+        if self._velocity_f is None:
+            self._velocity_f = np.asarray(velocity, dtype=float).copy()
+        else:
+            dt = max(0.0, s.now_s - self._velocity_t)
+            self._velocity_f = self._velocity_f + (velocity - self._velocity_f) * (1.0 - np.exp(-dt / tau))
+        self._velocity_t = s.now_s
+        return xy - (velocity - self._velocity_f) * horizon, self._velocity_f
 
     def _demand(self, s: Situation) -> tuple[np.ndarray, float, float]:
         camera_xy, velocity = self._predicted(s)
@@ -359,6 +386,14 @@ class Predictive(Strategy):
 
     def yaw_tolerance_to_descend(self) -> float:
         return self.p.descend_yaw_tolerance_rad
+
+    def feed_forward(self) -> np.ndarray:
+        return self.p.ki * self._integral
+
+    def precision_radii_m(self, radius_m: float, hold_radius_m: float) -> tuple[float, float]:
+        # Vision is at its best there and the blind end keeps whatever offset it starts with.
+        radius, hold = self.p.precision_radii_m
+        return min(radius, radius_m), min(hold, hold_radius_m)
 
     def yaw_gains(self):
         return self.p.yaw
