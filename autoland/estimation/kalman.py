@@ -297,7 +297,7 @@ class LandingEstimator:
         self._add(sample.t_capture_s, "nav", sample)
 
     def add_marker_fix(self, fix: MarkerFix) -> None:
-        values = (fix.t_capture_s, fix.yaw_rad, *np.asarray(fix.position_g_m, dtype=float))
+        values = (fix.t_capture_s, fix.yaw_rad, *np.asarray(fix.position_g_m, dtype=float).tolist())
         if not all(math.isfinite(v) for v in values):
             return
         self.counters.fixes += 1
@@ -503,19 +503,18 @@ class LandingEstimator:
     def _apply_fix(self, fix: MarkerFix) -> str:
         p = self.params
         aux = self._aux
-        px, py, pz = (float(v) for v in fix.position_g_m)
+        px, py, pz = np.asarray(fix.position_g_m, dtype=np.float64).tolist()
         sigma_lateral, sigma_height = self._vision_noise(pz)
         yaw_nav = self._nav_yaw_at(fix.t_capture_s)
         if not aux.vision_locked or aux.rejections_in_row >= p.resnap_after_rejections:
             return self._snap(fix, (px, py, pz), yaw_nav, sigma_lateral, sigma_height)
-        outcome = []
-        yaw_error = wrap_angle(fix.yaw_rad - yaw_nav - aux.yaw_offset_rad)
-        if abs(yaw_error) > p.yaw_gate_rad:
-            outcome.append("yaw_rejected")
-        else:
+        yaw_offset = aux.yaw_offset_rad
+        yaw_error = wrap_angle(fix.yaw_rad - yaw_nav - yaw_offset)
+        yaw_rejected = abs(yaw_error) > p.yaw_gate_rad
+        if not yaw_rejected:
             step = p.yaw_offset_gain * yaw_error
             self._turn_velocity(step)
-            aux = aux._replace(yaw_offset_rad=wrap_angle(aux.yaw_offset_rad + step))
+            yaw_offset = wrap_angle(yaw_offset + step)
         lateral = sigma_lateral**2
         if p.height_mode == "fused":
             updated = update_vision(self._state, (px, py, pz), (lateral, lateral, sigma_height**2), p.gate_chi2_vision)
@@ -523,12 +522,13 @@ class LandingEstimator:
             updated = update_vision(self._state, (px, py), (lateral, lateral), p.gate_chi2_vision)
         if updated is not None:
             self._state = updated
-            self._aux = aux._replace(last_fix_t_s=fix.t_capture_s, vision_height=(fix.t_capture_s, pz), rejections_in_row=0)
-            outcome.append("fix_fused")
+            self._aux = aux._replace(yaw_offset_rad=yaw_offset, last_fix_t_s=fix.t_capture_s,
+                                     vision_height=(fix.t_capture_s, pz), rejections_in_row=0)
+            outcome = "fix_fused"
         else:
-            self._aux = aux._replace(rejections_in_row=aux.rejections_in_row + 1)
-            outcome.append("fix_rejected")
-        return "+".join(outcome)
+            self._aux = aux._replace(yaw_offset_rad=yaw_offset, rejections_in_row=aux.rejections_in_row + 1)
+            outcome = "fix_rejected"
+        return "yaw_rejected+" + outcome if yaw_rejected else outcome
 
     def _snap(self, fix: MarkerFix, position: tuple, yaw_nav: float, sigma_lateral: float, sigma_height: float) -> str:
         """Adopt the fix as the truth about G: position reset, velocity turned, no transient."""
