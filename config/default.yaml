@@ -148,7 +148,8 @@ control:
     integral_limit: 0.05
     output_limit: 0.5
     lookahead_s: 0.1
-    velocity_time_constant_s: 0.0
+    velocity_time_constant_s: 0.3  # measured (seed 1000, 40 trials): 0 2.44 cm, 0.15 2.12 cm, 0.3 1.75 cm, 0.5 1.92 cm, 0.8 2.16 cm
+    velocity_model: [3.73, 1.72]   # docs/simulator.md: tum_ardrone c2 sin(12 deg) = 3.73 m/s, 1/c1 = 1.72 s
     precision_radii_m: [0.02, 0.03]
     blind_position_time_constant_s: 0.5
     descent_target_m: -0.5

@@ -274,3 +274,58 @@ def test_defaults_carry_the_papers_values(config):
     assert c.climb_height_m == 1.3 and c.cut_height_m == 0.15
     baseline = c.pid.gains  # the Figure 12 baseline keeps eq. 21's gains
     assert (baseline.kp, baseline.ki, baseline.kd) == (c.approach.kp, c.approach.ki, c.approach.kd)
+
+
+# ------------------------------------------------------------- predictive's velocity observer
+
+
+def _predictive_loop(control, seed=3, duration_s=10.0, noise_m_s=0.04):
+    """Predictive centring a drone of the identified model (docs/simulator.md: v' = (3.73 u -
+    v) / 1.72 s, 0.1 s command delay) that starts 10 cm off, its velocity measured with white
+    noise as the optical flow is. Returns (true velocity, the strategy's velocity, positions)."""
+    from collections import deque
+
+    strategy = make_strategy("predictive", control)
+    rng = np.random.default_rng(seed)
+    dt, delay = 1 / 30, 0.1
+    x, v = np.array([0.1, -0.05]), np.zeros(2)
+    pending = deque([np.zeros(2)] * int(round(delay / dt)))
+    truth, seen, positions, demands = [], [], [], []
+    for i in range(int(duration_s / dt)):
+        t = i * dt
+        measured = v + rng.normal(0.0, noise_m_s, 2)
+        s = Situation(
+            now_s=t, camera_xy_g_m=x.copy(), velocity_xy_g_m_s=measured, height_m=0.5, yaw_rad=0.0,
+            marker_seen=True, radius_m=0.02, hold_radius_m=0.03,
+            predict=lambda t_s, x=x.copy(), m=measured, t=t: (x + m * (t_s - t), m),
+        )
+        demand = strategy.hold(s)
+        if strategy._velocity_f is not None:
+            truth.append(v.copy())
+            seen.append(strategy._velocity_f.copy())
+        demands.append(demand.copy())
+        pending.append(demand)
+        applied = pending.popleft()
+        v = v + (3.73 * applied - v) / 1.72 * dt
+        x = x + v * dt
+        positions.append(x.copy())
+    return np.array(truth), np.array(seen), np.array(positions), np.array(demands)
+
+
+def test_predictive_velocity_observer_follows_the_commanded_response_and_rejects_the_flow_noise(config):
+    p = config.control.predictive
+    assert p.velocity_time_constant_s > 0 and p.velocity_model
+    truth, seen, positions, demands = _predictive_loop(config.control)
+    rms = float(np.sqrt(np.mean((seen - truth) ** 2)))
+    assert rms < 0.4 * 0.04  # well under the 4 cm/s of one measurement
+    assert float(np.hypot(*positions[-1])) < 0.01  # centred
+    raw = dataclasses.replace(config.control, predictive=dataclasses.replace(p, velocity_time_constant_s=0.0))
+    _, _, raw_positions, raw_demands = _predictive_loop(raw)
+    assert float(np.hypot(*raw_positions[-1])) < 0.01
+    # The flow's noise no longer shakes the commands (kd x noise was a random push).
+    assert np.std(np.diff(demands, axis=0)) < 0.5 * np.std(np.diff(raw_demands, axis=0))
+    # A plain low-pass of the same time constant lags the commanded motion instead.
+    plain = dataclasses.replace(config.control, predictive=dataclasses.replace(p, velocity_model=()))
+    plain_truth, plain_seen, _, _ = _predictive_loop(plain, noise_m_s=0.0)
+    model_truth, model_seen, _, _ = _predictive_loop(config.control, noise_m_s=0.0)
+    assert np.abs(model_seen - model_truth).max() < 0.5 * np.abs(plain_seen - plain_truth).max()

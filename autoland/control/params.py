@@ -161,6 +161,9 @@ class PredictiveParams:
     precision_radii_m: tuple[float, float]
     # Low-pass of the estimate's velocity used to damp and to extrapolate (0: none).
     velocity_time_constant_s: float = field(metadata=_NON_NEGATIVE)
+    # (K m/s per unit command, tau_v s) of the identified response the low-pass follows between
+    # measurements; empty: a plain low-pass.
+    velocity_model: tuple[float, ...]
     # Blind: the position term fades with the last fix's age (dead reckoning drifts at the bias).
     blind_position_time_constant_s: float = field(metadata=_POSITIVE)
     descent_target_m: float  # height setpoint of the descent PID (below the floor: keeps sinking)

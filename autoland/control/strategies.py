@@ -14,6 +14,7 @@ demand in frame G. It is pure: the time comes in the situation.
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -338,6 +339,7 @@ class Predictive(Strategy):
         self._integral_t: float | None = None
         self._velocity_f: np.ndarray | None = None
         self._velocity_t: float | None = None
+        self._demands: deque[tuple[float, np.ndarray]] = deque(maxlen=64)  # (t, demand sent), ~2 s
 
     def _predicted(self, s: Situation) -> tuple[np.ndarray, np.ndarray]:
         if s.predict is None:
@@ -349,15 +351,32 @@ class Predictive(Strategy):
             return xy, velocity
         # The estimate's velocity carries the flow's noise (~4 cm/s a report): low-passed, it
         # damps and extrapolates without shaking the drone (kd * noise is a random push).
+        # With `velocity_model`, the identified response to our own commands (v' = (K u - v) /
+        # tau_v after the command delay, tum_ardrone's c1, c2) carries the filtered velocity
+        # through what we commanded, so the low-pass lags only the noise and the draught.
         if self._velocity_f is None:
             self._velocity_f = np.asarray(velocity, dtype=float).copy()
         else:
-            dt = max(0.0, s.now_s - self._velocity_t)
-            self._velocity_f = self._velocity_f + (velocity - self._velocity_f) * (1.0 - np.exp(-dt / tau))
+            dt = min(0.1, max(0.0, s.now_s - self._velocity_t))
+            if self.p.velocity_model:
+                applied = np.zeros(2)
+                for t, demand in self._demands:
+                    if t <= s.now_s - self.control.command_delay_s:
+                        applied = demand
+                gain, time_constant = self.p.velocity_model
+                self._velocity_f = self._velocity_f + dt * ((gain * applied - self._velocity_f) / time_constant
+                                                            + (velocity - self._velocity_f) / tau)
+            else:
+                self._velocity_f = self._velocity_f + (velocity - self._velocity_f) * (1.0 - np.exp(-dt / tau))
         self._velocity_t = s.now_s
         return xy - (velocity - self._velocity_f) * horizon, self._velocity_f
 
     def _demand(self, s: Situation) -> tuple[np.ndarray, float, float]:
+        demand, error, speed = self._demand_raw(s)
+        self._demands.append((s.now_s, demand))
+        return demand, error, speed
+
+    def _demand_raw(self, s: Situation) -> tuple[np.ndarray, float, float]:
         camera_xy, velocity = self._predicted(s)
         error = -camera_xy  # the setpoint is the marker centre
         if s.blind:
