@@ -15,6 +15,7 @@ simulated world in lock-step (station/lockstep.py).
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -118,6 +119,7 @@ class Autopilot:
         self._estimate_bias = VelocityBiasObserver(vb.window_s, vb.time_constant_s, vb.max_m_s)
         self._flow_bias = VelocityBiasObserver(vb.window_s, vb.time_constant_s, vb.max_m_s)
         self._nav_count = 0
+        self._nav_mean_cache: tuple[int, np.ndarray] | None = None  # (_nav_count, the still window's mean)
         self._nav_window: deque[tuple[float, float, float]] = deque(maxlen=1024)  # bounded: 5 s at 200 Hz
         self._fixes: deque[MarkerFix] = deque(maxlen=256)  # bounded: ~8 s of fixes at 30 fps
         self._consecutive_fixes = 0
@@ -348,9 +350,15 @@ class Autopilot:
         "still" is the raw flow's; a hold of our own zeroes the true velocity)."""
         if not self._nav_window:
             return 0.0
-        latest = self._nav_window[-1][0]
-        recent = [(vx, vy) for t, vx, vy in self._nav_window if t >= latest - self.phases.still_window_s]
-        mean = np.mean(np.asarray(recent), axis=0)
+        if self._nav_mean_cache is None or self._nav_mean_cache[0] != self._nav_count:
+            # Once per report (asked several times a step); capture times increase along the window.
+            since = self._nav_window[-1][0] - self.phases.still_window_s
+            recent = list(itertools.takewhile(lambda s: s[0] >= since, reversed(self._nav_window)))
+            sx = sy = 0.0
+            for _, vx, vy in reversed(recent):  # oldest first, as np.mean(axis=0) adds them
+                sx, sy = sx + vx, sy + vy
+            self._nav_mean_cache = (self._nav_count, np.array([sx / len(recent), sy / len(recent)]))
+        mean = self._nav_mean_cache[1]
         if corrected:
             mean = mean - rot_z(self._yaw())[:2, :2].T @ self._bias(self._flow_bias)
         return float(math.hypot(*mean))

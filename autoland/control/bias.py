@@ -37,21 +37,31 @@ class VelocityBiasObserver:
 
     def add_fix(self, t_s: float, xy_g: np.ndarray, yaw_rad: float) -> None:
         """A vision position; once one lies a window earlier, update the bias."""
-        self._fixes.append((t_s, float(xy_g[0]), float(xy_g[1])))
+        fixes, samples = self._fixes, self._samples
+        fixes.append((t_s, float(xy_g[0]), float(xy_g[1])))
+        # Fix times increase: a fix older than 1.5 windows is never a start again, and a sample
+        # older than the oldest remaining fix is never inside a window again (keeps this O(window)).
+        while len(fixes) > 1 and t_s - fixes[0][0] > self.window_s * 1.5:
+            fixes.popleft()
+        while samples and samples[0][0] < fixes[0][0]:
+            samples.popleft()
         start = None
-        for fix in self._fixes:
+        for fix in fixes:
             if t_s - fix[0] <= self.window_s * 1.5 and t_s - fix[0] >= self.window_s * 0.8:
                 start = fix
                 break
         if start is None:
             return
         t0, x0, y0 = start
-        inside = [(vx, vy) for t, vx, vy in self._samples if t0 <= t <= t_s]
-        if len(inside) < 3:
+        n, sx, sy = 0, 0.0, 0.0
+        for t, vx, vy in samples:  # summed in order on floats, as np.mean(axis=0) adds the rows
+            if t0 <= t <= t_s:
+                n, sx, sy = n + 1, sx + vx, sy + vy
+        if n < 3:
             return
         dt = t_s - t0
         vision = np.array([(xy_g[0] - x0) / dt, (xy_g[1] - y0) / dt])
-        source = np.mean(np.asarray(inside), axis=0)
+        source = np.array([sx / n, sy / n])
         measured_body = rot_z(yaw_rad)[:2, :2].T @ (source - vision)
         since = dt if self._last_update_t is None else max(0.0, t_s - self._last_update_t)
         gain = 1.0 - math.exp(-since / self.time_constant_s)
