@@ -150,6 +150,8 @@ control:
     lookahead_s: 0.1
     velocity_time_constant_s: 0.3  # measured (seed 1000, 40 trials): 0 2.44 cm, 0.15 2.12 cm, 0.3 1.75 cm, 0.5 1.92 cm, 0.8 2.16 cm
     velocity_model: [3.73, 1.72]   # docs/simulator.md: tum_ardrone c2 sin(12 deg) = 3.73 m/s, 1/c1 = 1.72 s
+    disturbance_time_constant_s: 2.0  # measured (seed 1000, 40 trials): 0 1.75 cm 9.59 s, 2 s 1.73 cm 9.56 s; seed 2000 trial 38 (5 cm/s draught) 6.8 -> 6.3 cm
+    integral_zone: 1.0
     precision_radii_m: [0.02, 0.03]
     blind_position_time_constant_s: 0.5
     descent_target_m: -0.5

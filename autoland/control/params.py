@@ -164,6 +164,10 @@ class PredictiveParams:
     # (K m/s per unit command, tau_v s) of the identified response the low-pass follows between
     # measurements; empty: a plain low-pass.
     velocity_model: tuple[float, ...]
+    # The observer's steady disturbance (a draught) is learnt with this time constant (0: none).
+    disturbance_time_constant_s: float = field(metadata=_NON_NEGATIVE)
+    # The integral runs within this multiple of the (height-scaled) hold radius.
+    integral_zone: float = field(metadata=_POSITIVE)
     # Blind: the position term fades with the last fix's age (dead reckoning drifts at the bias).
     blind_position_time_constant_s: float = field(metadata=_POSITIVE)
     descent_target_m: float  # height setpoint of the descent PID (below the floor: keeps sinking)

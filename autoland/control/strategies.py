@@ -340,6 +340,7 @@ class Predictive(Strategy):
         self._velocity_f: np.ndarray | None = None
         self._velocity_t: float | None = None
         self._demands: deque[tuple[float, np.ndarray]] = deque(maxlen=64)  # (t, demand sent), ~2 s
+        self._disturbance = np.zeros(2)  # m/s: the observer's draught
 
     def _predicted(self, s: Situation) -> tuple[np.ndarray, np.ndarray]:
         if s.predict is None:
@@ -364,8 +365,13 @@ class Predictive(Strategy):
                     if t <= s.now_s - self.control.command_delay_s:
                         applied = demand
                 gain, time_constant = self.p.velocity_model
-                self._velocity_f = self._velocity_f + dt * ((gain * applied - self._velocity_f) / time_constant
-                                                            + (velocity - self._velocity_f) / tau)
+                # The draught (and any other steady push) as a slow disturbance state, so the
+                # observer is not biased by it (it would damp the drone downwind).
+                innovation = velocity - self._velocity_f
+                self._velocity_f = self._velocity_f + dt * ((gain * applied + self._disturbance - self._velocity_f) / time_constant
+                                                            + innovation / tau)
+                if self.p.disturbance_time_constant_s > 0:
+                    self._disturbance = self._disturbance + innovation * dt / self.p.disturbance_time_constant_s
             else:
                 self._velocity_f = self._velocity_f + (velocity - self._velocity_f) * (1.0 - np.exp(-dt / tau))
         self._velocity_t = s.now_s
@@ -388,7 +394,7 @@ class Predictive(Strategy):
             return _clip_norm(demand, self.p.output_limit), float(np.hypot(*camera_xy)), float(np.hypot(*velocity))
         # Integrate only near the marker: far off, the P term does the work and an integral
         # wound up during the acquisition would push the drone past it later.
-        if self._integral_t is not None and self.p.ki > 0 and float(np.hypot(*error)) <= s.hold_radius_m:
+        if self._integral_t is not None and self.p.ki > 0 and float(np.hypot(*error)) <= self.p.integral_zone * s.hold_radius_m:
             dt = min(0.1, max(0.0, s.now_s - self._integral_t))
             bound = self.p.integral_limit / self.p.ki
             self._integral = np.clip(self._integral + error * dt, -bound, bound)
