@@ -41,6 +41,7 @@ DEFAULT_MAX_PAYLOAD_BYTES = 1 << 20  # a 640x360 IDR is ~10-60 KiB
 # Offsets 0..51; 46..47 are reserved (always zero on real streams); 52..header_size reserved.
 _FIXED = struct.Struct("<4sBBHIHHHHIIBBBBIIHBBBB2xI")
 _PLAUSIBLE_PREFIX = 12  # signature, version, codec, header_size, payload_size
+_SIZES = struct.Struct("<HI")  # header_size, payload_size at offset 6
 
 
 class PaveError(ValueError):
@@ -151,6 +152,9 @@ def encode_pave(frame: PaveFrame | None = None, /, **fields: Any) -> bytes:
     return header + (frame.reserved or bytes(reserved_size)) + bytes(frame.payload)
 
 
+_FRAME_FIELDS = tuple(f.name for f in dataclasses.fields(PaveFrame))
+
+
 def parse_pave_header(header: bytes, payload: bytes = b"") -> PaveFrame:
     """A frame from one whole header (header_size bytes) and its payload."""
     if len(header) < _FIXED.size or header[:4] != SIGNATURE:
@@ -161,31 +165,17 @@ def parse_pave_header(header: bytes, payload: bytes = b"") -> PaveFrame:
         position_low, position_high, stream_id, total_slices, slice_index, sps_size, pps_size,
         advertised_size,
     ) = _FIXED.unpack_from(header)  # fmt: skip
-    return PaveFrame(
-        version=version,
-        codec=codec,
-        header_size=header_size,
-        payload_size=payload_size,
-        encoded_width=encoded_width,
-        encoded_height=encoded_height,
-        display_width=display_width,
-        display_height=display_height,
-        frame_number=frame_number,
-        timestamp_ms=timestamp_ms,
-        total_chunks=total_chunks,
-        chunk_index=chunk_index,
-        frame_type=frame_type,
-        control=control,
-        stream_bytes_position=position_low | position_high << 32,
-        stream_id=stream_id,
-        total_slices=total_slices,
-        slice_index=slice_index,
-        sps_size=sps_size,
-        pps_size=pps_size,
-        advertised_size=advertised_size,
-        payload=bytes(payload),
-        reserved=bytes(header[_FIXED.size : header_size]),
-    )
+    # The frozen dataclass's __init__ sets its 23 fields one object.__setattr__ at a time (a
+    # third of the splitter's time per frame); every field is given here, in declaration order,
+    # so filling the instance dict is the same object.
+    frame = object.__new__(PaveFrame)
+    frame.__dict__.update(zip(_FRAME_FIELDS, (
+        version, codec, header_size, payload_size, encoded_width, encoded_height, display_width,
+        display_height, frame_number, timestamp_ms, total_chunks, chunk_index, frame_type, control,
+        position_low | position_high << 32, stream_id, total_slices, slice_index, sps_size, pps_size,
+        advertised_size, bytes(payload), bytes(header[_FIXED.size : header_size]),
+    )))  # fmt: skip
+    return frame
 
 
 class PaveSplitter:
@@ -235,7 +225,7 @@ class PaveSplitter:
         buf = self._buffer
         if len(buf) - at < _PLAUSIBLE_PREFIX:
             return None
-        header_size, payload_size = struct.unpack_from("<HI", buf, at + 6)
+        header_size, payload_size = _SIZES.unpack_from(buf, at + 6)
         return MIN_HEADER_BYTES <= header_size <= self.max_header_bytes and payload_size <= self.max_payload_bytes
 
     def _embedded_header(self, start: int, stop: int) -> tuple[int, bool | None] | None:
@@ -251,6 +241,8 @@ class PaveSplitter:
 
     def _next_frame(self) -> PaveFrame | None:
         buf = self._buffer
+        if not buf:  # the usual state after a frame: chunks end where frames do
+            return None
         while True:
             if not buf.startswith(SIGNATURE):
                 found = buf.find(SIGNATURE, 1)
@@ -268,7 +260,7 @@ class PaveSplitter:
             if not plausible:
                 self._skip(1)
                 continue
-            header_size, payload_size = struct.unpack_from("<HI", buf, 6)
+            header_size, payload_size = _SIZES.unpack_from(buf, 6)
             if len(buf) < header_size:
                 return None
             advertisement = bool(buf[31] & CONTROL_ADVERTISEMENT)
@@ -286,7 +278,8 @@ class PaveSplitter:
             self._scanned_to = max(header_size, search_to - len(SIGNATURE) + 1)
             if len(buf) < end:
                 return None
-            frame = parse_pave_header(bytes(buf[:header_size]), bytes(buf[header_size:end]))
+            with memoryview(buf) as view:  # one copy of each part (released before the del)
+                frame = parse_pave_header(bytes(view[:header_size]), bytes(view[header_size:end]))
             del buf[:end]
             self._scanned_to = 0
             self._skipping = False
