@@ -153,7 +153,7 @@ control:
     disturbance_time_constant_s: 2.0  # measured (seed 1000, 40 trials): 0 1.75 cm 9.59 s, 2 s 1.73 cm 9.56 s; seed 2000 trial 38 (5 cm/s draught) 6.8 -> 6.3 cm
     integral_zone: 1.0
     precision_radii_m: [0.02, 0.03]
-    blind_position_time_constant_s: 0.5
+    blind_position_time_constant_s: 2.0  # measured (seed 1000, 40 trials, with the observer): 0.5 1.73 cm, 1 1.67, 2 1.63, 5 1.61 cm, time equal
     descent_target_m: -0.5
     descent_limit: 0.6
     descend_yaw_tolerance_rad: 0.35  # 20 deg: the rest is aligned while descending

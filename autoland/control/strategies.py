@@ -394,10 +394,15 @@ class Predictive(Strategy):
             return _clip_norm(demand, self.p.output_limit), float(np.hypot(*camera_xy)), float(np.hypot(*velocity))
         # Integrate only near the marker: far off, the P term does the work and an integral
         # wound up during the acquisition would push the drone past it later.
-        if self._integral_t is not None and self.p.ki > 0 and float(np.hypot(*error)) <= self.p.integral_zone * s.hold_radius_m:
+        if self._integral_t is not None and self.p.ki > 0:
             dt = min(0.1, max(0.0, s.now_s - self._integral_t))
+            step = error * dt
+            if float(np.hypot(*error)) > self.p.integral_zone * s.hold_radius_m:
+                # Outside the zone it may only unwind: an integral frozen at a wrong value holds
+                # the drone outside the zone by kp e = ki I (measured: 3 cm, then blind).
+                step = np.where(step * self._integral < 0, step, 0.0)
             bound = self.p.integral_limit / self.p.ki
-            self._integral = np.clip(self._integral + error * dt, -bound, bound)
+            self._integral = np.clip(self._integral + step, -bound, bound)
         self._integral_t = s.now_s
         demand = self.p.kp * error - self.p.kd * velocity + self.p.ki * self._integral
         return _clip_norm(demand, self.p.output_limit), float(np.hypot(*camera_xy)), float(np.hypot(*velocity))
