@@ -459,6 +459,9 @@ class _Twins:
         assert self.new.vision_locked == self.old.vision_locked
         assert dataclasses.asdict(self.new.counters) == dataclasses.asdict(self.old.counters)
         assert len(self.new._entries) == len(self.old._entries)
+        model = self.new.kalman_filter  # x and P synced on request only
+        np.testing.assert_allclose(model.x.reshape(6), self.old._kf.x.reshape(6), rtol=0, atol=TOLERANCE)
+        np.testing.assert_allclose(model.P, self.old._kf.P, rtol=0, atol=TOLERANCE)
 
 
 def _synthetic_fixes(seed: int):

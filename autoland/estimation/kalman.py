@@ -264,7 +264,9 @@ class LandingEstimator:
     def __init__(self, params: EstimatorParams, control: ControlParams):
         self.params = params
         p = params
-        self._kf = KalmanFilter(dim_x=6, dim_z=4)  # the model; navdata updates, eq. 10
+        # The model (F, Q, H, R; navdata updates, eq. 10); its x and P are synced only when it is
+        # asked for (`kalman_filter`): the closed forms below work on the state tuple.
+        self._kf = KalmanFilter(dim_x=6, dim_z=4)
         guess_x, guess_y = control.marker_guess_m
         # The takeoff point relative to the marker, in the assumed G.
         self._kf.x = np.array([-guess_x, -guess_y, 0.0, 0.0, 0.0, 0.0])
@@ -351,6 +353,12 @@ class LandingEstimator:
         return self._t
 
     @property
+    def kalman_filter(self) -> KalmanFilter:
+        """The filterpy model with x and P of the current state."""
+        self._kf.x, self._kf.P = filter_from_state(self._state)
+        return self._kf
+
+    @property
     def yaw_offset_rad(self) -> float:
         return self._aux.yaw_offset_rad
 
@@ -387,7 +395,6 @@ class LandingEstimator:
             for later in entries[index:]:
                 self._apply(later)
         self._trim()
-        self._kf.x, self._kf.P = filter_from_state(self._state)
 
     def _restore(self, snapshot: tuple) -> None:
         self._t, self._state, self._aux = snapshot
