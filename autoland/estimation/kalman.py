@@ -238,7 +238,7 @@ class _Aux(NamedTuple):
     vision_height: tuple[float, float] | None = None  # (t, z) of the last accepted fix
     rejections_in_row: int = 0
     frame_resets: int = 0
-    last_nav: NavSample | None = None
+    last_nav: NavSample | None = None  # last: _apply_navdata replaces it by position
 
 
 class _Entry:
@@ -470,7 +470,7 @@ class LandingEstimator:
             t_v, z_v = aux.vision_height
             if nav.t_capture_s - t_v <= p.eq23_max_vision_age_s:
                 height = p.height_weight_ultrasound * nav.height_m + p.height_weight_vision * z_v  # eq. 23
-        self._aux = aux._replace(last_nav=nav)
+        self._aux = _Aux._make((*aux[:-1], nav))  # _replace(last_nav=nav) at a third of its cost
         updated = update_navdata(self._state, (height, *velocity_g), self._r_navdata, p.gate_chi2_navdata)
         if updated is None:
             return "nav_rejected"
@@ -531,8 +531,8 @@ class LandingEstimator:
             updated = update_vision(self._state, (px, py), (lateral, lateral), p.gate_chi2_vision)
         if updated is not None:
             self._state = updated
-            self._aux = aux._replace(yaw_offset_rad=yaw_offset, last_fix_t_s=fix.t_capture_s,
-                                     vision_height=(fix.t_capture_s, pz), rejections_in_row=0)
+            self._aux = _Aux._make((yaw_offset, aux.vision_locked, fix.t_capture_s, (fix.t_capture_s, pz), 0,
+                                    aux.frame_resets, aux.last_nav))  # _replace(...) at a third of its cost
             outcome = "fix_fused"
         else:
             self._aux = aux._replace(yaw_offset_rad=yaw_offset, rejections_in_row=aux.rejections_in_row + 1)
