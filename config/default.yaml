@@ -104,6 +104,7 @@ control:
     recentre_radius_m: 0.06
     blind_height_m: 0.30           # measured (docs/control.md): the marker fits down to ~0.3 m when centred;
                                    # lost lower than precision_height_m while centred also goes on blind
+    blind_early_radius_m: 0.06     # = recentre_radius_m: lost below 0.55 m this close goes on blind
     blind_descent_command: 0.4     # 0.28 m/s: 0.35 m to the cut in under a second
     precision_descent_command: 0.35  # measured (docs/control.md): predictive seed 1000, 40 trials: 0.2 2.41 cm 9.94 s (before the observer); 0.25 1.63 cm 9.52 s; 0.35 1.58 cm 9.37 s
     vertical_brake: 1.0            # gaz per m/s of vertical speed while centring

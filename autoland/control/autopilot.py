@@ -706,7 +706,7 @@ class Autopilot:
             self._blind_early = False
         elif not self._blind_early and height <= self.phases.precision_height_m:
             # Lost low down: go on blind if the last fix had it centred.
-            self._blind_early = self._error_m() <= self.phases.recentre_radius_m
+            self._blind_early = self._error_m() <= self.phases.blind_early_radius_m
         blind = self._blind()
         if not blind and self._marker_lost(now_s):
             return self._lost("DESCEND")

@@ -63,6 +63,8 @@ class PhaseParams:
     descent_hold_radius_m: float = field(metadata=_POSITIVE)
     recentre_radius_m: float = field(metadata=_POSITIVE)
     blind_height_m: float = field(metadata=_NON_NEGATIVE)
+    # Lost below precision_height_m within this of the centre: on blind; further off: HOLD.
+    blind_early_radius_m: float = field(metadata=_POSITIVE)
     # Below it the descent is this fixed gaz fraction (short blind time), and the horizontal
     # position is the last fix plus the navdata optical flow integrated since its capture.
     blind_descent_command: float = field(metadata=_FRACTION)
