@@ -16,6 +16,7 @@ the IMU is chosen; otherwise the solver's own best.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -32,6 +33,9 @@ SOLVERS = {"epnp": cv2.SOLVEPNP_EPNP, "ippe_square": cv2.SOLVEPNP_IPPE_SQUARE}
 _IDENTITY = np.eye(3)
 _RETRY_TURN_RAD = 0.3
 _ZERO3 = np.zeros(3)
+_MARKER_FIX_FIELDS = ("t_capture_s", "position_g_m", "camera_position_g_m", "roll_rad", "pitch_rad", "yaw_rad",
+                      "corners_px", "reprojection_error_px", "center_px", "flip_avoided")
+assert _MARKER_FIX_FIELDS == tuple(f.name for f in dataclasses.fields(MarkerFix))
 
 
 def _transpose3(m: list) -> list:
@@ -273,7 +277,9 @@ class PoseEstimator:
         # As candidates(): undistortPoints without P would save a step but differs by ~1e-10 m.
         ideal = cv2.undistortPoints(corners.reshape(4, 1, 2), camera.camera_matrix, camera.distortion, P=camera.camera_matrix)
         (fx, fy), (cx, cy) = self._focal, self._principal
-        normalized = np.array([((u - cx) / fx, (v - cy) / fy) for u, v in ideal.reshape(4, 2).tolist()])
+        u0, v0, u1, v1, u2, v2, u3, v3 = ideal.ravel().tolist()
+        normalized = np.array([(u0 - cx) / fx, (v0 - cy) / fy, (u1 - cx) / fx, (v1 - cy) / fy,
+                               (u2 - cx) / fx, (v2 - cy) / fy, (u3 - cx) / fx, (v3 - cy) / fy]).reshape(4, 2)
         try:
             count, rvecs, tvecs, _ = cv2.solvePnPGeneric(self._object, normalized, _IDENTITY, None, flags=self._flag)
         except cv2.error as exc:
@@ -288,14 +294,14 @@ class PoseEstimator:
         # The four corners of both solutions (R_CG x + t for x = (-+h, +-h, 0) in ArUco order) and
         # both marker centres (t), in C, projected at once.
         h = self._half_size_m
-        points = []
+        points = []  # flat x, y, z (a flat list converts faster than 10 tuples)
         for m, (tx, ty, tz) in zip(matrices, ts):
             ax, ay, az = m[0][0] * h, m[1][0] * h, m[2][0] * h
             bx, by, bz = m[0][1] * h, m[1][1] * h, m[2][1] * h
-            points += [(tx - ax + bx, ty - ay + by, tz - az + bz), (tx + ax + bx, ty + ay + by, tz + az + bz),
-                       (tx + ax - bx, ty + ay - by, tz + az - bz), (tx - ax - bx, ty - ay - by, tz - az - bz)]
-        points += ts
-        projected = cv2.projectPoints(np.array(points), _ZERO3, _ZERO3, camera.camera_matrix, camera.distortion)[0]
+            points += [tx - ax + bx, ty - ay + by, tz - az + bz, tx + ax + bx, ty + ay + by, tz + az + bz,
+                       tx + ax - bx, ty + ay - by, tz + az - bz, tx - ax - bx, ty - ay - by, tz - az - bz]
+        points += ts[0] + ts[1]
+        projected = cv2.projectPoints(np.array(points).reshape(10, 3), _ZERO3, _ZERO3, camera.camera_matrix, camera.distortion)[0]
         projected = projected.ravel().tolist()
         x0, y0, x1, y1, x2, y2, x3, y3 = flat
         errors = []
@@ -331,18 +337,14 @@ class PoseEstimator:
         pitch = math.atan2(-r_gb[2][0], math.hypot(r_gb[2][1], r_gb[2][2]))
         yaw = math.atan2(r_gb[1][0], r_gb[0][0])
         centre = 16 + 2 * chosen
-        return MarkerFix(
-            t_capture_s=float(t_capture_s),
-            position_g_m=position,
-            camera_position_g_m=np.array(camera_position),
-            roll_rad=roll,
-            pitch_rad=pitch,
-            yaw_rad=yaw,
-            corners_px=corners.copy(),
-            reprojection_error_px=errors[chosen],
-            center_px=(projected[centre], projected[centre + 1]),
-            flip_avoided=flipped,
-        )
+        # MarkerFix's frozen __init__ sets its 10 fields one object.__setattr__ each; all are
+        # given here in declaration order (checked at import), so the object is the same.
+        fix = object.__new__(MarkerFix)
+        fix.__dict__.update(zip(_MARKER_FIX_FIELDS, (
+            float(t_capture_s), position, np.array(camera_position), roll, pitch, yaw, corners.copy(), errors[chosen],
+            (projected[centre], projected[centre + 1]), flipped,
+        )))  # fmt: skip
+        return fix
 
     def estimate_generic(
         self, detection: Detection, t_capture_s: float, attitude_hint: tuple[float, float] | None = None
