@@ -13,8 +13,11 @@ Timed per frame, exactly the objects the station uses:
   feed the LandingEstimator) -> controller step (Autopilot.step, the estimator's estimate included).
 
 The floor is a bare pass over the same access units: a fresh H264Decoder and MarkerDetector, no
-PaVE, no pose, no estimator, no controller. Passes alternate (floor, whole, floor, whole ...) and
-each frame keeps its fastest round, so another process's burst on a shared core is not counted.
+PaVE, no pose, no estimator, no controller. The whole pipeline's time comes from a pass timed like
+the floor (one clock read before and after each frame); the stage split from a third pass with a
+timer around each stage (those timers cost ~0.03 ms per frame, so that pass's totals are reported
+beside). Passes alternate (floor, timed whole, untimed whole, floor ...) and each frame keeps its
+fastest round, so another process's burst on a shared core is not counted.
 """
 
 from __future__ import annotations
@@ -219,6 +222,52 @@ def run_whole(config, stream: SyntheticStream, clock=time.thread_time_ns) -> tup
     return totals, stages, walls, fixes
 
 
+def run_whole_untimed(config, stream: SyntheticStream, clock=time.thread_time_ns, outputs: list | None = None) -> np.ndarray:
+    """Per-frame ns of run_whole's pipeline with only the per-frame clock, as the floor is timed.
+
+    run_whole's stage timers (eight more CPU-clock reads per frame, each a system call, and the
+    wrappers around the detector and the Y plane) cost the whole pass ~0.03 ms per frame that
+    neither the floor pass nor the station pays; this pass gives the totals, run_whole the
+    split. The same objects and calls as run_whole, in the same order (`outputs`, if given,
+    collects every ControlOutput, outside the timed part)."""
+    from autoland.ardrone.h264 import H264Decoder
+    from autoland.ardrone.pave import PaveSplitter
+    from autoland.control.autopilot import Autopilot
+    from autoland.vision.pipeline import VisionPipeline
+
+    splitter = PaveSplitter(max_payload_bytes=config.link.video_max_payload_bytes)
+    decoder = H264Decoder()
+    vision = VisionPipeline(config)
+    autopilot = Autopilot(config)
+    n = len(stream.reads)
+    totals = np.zeros(n, dtype=np.int64)
+    last_sample = None
+    for i in range(n):
+        reads, navdata, t = stream.reads[i], stream.navdata[i], stream.t_s[i]
+        t0 = clock()
+        pave_frames = []
+        for chunk in reads:
+            pave_frames.extend(splitter.feed(chunk))
+        images = []
+        for frame in pave_frames:
+            images.extend(decoder.decode(frame.payload))
+        fix = None
+        t_capture = t - stream.video_delay_s
+        if images:
+            hint = None if last_sample is None else (last_sample.roll_rad, last_sample.pitch_rad)
+            fix = vision.process(images[-1], t_capture, hint)
+        for sample in navdata:
+            autopilot.on_navdata(sample)
+            last_sample = sample
+        if images:
+            autopilot.on_frame(t_capture, fix)
+        output = autopilot.step(t)
+        totals[i] = clock() - t0
+        if outputs is not None:
+            outputs.append(output)
+    return totals
+
+
 def run_floor(config, stream: SyntheticStream, clock=time.thread_time_ns) -> np.ndarray:
     """Per-frame ns of the bare floor: H.264 decode + marker detection, nothing else."""
     from autoland.ardrone.h264 import H264Decoder
@@ -244,21 +293,25 @@ def bench_size(config, width: int, height: int, frames: int, rounds: int, seed: 
     costs one core, however busy the machine), each frame's fastest round; wall time beside it."""
     progress(f"bench pipeline: {width}x{height}: making {frames} frames (render + libx264)")
     stream = make_stream(config, width, height, frames, seed)
-    best_total = best_stages = best_floor = best_wall = None
+    best_total = best_stages = best_floor = best_wall = best_untimed = None
     fixes = 0
     for r in range(rounds):
         progress(f"bench pipeline: {width}x{height}: round {r + 1}/{rounds}")
         floor = run_floor(config, stream)
         totals, stages, walls, fixes = run_whole(config, stream)
+        untimed = run_whole_untimed(config, stream)
         if best_total is None:
-            best_total, best_stages, best_floor, best_wall = totals, stages, floor, walls
+            best_total, best_stages, best_floor, best_wall, best_untimed = totals, stages, floor, walls, untimed
             continue
         faster = totals < best_total
         best_total = np.where(faster, totals, best_total)
         best_stages = np.where(faster[:, None], stages, best_stages)
         best_floor = np.minimum(best_floor, floor)
         best_wall = np.minimum(best_wall, walls)
-    whole_ms, floor_ms, wall_ms = best_total / 1e6, best_floor / 1e6, best_wall / 1e6
+        best_untimed = np.minimum(best_untimed, untimed)
+    # The whole pipeline's time is the untimed pass's (timed like the floor); the stage split is
+    # the timed pass's, its totals reported beside as timed_whole_*.
+    whole_ms, floor_ms, wall_ms, timed_ms = best_untimed / 1e6, best_floor / 1e6, best_wall / 1e6, best_total / 1e6
     stage_sum = best_stages.sum(axis=0)
     k = {name: i for i, name in enumerate(STAGES)}
     in_run_floor = (best_stages[:, k["decode"]] + best_stages[:, k["gray"]] + best_stages[:, k["detect"]]) / 1e6
@@ -283,6 +336,10 @@ def bench_size(config, width: int, height: int, frames: int, rounds: int, seed: 
         "floor_fps": round(1000.0 / float(floor_ms.mean()), 1),
         "ratio_median": round(float(np.median(whole_ms) / np.median(floor_ms)), 3),
         "ratio_mean": round(float(whole_ms.mean() / floor_ms.mean()), 3),
+        # The stage-timed pass's own totals (its timers included) and their ratio to the floor.
+        "timed_whole_ms_median": r4(np.median(timed_ms)),
+        "timed_whole_ms_mean": r4(timed_ms.mean()),
+        "timed_ratio_median": round(float(np.median(timed_ms) / np.median(floor_ms)), 3),
         # The floor's stages counted inside the whole pass (decode + gray + detect).
         "in_run_floor_ms_median": r4(np.median(in_run_floor)),
         "wall_ms_median": r4(np.median(wall_ms)),
@@ -322,5 +379,9 @@ def markdown_report(result: dict) -> str:
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     lines.append("")
     lines.append(f"CPU time of the one benchmark thread (OpenCV threads: {result['opencv_threads']}), each frame's fastest "
-                 f"of {result['rounds']} rounds; fps = 1 / mean frame time; shares are of the whole pipeline's total.")
+                 f"of {result['rounds']} rounds; fps = 1 / mean frame time. The whole pipeline is timed per frame only, as "
+                 f"the floor is; the stages come from a pass with a timer around each, whose totals are "
+                 + ", ".join(f"{r['timed_whole_ms_median']:.2f} ms median (×{r['timed_ratio_median']:.2f}) at {r['width']}×{r['height']}"
+                             for r in result["sizes"])
+                 + "; shares are of that pass's total.")
     return "\n".join(lines) + "\n"
