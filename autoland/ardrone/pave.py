@@ -152,7 +152,13 @@ def encode_pave(frame: PaveFrame | None = None, /, **fields: Any) -> bytes:
     return header + (frame.reserved or bytes(reserved_size)) + bytes(frame.payload)
 
 
-_FRAME_FIELDS = tuple(f.name for f in dataclasses.fields(PaveFrame))
+_FRAME_FIELDS = (
+    "version", "codec", "header_size", "payload_size", "encoded_width", "encoded_height", "display_width",
+    "display_height", "frame_number", "timestamp_ms", "total_chunks", "chunk_index", "frame_type", "control",
+    "stream_bytes_position", "stream_id", "total_slices", "slice_index", "sps_size", "pps_size", "advertised_size",
+    "payload", "reserved",
+)  # fmt: skip
+assert _FRAME_FIELDS == tuple(f.name for f in dataclasses.fields(PaveFrame))  # parse_pave_header fills them in this order
 
 
 def parse_pave_header(header: bytes, payload: bytes = b"") -> PaveFrame:
