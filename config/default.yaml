@@ -153,6 +153,7 @@ control:
     velocity_model: [3.73, 1.72]   # docs/simulator.md: tum_ardrone c2 sin(12 deg) = 3.73 m/s, 1/c1 = 1.72 s
     disturbance_time_constant_s: 2.0  # measured (seed 1000, 40 trials): 0 1.75 cm 9.59 s, 2 s 1.73 cm 9.56 s; seed 2000 trial 38 (5 cm/s draught) 6.8 -> 6.3 cm
     integral_zone: 1.0
+    disturbance_feed_forward: false  # measured, on vs off: seed 2000 (80) 100 % 1.89 cm 9.19 s vs 98.8 % 1.83 cm 9.25 s; seed 3000 (80) 97.5 % 1.70 cm 9.06 s vs 98.8 % 1.68 cm 9.12 s: no gain
     precision_radii_m: [0.02, 0.03]
     blind_position_time_constant_s: 2.0  # measured (seed 1000, 40 trials, with the observer): 0.5 1.73 cm, 1 1.67, 2 1.63, 5 1.61 cm, time equal
     descent_target_m: -0.5

@@ -279,7 +279,7 @@ def test_defaults_carry_the_papers_values(config):
 # ------------------------------------------------------------- predictive's velocity observer
 
 
-def _predictive_loop(control, seed=3, duration_s=10.0, noise_m_s=0.04):
+def _predictive_loop(control, seed=3, duration_s=10.0, noise_m_s=0.04, wind=(0.0, 0.0)):
     """Predictive centring a drone of the identified model (docs/simulator.md: v' = (3.73 u -
     v) / 1.72 s, 0.1 s command delay) that starts 10 cm off, its velocity measured with white
     noise as the optical flow is. Returns (true velocity, the strategy's velocity, positions)."""
@@ -306,7 +306,7 @@ def _predictive_loop(control, seed=3, duration_s=10.0, noise_m_s=0.04):
         demands.append(demand.copy())
         pending.append(demand)
         applied = pending.popleft()
-        v = v + (3.73 * applied - v) / 1.72 * dt
+        v = v + (3.73 * applied + np.asarray(wind) - v) / 1.72 * dt
         x = x + v * dt
         positions.append(x.copy())
     return np.array(truth), np.array(seen), np.array(positions), np.array(demands)
@@ -329,3 +329,20 @@ def test_predictive_velocity_observer_follows_the_commanded_response_and_rejects
     plain_truth, plain_seen, _, _ = _predictive_loop(plain, noise_m_s=0.0)
     model_truth, model_seen, _, _ = _predictive_loop(config.control, noise_m_s=0.0)
     assert np.abs(model_seen - model_truth).max() < 0.5 * np.abs(plain_seen - plain_truth).max()
+
+
+def test_predictive_observer_learns_the_draught_and_its_feed_forward_cancels_it(config):
+    p = config.control.predictive
+    assert p.disturbance_time_constant_s > 0
+    # No integral: only the observed draught can hold the drone on the marker against 8 cm/s.
+    no_integral = dataclasses.replace(
+        config.control, predictive=dataclasses.replace(p, ki=0.0, disturbance_feed_forward=True)
+    )
+    wind = (0.08, -0.03)
+    # (The disturbance state learns through the observer's innovation: ~10 s time constant.)
+    strategy_positions = _predictive_loop(no_integral, duration_s=40.0, noise_m_s=0.0, wind=wind)[2]
+    assert float(np.hypot(*strategy_positions[-1])) < 0.004
+    without = dataclasses.replace(no_integral.predictive, disturbance_feed_forward=False)
+    parked = _predictive_loop(dataclasses.replace(no_integral, predictive=without), duration_s=40.0, noise_m_s=0.0, wind=wind)[2]
+    # P-D alone parks it wind / (3.73 kp) downwind.
+    assert float(np.hypot(*parked[-1])) == pytest.approx(np.hypot(*wind) / (3.73 * p.kp), rel=0.15)

@@ -168,6 +168,7 @@ class PredictiveParams:
     velocity_model: tuple[float, ...]
     # The observer's steady disturbance (a draught) is learnt with this time constant (0: none).
     disturbance_time_constant_s: float = field(metadata=_NON_NEGATIVE)
+    disturbance_feed_forward: bool  # command -d / K against the observed draught (bounded)
     # The integral runs within this multiple of the (height-scaled) hold radius.
     integral_zone: float = field(metadata=_POSITIVE)
     # Blind: the position term fades with the last fix's age (dead reckoning drifts at the bias).

@@ -390,7 +390,7 @@ class Predictive(Strategy):
             # integral learnt while vision saw the marker already cancels it: damp, keep it,
             # and trust the dead-reckoned position only while the last fix is fresh.
             trust = float(np.exp(-max(0.0, s.fix_age_s) / self.p.blind_position_time_constant_s))
-            demand = trust * self.p.kp * error - self.p.kd * velocity + self.p.ki * self._integral
+            demand = trust * self.p.kp * error - self.p.kd * velocity + self.p.ki * self._integral + self._disturbance_trim()
             return _clip_norm(demand, self.p.output_limit), float(np.hypot(*camera_xy)), float(np.hypot(*velocity))
         # Integrate only near the marker: far off, the P term does the work and an integral
         # wound up during the acquisition would push the drone past it later.
@@ -404,8 +404,14 @@ class Predictive(Strategy):
             bound = self.p.integral_limit / self.p.ki
             self._integral = np.clip(self._integral + step, -bound, bound)
         self._integral_t = s.now_s
-        demand = self.p.kp * error - self.p.kd * velocity + self.p.ki * self._integral
+        demand = self.p.kp * error - self.p.kd * velocity + self.p.ki * self._integral + self._disturbance_trim()
         return _clip_norm(demand, self.p.output_limit), float(np.hypot(*camera_xy)), float(np.hypot(*velocity))
+
+    def _disturbance_trim(self) -> np.ndarray:
+        """The command that cancels the observer's draught (-d / K), when enabled."""
+        if not (self.p.disturbance_feed_forward and self.p.velocity_model):
+            return np.zeros(2)
+        return _clip_norm(-self._disturbance / self.p.velocity_model[0], self.p.integral_limit)
 
     def centre(self, s: Situation) -> Horizontal:
         # Hand over to DESCEND as soon as the predicted error is inside the acceptance radius:
@@ -418,7 +424,7 @@ class Predictive(Strategy):
         return self.p.descend_yaw_tolerance_rad
 
     def feed_forward(self) -> np.ndarray:
-        return self.p.ki * self._integral
+        return self.p.ki * self._integral + self._disturbance_trim()
 
     def precision_radii_m(self, radius_m: float, hold_radius_m: float) -> tuple[float, float]:
         # Vision is at its best there and the blind end keeps whatever offset it starts with.
