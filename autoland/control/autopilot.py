@@ -119,7 +119,8 @@ class Autopilot:
         self._estimate_bias = VelocityBiasObserver(vb.window_s, vb.time_constant_s, vb.max_m_s)
         self._flow_bias = VelocityBiasObserver(vb.window_s, vb.time_constant_s, vb.max_m_s)
         self._nav_count = 0
-        self._nav_mean_cache: tuple[int, np.ndarray] | None = None  # (_nav_count, the still window's mean)
+        self._nav_mean_cache: tuple[int, tuple[float, float], float] | None = None  # (_nav_count, the still window's mean, its norm)
+        self._offset_cache: tuple[float, np.ndarray] | None = None  # (yaw, the camera offset in G at that yaw)
         self._nav_window: deque[tuple[float, float, float]] = deque(maxlen=1024)  # bounded: 5 s at 200 Hz
         self._fixes: deque[MarkerFix] = deque(maxlen=256)  # bounded: ~8 s of fixes at 30 fps
         self._consecutive_fixes = 0
@@ -283,8 +284,10 @@ class Autopilot:
         if estimate is None:
             return None
         position = np.asarray(estimate.position_g_m, dtype=float)
-        offset = rot_z(float(estimate.yaw_rad))[:2, :2] @ self._camera_offset_xy
-        xy = position[:2] + offset
+        yaw = float(estimate.yaw_rad)
+        if self._offset_cache is None or self._offset_cache[0] != yaw:  # asked twice or more per step
+            self._offset_cache = (yaw, rot_z(yaw)[:2, :2] @ self._camera_offset_xy)
+        xy = position[:2] + self._offset_cache[1]
         if current and self._last_fix is not None and self._marker_lost(self._now):
             # Without vision the filter dead-reckons on its biased velocity: take the drift back.
             unseen_s = self._now - self._video_delay_s - self._last_fix.t_capture_s
@@ -357,11 +360,19 @@ class Autopilot:
             sx = sy = 0.0
             for _, vx, vy in reversed(recent):  # oldest first, as np.mean(axis=0) adds them
                 sx, sy = sx + vx, sy + vy
-            self._nav_mean_cache = (self._nav_count, np.array([sx / len(recent), sy / len(recent)]))
-        mean = self._nav_mean_cache[1]
-        if corrected:
-            mean = mean - rot_z(self._yaw())[:2, :2].T @ self._bias(self._flow_bias)
-        return float(math.hypot(*mean))
+            mx, my = sx / len(recent), sy / len(recent)
+            self._nav_mean_cache = (self._nav_count, (mx, my), math.hypot(mx, my))
+        _, (mx, my), speed = self._nav_mean_cache
+        if not corrected:
+            return speed
+        # mean - rot_z(yaw)[:2, :2].T @ bias on floats: numpy computes that product as a dot
+        # product per row from +0.0, each product rounded, added in order (bit for bit, signed
+        # zeros included, on 300 000 random cases; the untransposed product, whose kernel fuses
+        # multiply-adds, stays numpy).
+        b0, b1 = self._bias(self._flow_bias).tolist()
+        yaw = self._yaw()
+        c, s = math.cos(yaw), math.sin(yaw)
+        return math.hypot(mx - (0.0 + c * b0 + s * b1), my - (0.0 + -s * b0 + c * b1))
 
     def _navdata_age(self, now_s: float) -> float:
         if self._nav is None:

@@ -30,6 +30,7 @@ class VelocityBiasObserver:
         self._fixes: deque[tuple[float, float, float]] = deque(maxlen=256)  # (t, x_G, y_G)
         self._bias_body = np.zeros(2)
         self._last_update_t: float | None = None
+        self._bias_g_cache: tuple[tuple[float, int], np.ndarray] | None = None  # ((yaw, updates), bias_g)
         self.updates = 0
 
     def add_velocity(self, t_s: float, velocity_g_xy: np.ndarray) -> None:
@@ -59,19 +60,30 @@ class VelocityBiasObserver:
                 n, sx, sy = n + 1, sx + vx, sy + vy
         if n < 3:
             return
+        # On floats, the same operations as the numpy 2-vectors they replace (building those was
+        # a third of the observer's time): source - vision, then rot_z(yaw)[:2, :2].T @ it, which
+        # numpy computes as a dot product per row from +0.0, each product rounded, added in order
+        # (bit for bit, signed zeros included, on 300 000 random cases).
         dt = t_s - t0
-        vision = np.array([(xy_g[0] - x0) / dt, (xy_g[1] - y0) / dt])
-        source = np.array([sx / n, sy / n])
-        measured_body = rot_z(yaw_rad)[:2, :2].T @ (source - vision)
+        d0 = sx / n - (float(xy_g[0]) - x0) / dt
+        d1 = sy / n - (float(xy_g[1]) - y0) / dt
+        c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+        m0, m1 = 0.0 + c * d0 + s * d1, 0.0 + -s * d0 + c * d1
         since = dt if self._last_update_t is None else max(0.0, t_s - self._last_update_t)
         gain = 1.0 - math.exp(-since / self.time_constant_s)
-        self._bias_body += gain * (measured_body - self._bias_body)
-        norm = float(np.hypot(*self._bias_body))
+        b0, b1 = self._bias_body.tolist()
+        b0, b1 = b0 + gain * (m0 - b0), b1 + gain * (m1 - b1)
+        norm = float(np.hypot(b0, b1))
         if norm > self.max_bias_m_s:
-            self._bias_body *= self.max_bias_m_s / norm
+            scale = self.max_bias_m_s / norm
+            b0, b1 = b0 * scale, b1 * scale
+        self._bias_body = np.array([b0, b1])
         self._last_update_t = t_s
         self.updates += 1
 
     def bias_g(self, yaw_rad: float) -> np.ndarray:
         """The bias to subtract from the source's velocity, in frame G at this yaw."""
-        return rot_z(yaw_rad)[:2, :2] @ self._bias_body
+        key = (yaw_rad, self.updates)  # asked several times per step at the same yaw
+        if self._bias_g_cache is None or self._bias_g_cache[0] != key:
+            self._bias_g_cache = (key, rot_z(yaw_rad)[:2, :2] @ self._bias_body)
+        return self._bias_g_cache[1].copy()

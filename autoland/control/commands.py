@@ -8,9 +8,10 @@ right, pitch < 0 (nose down) moves forward, gaz > 0 climbs, yaw > 0 turns clockw
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from autoland.frames import rot_z
 from autoland.types import PilotCommand
 
 
@@ -19,9 +20,13 @@ def _clamp(value: float, limit: float = 1.0) -> float:
 
 
 def body_from_ground_xy(demand_g: np.ndarray, yaw_rad: float) -> tuple[float, float]:
-    """(forward, left) in the body frame FLU of a horizontal ground-frame vector, given the yaw."""
-    vector = rot_z(yaw_rad).T @ np.array([demand_g[0], demand_g[1], 0.0])
-    return float(vector[0]), float(vector[1])
+    """(forward, left) in the body frame FLU of a horizontal ground-frame vector, given the yaw:
+    rot_z(yaw).T @ (x, y, 0) on floats as numpy computes it, a dot product per row, each product
+    rounded, added in order, the zero z term included (it turns -0.0 into 0.0); bit for bit on
+    200 000 random cases."""
+    x, y = float(demand_g[0]), float(demand_g[1])
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    return c * x + s * y + 0.0, -s * x + c * y + 0.0
 
 
 def pilot_command(demand_g_xy: np.ndarray, climb: float, yaw_rate_ccw: float, yaw_rad: float) -> PilotCommand:
