@@ -1,11 +1,13 @@
 """The recorded test flights (tests/data/, made by scripts/make_test_flights.py from the simulated
 drone over real sockets) replayed fast through the station's vision, estimator and autopilot.
 
-Tolerance: the replayed estimator track must stay within ESTIMATE_TOLERANCE_M of the recorded one
-at every recorded estimate (measured: within 0.55 cm, rms 0.03 cm: the station's threads hand an
-input that arrives right at a control step to that step or the next, which the recorded times
-cannot tell apart), the state sequence must be the same, 90 % of the PCMDs within 0.01 of those
-sent and at most 10 % of the control steps in another state than recorded (a transition early or late).
+Tolerance: the station logs each navdata sample and vision result at the instant its control loop
+hands it to the autopilot, and hints vision with the newest navdata received before the frame, so
+a replay re-delivers the same inputs at the same instants: the replayed estimator track must stay
+within ESTIMATE_TOLERANCE_M of the recorded one at every recorded estimate (measured: within
+7e-7 m, the recorded JSON's rounding), the state sequence must be the same, 99 % of the PCMDs
+within 0.01 of those sent (measured: all) and at most 1 % of the control steps in another state
+than recorded (measured: none).
 """
 
 from __future__ import annotations
@@ -28,12 +30,12 @@ from autoland.record.replay import ReplayDrone, replay_recording
 
 DATA = Path(__file__).resolve().parent / "data"
 FLIGHTS = ("clean", "marker_lost", "navdata_loss")
-ESTIMATE_TOLERANCE_M = 0.01
+ESTIMATE_TOLERANCE_M = 0.001
 REGENERATE = ("the replay no longer matches the recording: if vision, the estimator or the autopilot changed "
               "on purpose, regenerate tests/data with scripts/make_test_flights.py")
 YAW_TOLERANCE_RAD = math.radians(0.5)
-PCMD_TOLERANCE = 0.01  # 90 % of the replayed PCMDs within this of those sent ...
-STEP_TOLERANCE = 0.10  # ... and at most 10 % of the steps in another state (measured: <= 3.3 %, 4.8 %)
+PCMD_TOLERANCE = 0.01  # 99 % of the replayed PCMDs within this of those sent ...
+STEP_TOLERANCE = 0.01  # ... and at most 1 % of the steps in another state (measured: 0 of ~850)
 
 
 def _flight(name: str) -> Path:

@@ -61,12 +61,15 @@ class RealtimeStation:
         self._navdata_delay_s = config.estimator.navdata_delay_s
         self._video_delay_s = config.estimator.video_delay_s
         self._nav_in: collections.deque = collections.deque(maxlen=512)  # bounded: ~2.5 s at 200 Hz
+        self._nav_lock = threading.Lock()  # the hand-over vs the loop's end: every sample is logged once
+        self._handing_over = True  # False once the loop has ended: samples are then logged on arrival
         self._vision_out: collections.deque = collections.deque(maxlen=64)
         self._vision_ready = threading.Event()  # set by vision: wakes an event-driven control loop
         self._frame_cond = threading.Condition()
         self._latest_frame = None
         self._frames_dropped = 0
         self._last_sample = None
+        self._recent_samples: collections.deque = collections.deque(maxlen=64)  # (t_recv_s, sample): vision's hints
         self._vision_times: collections.deque = collections.deque(maxlen=61)
         self._actions: collections.deque = collections.deque(maxlen=8)
         self._action_cond = threading.Condition()
@@ -94,8 +97,14 @@ class RealtimeStation:
         if sample is None:
             return
         self._last_sample = sample
+        self._recent_samples.append((t_recv_s, sample))
         demo = navdata.demo
-        self._nav_in.append((sample, t_recv_s, navdata.sequence, demo.ctrl_state_minor if demo is not None else None))
+        entry = (sample, t_recv_s, navdata.sequence, demo.ctrl_state_minor if demo is not None else None)
+        with self._nav_lock:
+            if self._handing_over:
+                self._nav_in.append(entry)
+                return
+        self._log_navdata(t_recv_s, entry)  # after the flight: no autopilot to hand it to
 
     def _on_frame(self, frame) -> None:
         with self._frame_cond:
@@ -115,7 +124,7 @@ class RealtimeStation:
             if frame is None:
                 continue
             t_capture = frame.t_recv_s - self._video_delay_s
-            sample = self._last_sample
+            sample = self._hint_sample(frame.t_recv_s)
             hint = None if sample is None else (sample.roll_rad, sample.pitch_rad)
             try:
                 fix = self.vision.process(frame.gray, t_capture, hint)
@@ -125,6 +134,14 @@ class RealtimeStation:
             self._vision_out.append((t_capture, fix, frame.t_recv_s, frame.frame_number))
             self._vision_times.append(self.clock())
             self._vision_ready.set()
+
+    def _hint_sample(self, t_frame_recv_s: float):
+        """The newest navdata received before the frame itself: what a replay of the recording
+        hands vision too, whichever thread got to run first."""
+        for t_recv_s, sample in reversed(list(self._recent_samples)):  # list(): one atomic copy
+            if t_recv_s <= t_frame_recv_s:
+                return sample
+        return None
 
     def _action_loop(self) -> None:
         calls = {
@@ -259,6 +276,12 @@ class RealtimeStation:
                     self._sleep_until(next_tick)
         finally:
             self._stop.set()
+            with self._nav_lock:
+                self._handing_over = False
+                leftovers = list(self._nav_in)  # received after the last step: logged, never handed over
+                self._nav_in.clear()
+            for entry in leftovers:
+                self._log_navdata(self.clock(), entry)
             for worker in workers:
                 worker.join(timeout=2.0)
             if self.status is not None:
@@ -284,13 +307,18 @@ class RealtimeStation:
     def _hand_over(self, now: float) -> None:
         """Navdata to the autopilot, logged at the hand-over instant (what a replay re-delivers)."""
         while self._nav_in:
-            sample, t_recv_s, sequence, ctrl_state_minor = self._nav_in.popleft()
-            self.autopilot.on_navdata(sample)
-            if self.recorder is not None:
-                from autoland.record.messages import navdata_message
+            entry = self._nav_in.popleft()
+            self.autopilot.on_navdata(entry[0])
+            self._log_navdata(now, entry)
 
-                self.recorder.derived("navdata", now, navdata_message(sample, t_recv_s=t_recv_s, sequence=sequence,
-                                                                      ctrl_state_minor=ctrl_state_minor))
+    def _log_navdata(self, t_s: float, entry) -> None:
+        if self.recorder is None:
+            return
+        from autoland.record.messages import navdata_message
+
+        sample, t_recv_s, sequence, ctrl_state_minor = entry
+        self.recorder.derived("navdata", t_s, navdata_message(sample, t_recv_s=t_recv_s, sequence=sequence,
+                                                              ctrl_state_minor=ctrl_state_minor))
 
     def _hand_over_vision(self, now: float) -> list[float]:
         """Vision results to the autopilot, logged at the hand-over; their frames' arrival times."""
