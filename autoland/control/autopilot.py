@@ -22,12 +22,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from autoland.control.bias import VelocityBiasObserver
+from autoland.control.bias import VelocityBiasObserver, rotation_xy
 from autoland.control.commands import pilot_command
 from autoland.control.machine import Go, StateMachine, StateSpec, Transition
 from autoland.control.pid import Pid
 from autoland.control.strategies import Horizontal, Situation, make_strategy
-from autoland.frames import rot_z, wrap_angle
+from autoland.frames import wrap_angle
 from autoland.types import FlightAction, MarkerFix, NavSample, PilotCommand
 
 # Navdata state word bits and ctrl_state majors (protocol sheet, section 2).
@@ -156,7 +156,7 @@ class Autopilot:
         self._nav_count += 1
         vx, vy, _ = sample.velocity_body_m_s
         self._nav_window.append((sample.t_capture_s, vx, vy))
-        self._flow_bias.add_velocity(sample.t_capture_s, rot_z(self._yaw())[:2, :2] @ np.array([vx, vy]))
+        self._flow_bias.add_velocity(sample.t_capture_s, rotation_xy(self._yaw()) @ np.array([vx, vy]))
         self.estimator.add_navdata(sample)
 
     def on_frame(self, t_capture_s: float, fix: MarkerFix | None) -> None:
@@ -250,7 +250,7 @@ class Autopilot:
         than a filter velocity learnt from jittery vision."""
         fix = self._last_fix
         xy = np.asarray(fix.camera_position_g_m, dtype=float)[:2].copy()
-        rotation = rot_z(self._yaw())[:2, :2]
+        rotation = rotation_xy(self._yaw())
         bias = self._bias(self._flow_bias)
         previous = fix.t_capture_s
         for t, vx, vy in self._nav_window:
@@ -274,7 +274,7 @@ class Autopilot:
         if not recent:
             vx, vy, _ = self._nav.velocity_body_m_s
             recent = [(vx, vy)]
-        return rot_z(self._yaw())[:2, :2] @ np.mean(np.asarray(recent), axis=0) - self._bias(self._flow_bias)
+        return rotation_xy(self._yaw()) @ np.mean(np.asarray(recent), axis=0) - self._bias(self._flow_bias)
 
     def _camera_xy(self, estimate=None) -> np.ndarray | None:
         if estimate is None and self._estimate is not None and self._blind():
@@ -286,7 +286,7 @@ class Autopilot:
         position = np.asarray(estimate.position_g_m, dtype=float)
         yaw = float(estimate.yaw_rad)
         if self._offset_cache is None or self._offset_cache[0] != yaw:  # asked twice or more per step
-            self._offset_cache = (yaw, rot_z(yaw)[:2, :2] @ self._camera_offset_xy)
+            self._offset_cache = (yaw, rotation_xy(yaw) @ self._camera_offset_xy)
         xy = position[:2] + self._offset_cache[1]
         if current and self._last_fix is not None and self._marker_lost(self._now):
             # Without vision the filter dead-reckons on its biased velocity: take the drift back.

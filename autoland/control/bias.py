@@ -20,6 +20,20 @@ import numpy as np
 
 from autoland.frames import rot_z
 
+_rotation_xy_cache: list = [None, None]  # [yaw bits, rot_z(yaw)[:2, :2]]
+
+
+def rotation_xy(yaw_rad: float) -> np.ndarray:
+    """rot_z(yaw)[:2, :2], the same view of the same 3x3 array, built once per yaw (the two
+    observers and the autopilot ask at the same yaw several times a step). Keyed by the float's
+    bits (-0.0 is not 0.0: its sine's sign reaches the products); read-only, shared."""
+    key = (yaw_rad, math.copysign(1.0, yaw_rad))
+    if _rotation_xy_cache[0] != key:
+        rotation = rot_z(yaw_rad)[:2, :2]
+        rotation.flags.writeable = False
+        _rotation_xy_cache[0], _rotation_xy_cache[1] = key, rotation
+    return _rotation_xy_cache[1]
+
 
 class VelocityBiasObserver:
     def __init__(self, window_s: float, time_constant_s: float, max_bias_m_s: float):
@@ -85,5 +99,5 @@ class VelocityBiasObserver:
         """The bias to subtract from the source's velocity, in frame G at this yaw."""
         key = (yaw_rad, self.updates)  # asked several times per step at the same yaw
         if self._bias_g_cache is None or self._bias_g_cache[0] != key:
-            self._bias_g_cache = (key, rot_z(yaw_rad)[:2, :2] @ self._bias_body)
+            self._bias_g_cache = (key, rotation_xy(yaw_rad) @ self._bias_body)
         return self._bias_g_cache[1].copy()
