@@ -87,8 +87,8 @@ class VelocityBiasObserver:
         gain = 1.0 - math.exp(-since / self.time_constant_s)
         b0, b1 = self._bias_body.tolist()
         b0, b1 = b0 + gain * (m0 - b0), b1 + gain * (m1 - b1)
-        norm = float(np.hypot(b0, b1))
-        if norm > self.max_bias_m_s:
+        # np.hypot only when the clamp may apply: hypot <= |b0| + |b1|, rounding far below 1 %.
+        if abs(b0) + abs(b1) > 0.99 * self.max_bias_m_s and (norm := float(np.hypot(b0, b1))) > self.max_bias_m_s:
             scale = self.max_bias_m_s / norm
             b0, b1 = b0 * scale, b1 * scale
         self._bias_body = np.array([b0, b1])

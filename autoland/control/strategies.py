@@ -147,8 +147,21 @@ class Strategy:
         return False
 
 
+def _norm_within(x: float, y: float, limit: float) -> bool:
+    """float(np.hypot(x, y)) <= limit, the same answer: well inside (|x| + |y| <= 0.99 limit)
+    it is known without np.hypot (~3.7 us on two floats): hypot <= |x| + |y|, and the sum's and
+    hypot's roundings (< 1 ulp each) are far below the 1 % margin. NaN, inf and limits <= 0
+    take np.hypot."""
+    if abs(x) + abs(y) <= 0.99 * limit:
+        return True
+    return float(np.hypot(x, y)) <= limit
+
+
 def _clip_norm(vector: np.ndarray, limit: float) -> np.ndarray:
-    norm = float(np.hypot(*vector))
+    x, y = vector
+    if abs(x) + abs(y) <= 0.99 * limit:  # norm <= limit for certain (see _norm_within)
+        return vector
+    norm = float(np.hypot(x, y))
     return vector if norm <= limit or norm == 0.0 else vector * (limit / norm)
 
 
@@ -203,8 +216,8 @@ class MovementSlicer(Strategy):
         velocity = s.velocity_xy_g_m_s
         # Learn from the drift only, not from braking the move's momentum (which would teach
         # a trim against the last move): the halt's first half second and fast phases are out.
-        settled = s.now_s - self._halt_since >= self.p.halt_settle_s and s.speed_m_s <= 2 * self.phases.still_speed_m_s
-        if self._trim_t is not None and settled and s.marker_seen and not s.blind and s.error_m <= self.p.trim_zone_m:
+        settled = s.now_s - self._halt_since >= self.p.halt_settle_s and _norm_within(*velocity, 2 * self.phases.still_speed_m_s)
+        if self._trim_t is not None and settled and s.marker_seen and not s.blind and _norm_within(*s.camera_xy_g_m, self.p.trim_zone_m):
             dt = min(0.1, max(0.0, s.now_s - self._trim_t))
             self.trim = _clip_norm(self.trim - self.p.halt_ki * velocity * dt, self.p.trim_limit)
         self._trim_t = s.now_s
@@ -275,7 +288,7 @@ class MovementSlicer(Strategy):
             and self.p.descent_ki > 0
             and not s.blind
             and s.marker_seen
-            and float(np.hypot(*error)) <= self.p.trim_zone_m
+            and _norm_within(*error, self.p.trim_zone_m)
         ):
             dt = min(0.1, max(0.0, s.now_s - self._trim_t))
             self.trim = _clip_norm(self.trim + self.p.descent_ki * error * dt, self.p.trim_limit)
@@ -397,7 +410,7 @@ class Predictive(Strategy):
         if self._integral_t is not None and self.p.ki > 0:
             dt = min(0.1, max(0.0, s.now_s - self._integral_t))
             step = error * dt
-            if float(np.hypot(*error)) > self.p.integral_zone * s.hold_radius_m:
+            if not _norm_within(*error, self.p.integral_zone * s.hold_radius_m):
                 # Outside the zone it may only unwind: an integral frozen at a wrong value holds
                 # the drone outside the zone by kp e = ki I (measured: 3 cm, then blind).
                 step = np.where(step * self._integral < 0, step, 0.0)
