@@ -30,6 +30,10 @@ from autoland.control.strategies import Horizontal, Situation, make_strategy
 from autoland.frames import wrap_angle
 from autoland.types import FlightAction, MarkerFix, NavSample, PilotCommand
 
+_SITUATION_FIELDS = ("now_s", "camera_xy_g_m", "velocity_xy_g_m_s", "height_m", "yaw_rad", "marker_seen", "nav_speed_m_s",
+                     "flow_speed_m_s", "radius_m", "hold_radius_m", "blind", "fix_age_s", "fixes_since", "predict")
+assert _SITUATION_FIELDS == tuple(f.name for f in dataclasses.fields(Situation))
+
 # Navdata state word bits and ctrl_state majors (protocol sheet, section 2).
 _FLYING_BIT = 1 << 0
 _EMERGENCY_BIT = 1 << 31
@@ -48,6 +52,18 @@ class ControlOutput:
     error_m: float | None = None  # horizontal, camera centre to marker centre (estimate)
     marker_seen: bool = False
     yaw_error_rad: float | None = None
+
+
+def _frozen(cls, names: tuple[str, ...], values: tuple):
+    """A frozen dataclass built by filling its dict, every field given (its generated __init__
+    sets each with object.__setattr__: Situation 4.9 -> ~1.5 us, ControlOutput 3.4 -> ~1.2 us)."""
+    instance = object.__new__(cls)
+    instance.__dict__.update(zip(names, values))
+    return instance
+
+
+_CONTROL_OUTPUT_FIELDS = ("action", "command", "state", "height_m", "error_m", "marker_seen", "yaw_error_rad")
+assert _CONTROL_OUTPUT_FIELDS == tuple(f.name for f in dataclasses.fields(ControlOutput))
 
 
 @dataclass(frozen=True)
@@ -209,15 +225,15 @@ class Autopilot:
         if self._estimate is not None:
             self._estimate_bias.add_velocity(now_s, np.asarray(self._estimate.velocity_g_m_s, dtype=float)[:2])
         action, command = self._machine.step(now_s, self._failsafe_guard)
-        self._last = ControlOutput(
-            action=action,
-            command=command,
-            state=self._machine.state,
-            height_m=self._height(),
-            error_m=self._error_m(),
-            marker_seen=self._marker_seen(now_s),
-            yaw_error_rad=self._yaw_error(),
-        )
+        self._last = _frozen(ControlOutput, _CONTROL_OUTPUT_FIELDS, (
+            action,
+            command,
+            self._machine.state,
+            self._height(),
+            self._error_m(),
+            self._marker_seen(now_s),
+            self._yaw_error(),
+        ))
         return self._last
 
     # ------------------------------------------------------------- knowledge
@@ -405,22 +421,22 @@ class Autopilot:
             # The estimator extrapolated on its biased velocity: take the bias's share back.
             return self._camera_xy(estimate) - self._bias(self._estimate_bias) * (t_s - now_s), self._velocity_xy(estimate)
 
-        return Situation(
-            now_s=now_s,
-            camera_xy_g_m=self._camera_xy(),
-            velocity_xy_g_m_s=self._velocity_xy(),
-            height_m=self._height(),
-            yaw_rad=self._yaw(),
-            marker_seen=self._marker_seen(now_s),
-            nav_speed_m_s=self._nav_speed(),
-            flow_speed_m_s=self._nav_speed(corrected=True),
-            radius_m=self.phases.centre_radius_m * self._scale(),
-            hold_radius_m=self.phases.descent_hold_radius_m * self._scale(),
-            blind=self._blind(),
-            fix_age_s=math.inf if self._last_fix is None else now_s - self._last_fix.t_capture_s,
-            fixes_since=fixes_since,
-            predict=predict,
-        )
+        return _frozen(Situation, _SITUATION_FIELDS, (  # the values in the fields' order, as before
+            now_s,
+            self._camera_xy(),
+            self._velocity_xy(),
+            self._height(),
+            self._yaw(),
+            self._marker_seen(now_s),
+            self._nav_speed(),
+            self._nav_speed(corrected=True),
+            self.phases.centre_radius_m * self._scale(),
+            self.phases.descent_hold_radius_m * self._scale(),
+            self._blind(),
+            math.inf if self._last_fix is None else now_s - self._last_fix.t_capture_s,
+            fixes_since,
+            predict,
+        ))
 
     # ------------------------------------------------------------- commands
 
