@@ -28,7 +28,7 @@ velocity, every H selects state components with a diagonal R, and the yaw correc
 one over (z, vz), the cross terms exactly zero. Each update is then at most a 2x2 innovation per
 block, and a joint measurement's chi-square is the sum of its blocks'. The state and the two
 symmetric blocks are kept as one tuple of floats (cheap, immutable snapshots for the replays);
-the KalmanFilter's x and P are written from it after every measurement.
+the KalmanFilter's x and P are written from it when `kalman_filter` is read.
 """
 
 from __future__ import annotations
