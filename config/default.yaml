@@ -109,10 +109,10 @@ control:
     precision_descent_command: 0.35  # measured (docs/control.md): predictive seed 1000, 40 trials: 0.2 2.41 cm 9.94 s (before the observer); 0.25 1.63 cm 9.52 s; 0.35 1.58 cm 9.37 s
     vertical_brake: 1.0            # gaz per m/s of vertical speed while centring
     level_below_m: 0.2             # paper, section 4.4: near-ground effect below 20 cm
-    level_keeps_trim: true
-    blind_flow_window_s: 0.0
+    level_keeps_trim: true         # measured (docs/control.md): dropping the trim at 20 cm pushed the drone cm/s; kept: 3 of 40 trials 0.5-0.9 cm closer
+    blind_flow_window_s: 0.0       # measured: averaging the blind flow over 0.2 s gave no gain (0: the last sample, as before)
     descend_stall_s: 8.0           # chosen: DESCEND that has not sunk 2 cm in 8 s re-centres
-    descend_progress_m: 0.02
+    descend_progress_m: 0.02       # chosen: the height lost that counts as progress (2 cm, above the ultrasound noise)
     touchdown_timeout_s: 3.0
     landed_timeout_s: 3.0
     mission_timeout_s: 120.0
@@ -133,7 +133,7 @@ control:
     descent_limit: 0.1
     descent_ki: 0.25               # chosen: wind trim, ki/kp = 0.5 /s
     trim_limit: 0.06               # chosen: a 10 cm/s draught needs ~0.03 (sin(0.03 * 12 deg) * 17.8 m/s)
-    trim_zone_m: 0.1
+    trim_zone_m: 0.1               # chosen: the wind trim integrates only within 10 cm of the marker
     active_halt: true              # measured: the own hover drifts 5-6 cm/s in a draught and loses the marker low down
     halt_kv: 0.6                   # chosen: ~ the own hover's brake (2.5 / 17.8 m/s per sin 12 deg)
     halt_ki: 0.3                   # chosen: trim learnt in ~2 s
@@ -152,9 +152,9 @@ control:
     velocity_time_constant_s: 0.3  # measured (seed 1000, 40 trials): 0 2.44 cm, 0.15 2.12 cm, 0.3 1.75 cm, 0.5 1.92 cm, 0.8 2.16 cm
     velocity_model: [3.73, 1.72]   # docs/simulator.md: tum_ardrone c2 sin(12 deg) = 3.73 m/s, 1/c1 = 1.72 s
     disturbance_time_constant_s: 2.0  # measured (seed 1000, 40 trials): 0 1.75 cm 9.59 s, 2 s 1.73 cm 9.56 s; seed 2000 trial 38 (5 cm/s draught) 6.8 -> 6.3 cm
-    integral_zone: 1.0
+    integral_zone: 1.0             # measured (seed 2000, 80 trials): 2 (twice the hold radius) 97.5 %, 2.01 cm vs 1: 97.5 %, 1.96 cm
     disturbance_feed_forward: false  # measured, on vs off: seed 2000 (80) 100 % 1.89 cm 9.19 s vs 98.8 % 1.83 cm 9.25 s; seed 3000 (80) 97.5 % 1.70 cm 9.06 s vs 98.8 % 1.68 cm 9.12 s: no gain
-    precision_radii_m: [0.02, 0.03]
+    precision_radii_m: [0.02, 0.03]  # = phases' centre / hold radii (measured: 1 / 1.5 cm was worse, 92.5 %, 2.69 cm)
     blind_position_time_constant_s: 2.0  # measured (seed 1000, 40 trials, with the observer): 0.5 1.73 cm, 1 1.67, 2 1.63, 5 1.61 cm, time equal
     descent_target_m: -0.5
     descent_limit: 0.7              # measured (seed 1000, 40 trials): 0.5 (the old clamp) 9.81 s, 0.6 9.28 s; with the observer 0.6 1.63 cm 9.52 s, 0.7 1.56 cm 9.20 s
