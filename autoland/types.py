@@ -6,10 +6,28 @@ runtime (wall monotonic in real time, simulated time in lock-step): the core nev
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from enum import Enum
 
 import numpy as np
+
+_FIELD_NAMES: dict[type, tuple[str, ...]] = {}
+
+
+def build_frozen(cls, values: tuple):
+    """`cls(*values)` for a frozen dataclass on the per-frame path, without its generated
+    __init__ (which sets each field with object.__setattr__: a few us per object). Every field is
+    given, in declaration order; the classes this serves have no __post_init__ and no defaults
+    to fill."""
+    names = _FIELD_NAMES.get(cls)
+    if names is None:
+        names = _FIELD_NAMES[cls] = tuple(f.name for f in dataclasses.fields(cls))
+    if len(values) != len(names):
+        raise TypeError(f"{cls.__name__}: {len(values)} values for {len(names)} fields")
+    instance = object.__new__(cls)
+    instance.__dict__.update(zip(names, values))
+    return instance
 
 
 @dataclass(frozen=True)

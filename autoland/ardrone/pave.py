@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from autoland.ardrone._annexb import parameter_set_sizes
+from autoland.types import build_frozen
 
 SIGNATURE = b"PaVE"
 PAVE_VERSION = 2
@@ -152,14 +153,6 @@ def encode_pave(frame: PaveFrame | None = None, /, **fields: Any) -> bytes:
     return header + (frame.reserved or bytes(reserved_size)) + bytes(frame.payload)
 
 
-_FRAME_FIELDS = (
-    "version", "codec", "header_size", "payload_size", "encoded_width", "encoded_height", "display_width",
-    "display_height", "frame_number", "timestamp_ms", "total_chunks", "chunk_index", "frame_type", "control",
-    "stream_bytes_position", "stream_id", "total_slices", "slice_index", "sps_size", "pps_size", "advertised_size",
-    "payload", "reserved",
-)  # fmt: skip
-assert _FRAME_FIELDS == tuple(f.name for f in dataclasses.fields(PaveFrame))  # parse_pave_header fills them in this order
-
 
 def parse_pave_header(header: bytes, payload: bytes = b"") -> PaveFrame:
     """A frame from one whole header (header_size bytes) and its payload."""
@@ -171,17 +164,13 @@ def parse_pave_header(header: bytes, payload: bytes = b"") -> PaveFrame:
         position_low, position_high, stream_id, total_slices, slice_index, sps_size, pps_size,
         advertised_size,
     ) = _FIXED.unpack_from(header)  # fmt: skip
-    # The frozen dataclass's __init__ sets its 23 fields one object.__setattr__ at a time (a
-    # third of the splitter's time per frame); every field is given here, in declaration order,
-    # so filling the instance dict is the same object.
-    frame = object.__new__(PaveFrame)
-    frame.__dict__.update(zip(_FRAME_FIELDS, (
+    # The frozen __init__ setting 23 fields was a third of the splitter's time per frame.
+    return build_frozen(PaveFrame, (
         version, codec, header_size, payload_size, encoded_width, encoded_height, display_width,
         display_height, frame_number, timestamp_ms, total_chunks, chunk_index, frame_type, control,
         position_low | position_high << 32, stream_id, total_slices, slice_index, sps_size, pps_size,
         advertised_size, bytes(payload), bytes(header[_FIXED.size : header_size]),
-    )))  # fmt: skip
-    return frame
+    ))  # fmt: skip
 
 
 class PaveSplitter:

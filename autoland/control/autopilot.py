@@ -28,11 +28,7 @@ from autoland.control.machine import Go, StateMachine, StateSpec, Transition
 from autoland.control.pid import Pid
 from autoland.control.strategies import Horizontal, Situation, make_strategy
 from autoland.frames import wrap_angle
-from autoland.types import FlightAction, MarkerFix, NavSample, PilotCommand
-
-_SITUATION_FIELDS = ("now_s", "camera_xy_g_m", "velocity_xy_g_m_s", "height_m", "yaw_rad", "marker_seen", "nav_speed_m_s",
-                     "flow_speed_m_s", "radius_m", "hold_radius_m", "blind", "fix_age_s", "fixes_since", "predict")
-assert _SITUATION_FIELDS == tuple(f.name for f in dataclasses.fields(Situation))
+from autoland.types import FlightAction, MarkerFix, NavSample, PilotCommand, build_frozen
 
 # Navdata state word bits and ctrl_state majors (protocol sheet, section 2).
 _FLYING_BIT = 1 << 0
@@ -52,18 +48,6 @@ class ControlOutput:
     error_m: float | None = None  # horizontal, camera centre to marker centre (estimate)
     marker_seen: bool = False
     yaw_error_rad: float | None = None
-
-
-def _frozen(cls, names: tuple[str, ...], values: tuple):
-    """A frozen dataclass built by filling its dict, every field given (its generated __init__
-    sets each with object.__setattr__: Situation 4.9 -> ~1.5 us, ControlOutput 3.4 -> ~1.2 us)."""
-    instance = object.__new__(cls)
-    instance.__dict__.update(zip(names, values))
-    return instance
-
-
-_CONTROL_OUTPUT_FIELDS = ("action", "command", "state", "height_m", "error_m", "marker_seen", "yaw_error_rad")
-assert _CONTROL_OUTPUT_FIELDS == tuple(f.name for f in dataclasses.fields(ControlOutput))
 
 
 @dataclass(frozen=True)
@@ -225,7 +209,7 @@ class Autopilot:
         if self._estimate is not None:
             self._estimate_bias.add_velocity(now_s, np.asarray(self._estimate.velocity_g_m_s, dtype=float)[:2])
         action, command = self._machine.step(now_s, self._failsafe_guard)
-        self._last = _frozen(ControlOutput, _CONTROL_OUTPUT_FIELDS, (
+        self._last = build_frozen(ControlOutput, (
             action,
             command,
             self._machine.state,
@@ -291,6 +275,7 @@ class Autopilot:
             vx, vy, _ = self._nav.velocity_body_m_s
             recent = [(vx, vy)]
         return rotation_xy(self._yaw()) @ np.mean(np.asarray(recent), axis=0) - self._bias(self._flow_bias)
+
 
     def _camera_xy(self, estimate=None) -> np.ndarray | None:
         if estimate is None and self._estimate is not None and self._blind():
@@ -421,7 +406,7 @@ class Autopilot:
             # The estimator extrapolated on its biased velocity: take the bias's share back.
             return self._camera_xy(estimate) - self._bias(self._estimate_bias) * (t_s - now_s), self._velocity_xy(estimate)
 
-        return _frozen(Situation, _SITUATION_FIELDS, (  # the values in the fields' order, as before
+        return build_frozen(Situation, (  # the values in the fields' order, as before
             now_s,
             self._camera_xy(),
             self._velocity_xy(),

@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import bisect
 import math
-import dataclasses
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -45,7 +44,7 @@ from filterpy.kalman import KalmanFilter
 from autoland.control.params import ControlParams
 from autoland.estimation.params import EstimatorParams
 from autoland.frames import wrap_angle
-from autoland.types import MarkerFix, NavSample
+from autoland.types import MarkerFix, NavSample, build_frozen
 
 # Eq. 10: the navdata measures [z vx vy vz]; vision [x y] or [x y z]. Each H selects components.
 _H_NAVDATA = np.hstack([np.zeros((4, 2)), np.eye(4)])  # eq. 4: H = [O_4x2 I_4]
@@ -211,9 +210,6 @@ class Estimate:
         return float(self.position_g_m[2])
 
 
-_ESTIMATE_FIELDS = ("t_s", "position_g_m", "velocity_g_m_s", "yaw_rad", "covariance", "marker_visible", "last_fix_t_s",
-                    "vision_locked", "frame_resets", "roll_rad", "pitch_rad")
-assert _ESTIMATE_FIELDS == tuple(f.name for f in dataclasses.fields(Estimate))
 
 
 @dataclass
@@ -331,15 +327,11 @@ class LandingEstimator:
         if nav is not None:
             yaw_nav += self._nav_yaw_rate() * min(max(t_s - nav.t_capture_s, 0.0), self.params.marker_timeout_s)
         visible = aux.last_fix_t_s is not None and t_s - aux.last_fix_t_s <= self.params.marker_timeout_s
-        # Estimate's frozen __init__ sets its 11 fields one object.__setattr__ each (a fifth of
-        # this call); every field is given here in declaration order, so the object is the same.
-        estimate = object.__new__(Estimate)
-        estimate.__dict__.update(zip(_ESTIMATE_FIELDS, (
+        return build_frozen(Estimate, (  # its frozen __init__ was a fifth of this call
             float(t_s), x[:3], x[3:], wrap_angle(yaw_nav + aux.yaw_offset_rad), cov, bool(visible),
             aux.last_fix_t_s, aux.vision_locked, aux.frame_resets,
             nav.roll_rad if nav is not None else 0.0, nav.pitch_rad if nav is not None else 0.0,
-        )))  # fmt: skip
-        return estimate
+        ))  # fmt: skip
 
     def estimate(self, now_s: float) -> Estimate:
         """The estimate at `now_s` (the newest capture time is older than now by the navdata delay)."""

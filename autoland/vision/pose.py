@@ -16,7 +16,6 @@ the IMU is chosen; otherwise the solver's own best.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -24,7 +23,7 @@ import cv2
 import numpy as np
 
 from autoland.frames import euler_from_ground_from_body, ground_from_body, rot_z
-from autoland.types import MarkerFix
+from autoland.types import MarkerFix, build_frozen
 from autoland.vision.camera import CameraModel
 from autoland.vision.detector import Detection
 from autoland.vision.params import MarkerParams, VisionParams
@@ -33,9 +32,6 @@ SOLVERS = {"epnp": cv2.SOLVEPNP_EPNP, "ippe_square": cv2.SOLVEPNP_IPPE_SQUARE}
 _IDENTITY = np.eye(3)
 _RETRY_TURN_RAD = 0.3
 _ZERO3 = np.zeros(3)
-_MARKER_FIX_FIELDS = ("t_capture_s", "position_g_m", "camera_position_g_m", "roll_rad", "pitch_rad", "yaw_rad",
-                      "corners_px", "reprojection_error_px", "center_px", "flip_avoided")
-assert _MARKER_FIX_FIELDS == tuple(f.name for f in dataclasses.fields(MarkerFix))
 
 
 def _transpose3(m: list) -> list:
@@ -337,14 +333,10 @@ class PoseEstimator:
         pitch = math.atan2(-r_gb[2][0], math.hypot(r_gb[2][1], r_gb[2][2]))
         yaw = math.atan2(r_gb[1][0], r_gb[0][0])
         centre = 16 + 2 * chosen
-        # MarkerFix's frozen __init__ sets its 10 fields one object.__setattr__ each; all are
-        # given here in declaration order (checked at import), so the object is the same.
-        fix = object.__new__(MarkerFix)
-        fix.__dict__.update(zip(_MARKER_FIX_FIELDS, (
+        return build_frozen(MarkerFix, (
             float(t_capture_s), position, np.array(camera_position), roll, pitch, yaw, corners.copy(), errors[chosen],
             (projected[centre], projected[centre + 1]), flipped,
-        )))  # fmt: skip
-        return fix
+        ))  # fmt: skip
 
     def estimate_generic(
         self, detection: Detection, t_capture_s: float, attitude_hint: tuple[float, float] | None = None
