@@ -110,7 +110,6 @@ control:
     vertical_brake: 1.0            # gaz per m/s of vertical speed while centring
     level_below_m: 0.2             # paper, section 4.4: near-ground effect below 20 cm
     level_keeps_trim: true         # measured (docs/control.md): dropping the trim at 20 cm pushed the drone cm/s; kept: 3 of 40 trials 0.5-0.9 cm closer
-    blind_flow_window_s: 0.0       # measured: averaging the blind flow over 0.2 s gave no gain (0: the last sample, as before)
     descend_stall_s: 8.0           # chosen: DESCEND that has not sunk 2 cm in 8 s re-centres
     descend_progress_m: 0.02       # chosen: the height lost that counts as progress (2 cm, above the ultrasound noise)
     touchdown_timeout_s: 3.0

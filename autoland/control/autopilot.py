@@ -264,18 +264,12 @@ class Autopilot:
         return observer.bias_g(self._yaw()) if self._bias_enabled else np.zeros(2)
 
     def _flow_velocity_xy(self) -> np.ndarray:
-        """The optical flow in G minus its learnt bias, averaged over `blind_flow_window_s` (one
-        sample is noisy: 3 cm/s, three times that below 20 cm)."""
+        """The latest optical flow in G minus its learnt bias (averaging it over 0.2 s was
+        measured: no gain, docs/control.md)."""
         if self._nav is None:
             return np.zeros(2)
-        latest = self._nav_window[-1][0] if self._nav_window else self._nav.t_capture_s
-        window = self.phases.blind_flow_window_s
-        recent = [(vx, vy) for t, vx, vy in self._nav_window if t >= latest - window]
-        if not recent:
-            vx, vy, _ = self._nav.velocity_body_m_s
-            recent = [(vx, vy)]
-        return rotation_xy(self._yaw()) @ np.mean(np.asarray(recent), axis=0) - self._bias(self._flow_bias)
-
+        vx, vy, _ = self._nav.velocity_body_m_s
+        return rotation_xy(self._yaw()) @ np.array([vx, vy]) - self._bias(self._flow_bias)
 
     def _camera_xy(self, estimate=None) -> np.ndarray | None:
         if estimate is None and self._estimate is not None and self._blind():

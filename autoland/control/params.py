@@ -75,8 +75,6 @@ class PhaseParams:
     # centimetres before the cut are flown level rather than corrected on it.
     level_below_m: float = field(metadata=_NON_NEGATIVE)
     level_keeps_trim: bool  # the level flight keeps the strategy's learnt trim (feed-forward)
-    # Below the blind height the flow velocity is averaged over this window (0: the last sample).
-    blind_flow_window_s: float = field(metadata=_NON_NEGATIVE)
     # DESCEND without losing height_progress_m for this long (held off-centre between the hold
     # and re-centre radii): back to CENTRE to measure and re-centre.
     descend_stall_s: float = field(metadata=_POSITIVE)
