@@ -68,7 +68,6 @@ class RealtimeStation:
         self._frame_cond = threading.Condition()
         self._latest_frame = None
         self._frames_dropped = 0
-        self._last_sample = None
         self._recent_samples: collections.deque = collections.deque(maxlen=64)  # (t_recv_s, sample): vision's hints
         self._vision_times: collections.deque = collections.deque(maxlen=61)
         self._actions: collections.deque = collections.deque(maxlen=8)
@@ -96,7 +95,6 @@ class RealtimeStation:
         sample = nav_sample_from_navdata(navdata, t_recv_s, self._navdata_delay_s)
         if sample is None:
             return
-        self._last_sample = sample
         self._recent_samples.append((t_recv_s, sample))
         demo = navdata.demo
         entry = (sample, t_recv_s, navdata.sequence, demo.ctrl_state_minor if demo is not None else None)
@@ -232,7 +230,7 @@ class RealtimeStation:
                 if self.dry_run and now - t0 >= dry_run_s and not self.autopilot.finished and self._aborts_seen == 0:
                     self.autopilot.request_abort(now)  # a dry run ends like an abort before takeoff
                     self._aborts_seen = self._aborts = 1
-                self._hand_over(now)
+                self._hand_over_navdata(now)
                 arrivals = self._hand_over_vision(now)
                 next_tick = now + period if on_frame else next_tick + period
                 try:
@@ -304,7 +302,7 @@ class RealtimeStation:
         if delay > 0:
             time.sleep(delay)
 
-    def _hand_over(self, now: float) -> None:
+    def _hand_over_navdata(self, now: float) -> None:
         """Navdata to the autopilot, logged at the hand-over instant (what a replay re-delivers)."""
         while self._nav_in:
             entry = self._nav_in.popleft()
@@ -355,7 +353,7 @@ class RealtimeStation:
             return
         from autoland.station.status import format_status
 
-        sample = self._last_sample
+        sample = self._recent_samples[-1][1] if self._recent_samples else None
         recent = self._latencies[-30:]
         latency_ms = 1000.0 * sum(recent) / len(recent) if recent else None
         text = format_status(out.state, out.height_m, out.marker_seen, out.error_m,
