@@ -153,7 +153,6 @@ def encode_pave(frame: PaveFrame | None = None, /, **fields: Any) -> bytes:
     return header + (frame.reserved or bytes(reserved_size)) + bytes(frame.payload)
 
 
-
 def parse_pave_header(header: bytes, payload: bytes = b"") -> PaveFrame:
     """A frame from one whole header (header_size bytes) and its payload."""
     if len(header) < _FIXED.size or header[:4] != SIGNATURE:
