@@ -160,6 +160,10 @@ control:
     descend_yaw_tolerance_rad: 0.35  # 20 deg: the rest is aligned while descending
     yaw: {kp: 1.5, ki: 0.0, kd: 0.05, output_limit: 1.0, integral_limit: 0.0}  # tau 0.4 s vs eq. 27's 1.15 s
     approach_limit: 0.35
+    lost_high_height_m: 0.42
+    lost_high_radius_m: 0.03
+    lost_high_recover_s: 2.5
+    lost_high_climb_command: 0.3
   failsafe:
     marker_lost_s: 0.5
     hold_s: 1.0

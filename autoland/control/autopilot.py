@@ -135,6 +135,8 @@ class Autopilot:
         self._align_given_up = False
         self._precision_done = False  # the descent's stop at precision_height_m happened
         self._blind_early = False  # lost below the precision height, centred: descending blind
+        self._recover_since: float | None = None  # lost high and off-centre at this time: steering back
+        self._recovered = False
         self._cut_used = False
         self._levelled = False  # below level_below_m in this descent: flown level to the cut
         self._progress = (0.0, math.inf)
@@ -697,6 +699,8 @@ class Autopilot:
         self._reset_pids(self._descent_pid, self._yaw_pid)
         self._progress = (now_s, self._height())  # last time the descent sank descend_progress_m
         self._levelled = False
+        self._recover_since = None
+        self._recovered = False  # one recovery per descent
         return FlightAction.NONE
 
     def _step_descend(self, now_s: float) -> PilotCommand | Go:
@@ -710,12 +714,25 @@ class Autopilot:
             return self._command(own.demand_g, own.climb, 0.0)
         if not self._marker_lost(now_s):
             self._blind_early = False
+            self._recover_since = None
         elif not self._blind_early and height <= self.phases.precision_height_m:
             # Lost low down: go on blind if the last fix had it centred.
             self._blind_early = self._error_m() <= self.phases.blind_early_radius_m
+            strategy = self.strategy
+            if self._blind_early and strategy.lost_high_recover_s > 0 and not self._recovered and (
+                    height > strategy.lost_high_height_m
+                    or (height > self.phases.blind_height_m and self._error_m() > strategy.lost_high_radius_m)):
+                # Lost this high, or off-centre, the marker's edge left the view: descending
+                # blind from here drifts for a second or more (the misses of docs/results.md);
+                # steer back and climb to see it whole again (once: then blind as before).
+                self._recover_since = now_s
+                self._recovered = True
         blind = self._blind()
         if not blind and self._marker_lost(now_s):
             return self._lost("DESCEND")
+        if self._recover_since is not None and now_s - self._recover_since > self.strategy.lost_high_recover_s:
+            self._recover_since = None  # not seen again: descend blind after all
+        recovering = blind and self._recover_since is not None
         lowest = min(height, self._nav.height_m)  # the fused height lags the ultrasound near the floor
         if lowest < self.control.cut_height_m:
             return Go("TOUCHDOWN", f"height {lowest:.3f} m < {self.control.cut_height_m:g} m")
@@ -735,7 +752,10 @@ class Autopilot:
             return Go("CENTRE", f"descent stalled at {height:.2f} m for {self.phases.descend_stall_s:g} s (error {error:.3f} m): re-centring")
         demand = self.strategy.hold(self._situation(now_s))
         climb = 0.0
-        if blind:
+        if recovering:
+            # Back up towards the precision height (the wider view), easing off over its last 10 cm.
+            climb = self.strategy.lost_high_climb_command * max(0.0, min(1.0, (self.phases.precision_height_m - height) / 0.1))
+        elif blind:
             climb = -self.phases.blind_descent_command
         elif error > self._hold_radius(height, scale):  # no descent while off-centre
             climb = self._vertical_brake()

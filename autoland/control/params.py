@@ -178,6 +178,15 @@ class PredictiveParams:
     descend_yaw_tolerance_rad: float = field(metadata=_POSITIVE)
     yaw: PidGains  # aligns while centring and descending, so faster than eq. 27
     approach_limit: float = field(metadata=_FRACTION)  # the approach may be faster: it brakes on vision
+    # DESCEND: a marker lost above lost_high_height_m, or above phases.blind_height_m farther off
+    # than lost_high_radius_m (its edge left the view), is steered back to on dead reckoning
+    # while climbing (gaz lost_high_climb_command) to phases.precision_height_m, once per
+    # descent, for up to lost_high_recover_s; not back by then, or 0 s: descend blind as the
+    # phases' rule does.
+    lost_high_height_m: float = field(metadata=_NON_NEGATIVE)
+    lost_high_radius_m: float = field(metadata=_NON_NEGATIVE)
+    lost_high_recover_s: float = field(metadata=_NON_NEGATIVE)
+    lost_high_climb_command: float = field(metadata=_FRACTION)
 
 
 @dataclass(frozen=True)

@@ -90,6 +90,13 @@ class Strategy:
     # At the precision height, CENTRE is entered to measure (and correct) even if the
     # estimate says centred: the halt's averaged measurement is what the paper trusts.
     verifies_at_precision_height = False
+    # DESCEND: a marker lost above this height (or above the blind height farther off than
+    # the radius) is steered back to while climbing to the precision height at the climb
+    # command, for up to this long (0 s: descend blind, the phases' rule).
+    lost_high_height_m = 0.0
+    lost_high_radius_m = 0.0
+    lost_high_recover_s = 0.0
+    lost_high_climb_command = 0.0
 
     def __init__(self, control: ControlParams):
         self.control = control
@@ -341,6 +348,10 @@ class Predictive(Strategy):
     def __init__(self, control: ControlParams):
         super().__init__(control)
         self.p = control.predictive
+        self.lost_high_height_m = self.p.lost_high_height_m
+        self.lost_high_radius_m = self.p.lost_high_radius_m
+        self.lost_high_climb_command = self.p.lost_high_climb_command
+        self.lost_high_recover_s = self.p.lost_high_recover_s
         self._still_since = None
         self.on_acquire(0.0)
 
