@@ -32,6 +32,7 @@ SOLVERS = {"epnp": cv2.SOLVEPNP_EPNP, "ippe_square": cv2.SOLVEPNP_IPPE_SQUARE}
 _IDENTITY = np.eye(3)
 _RETRY_TURN_RAD = 0.3
 _ZERO3 = np.zeros(3)
+_SQRT2 = math.sqrt(2.0)
 
 
 def _transpose3(m: list) -> list:
@@ -80,6 +81,23 @@ def _tilt_disagreement(r_cg: list, body_from_camera: list, hinted: tuple[float, 
     up = _apply3(body_from_camera, (r_cg[0][2], r_cg[1][2], r_cg[2][2]))
     dot = up[0] * hinted[0] + up[1] * hinted[1] + up[2] * hinted[2]
     return math.acos(max(-1.0, min(1.0, dot)))
+
+
+def _rotation_matrix(rvec: list) -> list:
+    """cv2.Rodrigues of a rotation vector on floats (to rounding): R = cos I + (1 - cos) k k^T + sin [k]x."""
+    rx, ry, rz = rvec
+    theta = math.sqrt(rx * rx + ry * ry + rz * rz)
+    if theta < 1e-12:
+        return [[1.0, -rz, ry], [rz, 1.0, -rx], [-ry, rx, 1.0]]
+    kx, ky, kz = rx / theta, ry / theta, rz / theta
+    c, s = math.cos(theta), math.sin(theta)
+    c1 = 1.0 - c
+    xy, xz, yz = c1 * kx * ky, c1 * kx * kz, c1 * ky * kz
+    return [
+        [c + c1 * kx * kx, xy - s * kz, xz + s * ky],
+        [xy + s * kz, c + c1 * ky * ky, yz - s * kx],
+        [xz - s * ky, yz + s * kx, c + c1 * kz * kz],
+    ]
 
 
 def _matrix(rvec: np.ndarray) -> np.ndarray:
@@ -174,6 +192,8 @@ class PoseEstimator:
         self._focal_px = np.array([k[0, 0], k[1, 1]])
         self._principal_px = np.array([k[0, 2], k[1, 2]])
         self._focal, self._principal = (float(k[0, 0]), float(k[1, 1])), (float(k[0, 2]), float(k[1, 2]))
+        d = np.asarray(camera.distortion, dtype=np.float64).ravel().tolist()
+        self._distortion5 = (d + [0.0])[:5] if len(d) in (4, 5) else None  # (k1, k2, p1, p2, k3)
         if abs(k[0, 1]) > 1e-9:
             raise ValueError("camera matrices with skew are not supported")
         self.solved = 0
@@ -255,9 +275,10 @@ class PoseEstimator:
     ) -> MarkerFix:
         """The drone's pose in G at the frame's capture time; raises PoseError when none is valid.
 
-        The same as candidates -> choose -> final_pose (`estimate_generic`), computed with less:
-        IPPE's two solutions reprojected in one call, only the chosen one's ground pose, the
-        3x3 arithmetic on floats. Cases off that path (EPnP, IPPE's NaN retry, a solution behind
+        The same as candidates -> choose -> final_pose (`estimate_generic`) up to rounding
+        (~1e-9 rad), computed with less: one solvePnPGeneric on the distorted corners (its own
+        undistortion and reprojection errors), only the chosen one's ground pose, the 3x3
+        arithmetic and the centre's projection on floats. Cases off that path (EPnP, IPPE's NaN retry, a solution behind
         the camera) take the generic one."""
         fast = self._estimate_ippe(detection, t_capture_s, attitude_hint) if self._flag == cv2.SOLVEPNP_IPPE_SQUARE else None
         return fast if fast is not None else self.estimate_generic(detection, t_capture_s, attitude_hint)
@@ -265,51 +286,33 @@ class PoseEstimator:
     def _estimate_ippe(
         self, detection: Detection, t_capture_s: float, attitude_hint: tuple[float, float] | None
     ) -> MarkerFix | None:
-        corners = np.asarray(detection.corners_px, dtype=np.float64).reshape(4, 2)
-        flat = corners.ravel().tolist()
-        if not all(map(math.isfinite, flat)):
+        corners = np.array(detection.corners_px, dtype=np.float64).reshape(4, 2)  # a copy: the fix keeps it
+        if not all(map(math.isfinite, corners.ravel().tolist())):
             raise PoseError("corners are not finite")
         camera = self.camera
-        # As candidates(): undistortPoints without P would save a step but differs by ~1e-10 m.
-        ideal = cv2.undistortPoints(corners.reshape(4, 1, 2), camera.camera_matrix, camera.distortion, P=camera.camera_matrix)
-        (fx, fy), (cx, cy) = self._focal, self._principal
-        u0, v0, u1, v1, u2, v2, u3, v3 = ideal.ravel().tolist()
-        normalized = np.array([(u0 - cx) / fx, (v0 - cy) / fy, (u1 - cx) / fx, (v1 - cy) / fy,
-                               (u2 - cx) / fx, (v2 - cy) / fy, (u3 - cx) / fx, (v3 - cy) / fy]).reshape(4, 2)
+        # One call does candidates()' work: solvePnPGeneric undistorts the distorted corners
+        # straight to normalized coordinates (the generic path goes through ideal pixels: the
+        # two differ by ~1e-9 rad, rounding amplified by IPPE) and reprojects both solutions
+        # through K and the distortion, returning their RMS per coordinate.
         try:
-            count, rvecs, tvecs, _ = cv2.solvePnPGeneric(self._object, normalized, _IDENTITY, None, flags=self._flag)
+            count, rvecs, tvecs, rms = cv2.solvePnPGeneric(self._object, corners, camera.camera_matrix, camera.distortion, flags=self._flag)
         except cv2.error as exc:
             raise PoseError(f"solvePnP failed: {' '.join(str(exc).split())}") from None
         if count != 2:
             return None
         ts = (tvecs[0].ravel().tolist(), tvecs[1].ravel().tolist())
-        numbers = [*rvecs[0].ravel().tolist(), *rvecs[1].ravel().tolist(), *ts[0], *ts[1]]
-        if not all(map(math.isfinite, numbers)) or ts[0][2] <= 0 or ts[1][2] <= 0:
+        rs = (rvecs[0].ravel().tolist(), rvecs[1].ravel().tolist())
+        if not all(map(math.isfinite, [*rs[0], *rs[1], *ts[0], *ts[1]])) or ts[0][2] <= 0 or ts[1][2] <= 0:
             return None
-        matrices = (cv2.Rodrigues(rvecs[0])[0].tolist(), cv2.Rodrigues(rvecs[1])[0].tolist())
-        # The four corners of both solutions (R_CG x + t for x = (-+h, +-h, 0) in ArUco order) and
-        # both marker centres (t), in C, projected at once.
-        h = self._half_size_m
-        points = []  # flat x, y, z (a flat list converts faster than 10 tuples)
-        for m, (tx, ty, tz) in zip(matrices, ts):
-            ax, ay, az = m[0][0] * h, m[1][0] * h, m[2][0] * h
-            bx, by, bz = m[0][1] * h, m[1][1] * h, m[2][1] * h
-            points += [tx - ax + bx, ty - ay + by, tz - az + bz, tx + ax + bx, ty + ay + by, tz + az + bz,
-                       tx + ax - bx, ty + ay - by, tz + az - bz, tx - ax - bx, ty - ay - by, tz - az - bz]
-        points += ts[0] + ts[1]
-        projected = cv2.projectPoints(np.array(points).reshape(10, 3), _ZERO3, _ZERO3, camera.camera_matrix, camera.distortion)[0]
-        projected = projected.ravel().tolist()
-        x0, y0, x1, y1, x2, y2, x3, y3 = flat
-        errors = []
-        for k in (0, 8):  # RMS over the four corners, as candidates()
-            u0, v0, u1, v1, u2, v2, u3, v3 = projected[k:k + 8]
-            squares = (u0 - x0) ** 2 + (v0 - y0) ** 2 + (u1 - x1) ** 2 + (v1 - y1) ** 2
-            squares += (u2 - x2) ** 2 + (v2 - y2) ** 2 + (u3 - x3) ** 2 + (v3 - y3) ** 2
-            errors.append(math.sqrt(squares / 4.0))
+        # candidates()' RMS over the four corners' pixel distances: sqrt(2) x OpenCV's per coordinate.
+        errors = [e * _SQRT2 for e in rms.ravel().tolist()]
         # choose(): the solver ranks in normalized units, we in pixels; the hint's pick if clearly better.
         order = (0, 1) if errors[0] <= errors[1] else (1, 0)
         chosen, flipped = order[0], False
-        if attitude_hint is not None and self.vision.use_attitude_hint:
+        use_hint = attitude_hint is not None and self.vision.use_attitude_hint
+        matrices = [_rotation_matrix(rs[0]) if use_hint or order[0] == 0 else None,
+                    _rotation_matrix(rs[1]) if use_hint or order[0] == 1 else None]
+        if use_hint:
             hinted = _hinted_up(attitude_hint)
             first, second = (_tilt_disagreement(matrices[i], self._body_from_camera, hinted) for i in order)
             if second < first and first - second > self.vision.attitude_hint_margin_rad:
@@ -326,17 +329,33 @@ class PoseEstimator:
             r_gc = _mul3(r_gb, self._body_from_camera)
         else:
             r_gc = _transpose3(r_cg)
-        camera_position = [-v for v in _apply3(r_gc, t)]  # eq. 14
-        offset = _apply3(r_gb, self._camera_offset)
-        position = np.array([camera_position[i] - offset[i] for i in range(3)])
+        c0, c1, c2 = _apply3(r_gc, t)
+        o0, o1, o2 = _apply3(r_gb, self._camera_offset)
+        camera_position = (-c0, -c1, -c2)  # eq. 14
+        position = np.array((camera_position[0] - o0, camera_position[1] - o1, camera_position[2] - o2))
         roll = math.atan2(r_gb[2][1], r_gb[2][2])  # eqs. 16-17, as euler_from_ground_from_body
         pitch = math.atan2(-r_gb[2][0], math.hypot(r_gb[2][1], r_gb[2][2]))
         yaw = math.atan2(r_gb[1][0], r_gb[0][0])
-        centre = 16 + 2 * chosen
         return build_frozen(MarkerFix, (
-            float(t_capture_s), position, np.array(camera_position), roll, pitch, yaw, corners.copy(), errors[chosen],
-            (projected[centre], projected[centre + 1]), flipped,
+            float(t_capture_s), position, np.array(camera_position), roll, pitch, yaw, corners, errors[chosen],
+            self._project_centre(t), flipped,
         ))  # fmt: skip
+
+    def _project_centre(self, t: list) -> tuple[float, float]:
+        """The marker centre's distorted pixel (projectPoints of t) on floats for the usual
+        (k1, k2, p1, p2[, k3]) model; projectPoints for longer ones."""
+        if self._distortion5 is None:
+            projected = cv2.projectPoints(np.array([t]), _ZERO3, _ZERO3, self.camera.camera_matrix, self.camera.distortion)[0]
+            u, v = projected.ravel().tolist()
+            return u, v
+        k1, k2, p1, p2, k3 = self._distortion5
+        (fx, fy), (cx, cy) = self._focal, self._principal
+        x, y = t[0] / t[2], t[1] / t[2]
+        r2 = x * x + y * y
+        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+        yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+        return fx * xd + cx, fy * yd + cy
 
     def estimate_generic(
         self, detection: Detection, t_capture_s: float, attitude_hint: tuple[float, float] | None = None
