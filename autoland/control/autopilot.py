@@ -156,7 +156,9 @@ class Autopilot:
         self._nav_count += 1
         vx, vy, _ = sample.velocity_body_m_s
         self._nav_window.append((sample.t_capture_s, vx, vy))
-        self._flow_bias.add_velocity(sample.t_capture_s, rotation_xy(self._yaw()) @ np.array([vx, vy]))
+        yaw = self._yaw()
+        c, s = math.cos(yaw), math.sin(yaw)  # rotation_xy(yaw) @ (vx, vy) on floats
+        self._flow_bias.add_velocity_xy(sample.t_capture_s, c * vx - s * vy, s * vx + c * vy)
         self.estimator.add_navdata(sample)
 
     def on_frame(self, t_capture_s: float, fix: MarkerFix | None) -> None:
@@ -169,9 +171,9 @@ class Autopilot:
         self._last_fix = fix
         self._fixes.append(fix)
         self.estimator.add_marker_fix(fix)
-        xy = np.asarray(fix.camera_position_g_m, dtype=float)[:2]
-        self._estimate_bias.add_fix(fix.t_capture_s, xy, fix.yaw_rad)
-        self._flow_bias.add_fix(fix.t_capture_s, xy, fix.yaw_rad)
+        x, y = np.asarray(fix.camera_position_g_m, dtype=float)[:2].tolist()
+        self._estimate_bias.add_fix_xy(fix.t_capture_s, x, y, fix.yaw_rad)
+        self._flow_bias.add_fix_xy(fix.t_capture_s, x, y, fix.yaw_rad)
 
     def request_abort(self, now_s: float) -> None:
         """Ctrl-C: land where it is; a second request cuts the motors."""
@@ -207,7 +209,8 @@ class Autopilot:
         self._now = now_s
         self._estimate = self._estimate_now(now_s)
         if self._estimate is not None:
-            self._estimate_bias.add_velocity(now_s, np.asarray(self._estimate.velocity_g_m_s, dtype=float)[:2])
+            vx, vy = np.asarray(self._estimate.velocity_g_m_s, dtype=float)[:2].tolist()
+            self._estimate_bias.add_velocity_xy(now_s, vx, vy)
         action, command = self._machine.step(now_s, self._failsafe_guard)
         self._last = build_frozen(ControlOutput, (
             action,

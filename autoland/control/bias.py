@@ -44,64 +44,102 @@ class VelocityBiasObserver:
         self.window_s = window_s
         self.time_constant_s = time_constant_s
         self.max_bias_m_s = max_bias_m_s
-        self._samples: deque[tuple[float, float, float]] = deque(maxlen=2048)  # (t, vx_G, vy_G)
+        # (t, vx_G, vy_G, and the sums of vx_G, vy_G over every sample appended before this one):
+        # a window's sum is the difference of two running sums (rounding ~1e-16 of the running
+        # sum, not the window's own sum in order) while the sample times increase.
+        self._samples: deque[tuple[float, float, float, float, float]] = deque(maxlen=2048)
+        self._samples_in_order = True  # times never decreased (else: the windows are summed by a scan)
         self._fixes: deque[tuple[float, float, float]] = deque(maxlen=256)  # (t, x_G, y_G)
-        self._bias_body = np.zeros(2)
+        self._bias = (0.0, 0.0)  # body frame
         self._last_update_t: float | None = None
-        self._bias_g_cache: tuple[tuple[float, int], np.ndarray] | None = None  # ((yaw, updates), bias_g)
+        self._bias_g_cache: tuple[tuple[float, int], tuple[float, float]] | None = None  # ((yaw, updates), bias_g)
         self.updates = 0
 
+    @property
+    def _bias_body(self) -> np.ndarray:
+        return np.array(self._bias)
+
     def add_velocity(self, t_s: float, velocity_g_xy: np.ndarray) -> None:
-        self._samples.append((t_s, float(velocity_g_xy[0]), float(velocity_g_xy[1])))
+        self.add_velocity_xy(t_s, float(velocity_g_xy[0]), float(velocity_g_xy[1]))
+
+    def add_velocity_xy(self, t_s: float, vx: float, vy: float) -> None:
+        samples = self._samples
+        if samples:
+            t, px, py, sx, sy = samples[-1]
+            if t_s < t:
+                self._samples_in_order = False
+            samples.append((t_s, vx, vy, sx + px, sy + py))
+        else:
+            samples.append((t_s, vx, vy, 0.0, 0.0))
 
     def add_fix(self, t_s: float, xy_g: np.ndarray, yaw_rad: float) -> None:
         """A vision position; once one lies a window earlier, update the bias."""
+        self.add_fix_xy(t_s, float(xy_g[0]), float(xy_g[1]), yaw_rad)
+
+    def add_fix_xy(self, t_s: float, x: float, y: float, yaw_rad: float) -> None:
         fixes, samples = self._fixes, self._samples
-        fixes.append((t_s, float(xy_g[0]), float(xy_g[1])))
+        fixes.append((t_s, x, y))
         # Fix times increase: a fix older than 1.5 windows is never a start again, and a sample
         # older than the oldest remaining fix is never inside a window again (keeps this O(window)).
-        while len(fixes) > 1 and t_s - fixes[0][0] > self.window_s * 1.5:
+        longest, shortest = self.window_s * 1.5, self.window_s * 0.8
+        while len(fixes) > 1 and t_s - fixes[0][0] > longest:
             fixes.popleft()
         while samples and samples[0][0] < fixes[0][0]:
             samples.popleft()
         start = None
         for fix in fixes:
-            if t_s - fix[0] <= self.window_s * 1.5 and t_s - fix[0] >= self.window_s * 0.8:
+            if t_s - fix[0] <= longest and t_s - fix[0] >= shortest:
                 start = fix
                 break
         if start is None:
             return
         t0, x0, y0 = start
-        n, sx, sy = 0, 0.0, 0.0
-        for t, vx, vy in samples:  # summed in order on floats, as np.mean(axis=0) adds the rows
-            if t0 <= t <= t_s:
-                n, sx, sy = n + 1, sx + vx, sy + vy
-        if n < 3:
-            return
-        # On floats, the same operations as the numpy 2-vectors they replace (building those was
-        # a third of the observer's time): source - vision, then rot_z(yaw)[:2, :2].T @ it, which
-        # numpy computes as a dot product per row from +0.0, each product rounded, added in order
-        # (bit for bit, signed zeros included, on 300 000 random cases).
+        if self._samples_in_order:  # the samples in [t0, t_s]: one contiguous run
+            first, end = 0, len(samples)
+            while first < end and samples[first][0] < t0:
+                first += 1
+            while end > first and samples[end - 1][0] > t_s:
+                end -= 1
+            n = end - first
+            if n < 3:
+                return
+            _, vx, vy, sx, sy = samples[end - 1]
+            _, _, _, bx, by = samples[first]
+            sx, sy = (sx + vx) - bx, (sy + vy) - by
+        else:
+            n, sx, sy = 0, 0.0, 0.0
+            for t, vx, vy, _, _ in samples:
+                if t0 <= t <= t_s:
+                    n, sx, sy = n + 1, sx + vx, sy + vy
+            if n < 3:
+                return
+        # source - vision, turned into the body frame: rot_z(yaw)[:2, :2].T @ it.
         dt = t_s - t0
-        d0 = sx / n - (float(xy_g[0]) - x0) / dt
-        d1 = sy / n - (float(xy_g[1]) - y0) / dt
+        d0 = sx / n - (x - x0) / dt
+        d1 = sy / n - (y - y0) / dt
         c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-        m0, m1 = 0.0 + c * d0 + s * d1, 0.0 + -s * d0 + c * d1
+        m0, m1 = c * d0 + s * d1, c * d1 - s * d0
         since = dt if self._last_update_t is None else max(0.0, t_s - self._last_update_t)
         gain = 1.0 - math.exp(-since / self.time_constant_s)
-        b0, b1 = self._bias_body.tolist()
+        b0, b1 = self._bias
         b0, b1 = b0 + gain * (m0 - b0), b1 + gain * (m1 - b1)
-        # np.hypot only when the clamp may apply: hypot <= |b0| + |b1|, rounding far below 1 %.
-        if abs(b0) + abs(b1) > 0.99 * self.max_bias_m_s and (norm := float(np.hypot(b0, b1))) > self.max_bias_m_s:
+        # The norm only when the clamp may apply: hypot <= |b0| + |b1|, rounding far below 1 %.
+        if abs(b0) + abs(b1) > 0.99 * self.max_bias_m_s and (norm := math.hypot(b0, b1)) > self.max_bias_m_s:
             scale = self.max_bias_m_s / norm
             b0, b1 = b0 * scale, b1 * scale
-        self._bias_body = np.array([b0, b1])
+        self._bias = (b0, b1)
         self._last_update_t = t_s
         self.updates += 1
 
-    def bias_g(self, yaw_rad: float) -> np.ndarray:
-        """The bias to subtract from the source's velocity, in frame G at this yaw."""
+    def bias_g_xy(self, yaw_rad: float) -> tuple[float, float]:
+        """The bias to subtract from the source's velocity, in frame G at this yaw: rot_z(yaw) b."""
         key = (yaw_rad, self.updates)  # asked several times per step at the same yaw
-        if self._bias_g_cache is None or self._bias_g_cache[0] != key:
-            self._bias_g_cache = (key, rotation_xy(yaw_rad) @ self._bias_body)
-        return self._bias_g_cache[1].copy()
+        cache = self._bias_g_cache
+        if cache is None or cache[0] != key:
+            b0, b1 = self._bias
+            c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+            cache = self._bias_g_cache = (key, (c * b0 - s * b1, s * b0 + c * b1))
+        return cache[1]
+
+    def bias_g(self, yaw_rad: float) -> np.ndarray:
+        return np.array(self.bias_g_xy(yaw_rad))
