@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from autoland.control.bias import VelocityBiasObserver, rotation_xy
+from autoland.control.bias import VelocityBiasObserver
 from autoland.control.commands import pilot_command
 from autoland.control.machine import Go, StateMachine, StateSpec, Transition
 from autoland.control.pid import Pid
@@ -99,7 +99,7 @@ class Autopilot:
         self.dry_run = dry_run
         self._navdata_delay_s = config.estimator.navdata_delay_s
         self._video_delay_s = config.estimator.video_delay_s
-        self._camera_offset_xy = np.asarray(config.camera.mount_offset_body_m, dtype=float)[:2]
+        self._camera_offset_xy = tuple(np.asarray(config.camera.mount_offset_body_m, dtype=float)[:2].tolist())
         self._image_size = (config.camera.width_px, config.camera.height_px)
 
         gains = config.control.approach
@@ -120,9 +120,11 @@ class Autopilot:
         self._flow_bias = VelocityBiasObserver(vb.window_s, vb.time_constant_s, vb.max_m_s)
         self._nav_count = 0
         self._nav_mean_cache: tuple[int, tuple[float, float], float] | None = None  # (_nav_count, the still window's mean, its norm)
-        self._offset_cache: tuple[float, np.ndarray] | None = None  # (yaw, the camera offset in G at that yaw)
+        self._offset_cache: tuple[float, tuple[float, float]] | None = None  # (yaw, the camera offset in G at that yaw)
         self._nav_window: deque[tuple[float, float, float]] = deque(maxlen=1024)  # bounded: 5 s at 200 Hz
         self._fixes: deque[MarkerFix] = deque(maxlen=256)  # bounded: ~8 s of fixes at 30 fps
+        self._fix_points: deque[tuple[float, float, float]] = deque(maxlen=256)  # (t_capture, x, y) of each fix's camera
+        self._fixes_in_order = True  # capture times never decreased: fixes_since is a suffix
         self._consecutive_fixes = 0
         self._frames = 0
         self._last_fix: MarkerFix | None = None
@@ -172,6 +174,10 @@ class Autopilot:
         self._fixes.append(fix)
         self.estimator.add_marker_fix(fix)
         x, y = np.asarray(fix.camera_position_g_m, dtype=float)[:2].tolist()
+        points = self._fix_points
+        if points and fix.t_capture_s < points[-1][0]:
+            self._fixes_in_order = False
+        points.append((fix.t_capture_s, x, y))
         self._estimate_bias.add_fix_xy(fix.t_capture_s, x, y, fix.yaw_rad)
         self._flow_bias.add_fix_xy(fix.t_capture_s, x, y, fix.yaw_rad)
 
@@ -252,19 +258,25 @@ class Autopilot:
         Used below blind_height_m: the flow (a few cm/s of bias) drifts less over the last second
         than a filter velocity learnt from jittery vision."""
         fix = self._last_fix
-        xy = np.asarray(fix.camera_position_g_m, dtype=float)[:2].copy()
-        rotation = rotation_xy(self._yaw())
-        bias = self._bias(self._flow_bias)
+        x, y = np.asarray(fix.camera_position_g_m, dtype=float)[:2].tolist()
+        yaw = self._yaw()
+        c, s = math.cos(yaw), math.sin(yaw)  # rotation_xy(yaw) on floats
+        bx, by = self._bias_xy(self._flow_bias)
         previous = fix.t_capture_s
         for t, vx, vy in self._nav_window:
             if t <= fix.t_capture_s:
                 continue
-            xy += (rotation @ np.array([vx, vy]) - bias) * (t - previous)
+            dt = t - previous
+            x += (c * vx - s * vy - bx) * dt
+            y += (s * vx + c * vy - by) * dt
             previous = t
-        return xy
+        return np.array((x, y))
 
     def _bias(self, observer: VelocityBiasObserver) -> np.ndarray:
-        return observer.bias_g(self._yaw()) if self._bias_enabled else np.zeros(2)
+        return np.array(self._bias_xy(observer))
+
+    def _bias_xy(self, observer: VelocityBiasObserver) -> tuple[float, float]:
+        return observer.bias_g_xy(self._yaw()) if self._bias_enabled else (0.0, 0.0)
 
     def _flow_velocity_xy(self) -> np.ndarray:
         """The latest optical flow in G minus its learnt bias (averaging it over 0.2 s was
@@ -272,25 +284,37 @@ class Autopilot:
         if self._nav is None:
             return np.zeros(2)
         vx, vy, _ = self._nav.velocity_body_m_s
-        return rotation_xy(self._yaw()) @ np.array([vx, vy]) - self._bias(self._flow_bias)
+        yaw = self._yaw()
+        c, s = math.cos(yaw), math.sin(yaw)  # rotation_xy(yaw) on floats
+        bx, by = self._bias_xy(self._flow_bias)
+        return np.array((c * vx - s * vy - bx, s * vx + c * vy - by))
 
     def _camera_xy(self, estimate=None) -> np.ndarray | None:
+        xy = self._camera_xy_pair(estimate)
+        return None if xy is None else np.array(xy)
+
+    def _camera_xy_pair(self, estimate=None) -> tuple[float, float] | None:
+        """_camera_xy as two floats."""
         if estimate is None and self._estimate is not None and self._blind():
-            return self._dead_reckoned_xy()
+            return tuple(self._dead_reckoned_xy().tolist())
         current = estimate is None
         estimate = estimate if estimate is not None else self._estimate
         if estimate is None:
             return None
-        position = np.asarray(estimate.position_g_m, dtype=float)
+        px, py = np.asarray(estimate.position_g_m, dtype=float)[:2].tolist()
         yaw = float(estimate.yaw_rad)
-        if self._offset_cache is None or self._offset_cache[0] != yaw:  # asked twice or more per step
-            self._offset_cache = (yaw, rotation_xy(yaw) @ self._camera_offset_xy)
-        xy = position[:2] + self._offset_cache[1]
+        cache = self._offset_cache
+        if cache is None or cache[0] != yaw:  # asked twice or more per step
+            c, s = math.cos(yaw), math.sin(yaw)  # rotation_xy(yaw) @ offset on floats
+            ox, oy = self._camera_offset_xy
+            cache = self._offset_cache = (yaw, (c * ox - s * oy, s * ox + c * oy))
+        x, y = px + cache[1][0], py + cache[1][1]
         if current and self._last_fix is not None and self._marker_lost(self._now):
             # Without vision the filter dead-reckons on its biased velocity: take the drift back.
-            unseen_s = self._now - self._video_delay_s - self._last_fix.t_capture_s
-            xy = xy - self._bias(self._estimate_bias) * max(0.0, unseen_s)
-        return xy
+            unseen_s = max(0.0, self._now - self._video_delay_s - self._last_fix.t_capture_s)
+            bx, by = self._bias_xy(self._estimate_bias)
+            x, y = x - bx * unseen_s, y - by * unseen_s
+        return x, y
 
     def _velocity_xy(self, estimate=None) -> np.ndarray:
         if estimate is None and self._estimate is not None and self._blind():
@@ -298,7 +322,9 @@ class Autopilot:
         estimate = estimate if estimate is not None else self._estimate
         if estimate is None:
             return np.zeros(2)
-        return np.asarray(estimate.velocity_g_m_s, dtype=float)[:2] - self._bias(self._estimate_bias)
+        vx, vy = np.asarray(estimate.velocity_g_m_s, dtype=float)[:2].tolist()
+        bx, by = self._bias_xy(self._estimate_bias)
+        return np.array((vx - bx, vy - by))
 
     def _height(self) -> float | None:
         if self._estimate is not None:
@@ -306,8 +332,8 @@ class Autopilot:
         return None if self._nav is None else self._nav.height_m
 
     def _error_m(self) -> float | None:
-        xy = self._camera_xy()
-        return None if xy is None else float(np.hypot(*xy))
+        xy = self._camera_xy_pair()
+        return None if xy is None else math.hypot(*xy)
 
     def _yaw(self) -> float:
         if self._estimate is not None:
@@ -367,7 +393,7 @@ class Autopilot:
         # product per row from +0.0, each product rounded, added in order (bit for bit, signed
         # zeros included, on 300 000 random cases; the untransposed product, whose kernel fuses
         # multiply-adds, stays numpy).
-        b0, b1 = self._bias(self._flow_bias).tolist()
+        b0, b1 = self._bias_xy(self._flow_bias)
         yaw = self._yaw()
         c, s = math.cos(yaw), math.sin(yaw)
         return math.hypot(mx - (0.0 + c * b0 + s * b1), my - (0.0 + -s * b0 + c * b1))
@@ -392,8 +418,16 @@ class Autopilot:
 
     def _situation(self, now_s: float) -> Situation:
         def fixes_since(t_s: float) -> list[tuple[float, float, float]]:
-            return [(f.t_capture_s, float(f.camera_position_g_m[0]), float(f.camera_position_g_m[1]))
-                    for f in self._fixes if f.t_capture_s >= t_s]
+            points = self._fix_points
+            if not self._fixes_in_order:
+                return [p for p in points if p[0] >= t_s]
+            since = []  # the newest ones, a suffix: read from the end
+            for p in reversed(points):
+                if p[0] < t_s:
+                    break
+                since.append(p)
+            since.reverse()
+            return since
 
         def predict(t_s: float):
             if self._blind():
@@ -403,17 +437,19 @@ class Autopilot:
             # The estimator extrapolated on its biased velocity: take the bias's share back.
             return self._camera_xy(estimate) - self._bias(self._estimate_bias) * (t_s - now_s), self._velocity_xy(estimate)
 
+        camera_xy, velocity_xy, height, yaw = self._camera_xy(), self._velocity_xy(), self._height(), self._yaw()
+        marker_seen, nav_speed, flow_speed, scale = self._marker_seen(now_s), self._nav_speed(), self._nav_speed(corrected=True), self._scale()
         return build_frozen(Situation, (  # the values in the fields' order, as before
             now_s,
-            self._camera_xy(),
-            self._velocity_xy(),
-            self._height(),
-            self._yaw(),
-            self._marker_seen(now_s),
-            self._nav_speed(),
-            self._nav_speed(corrected=True),
-            self.phases.centre_radius_m * self._scale(),
-            self.phases.descent_hold_radius_m * self._scale(),
+            camera_xy,
+            velocity_xy,
+            height,
+            yaw,
+            marker_seen,
+            nav_speed,
+            flow_speed,
+            self.phases.centre_radius_m * scale,
+            self.phases.descent_hold_radius_m * scale,
             self._blind(),
             math.inf if self._last_fix is None else now_s - self._last_fix.t_capture_s,
             fixes_since,

@@ -12,11 +12,16 @@ import math
 
 import numpy as np
 
-from autoland.types import PilotCommand
+from autoland.types import PilotCommand, build_frozen
 
 
 def _clamp(value: float, limit: float = 1.0) -> float:
     return float(min(limit, max(-limit, value)))
+
+
+def _clamp1(value: float) -> float:
+    """_clamp(value) for a float, NaN included (-1.0): min/max return one of their arguments."""
+    return 1.0 if value > 1.0 else value if value >= -1.0 else -1.0
 
 
 def body_from_ground_xy(demand_g: np.ndarray, yaw_rad: float) -> tuple[float, float]:
@@ -24,7 +29,7 @@ def body_from_ground_xy(demand_g: np.ndarray, yaw_rad: float) -> tuple[float, fl
     rot_z(yaw).T @ (x, y, 0) on floats as numpy computes it, a dot product per row, each product
     rounded, added in order, the zero z term included (it turns -0.0 into 0.0); bit for bit on
     200 000 random cases."""
-    x, y = float(demand_g[0]), float(demand_g[1])
+    x, y = demand_g.tolist()[:2] if type(demand_g) is np.ndarray else (float(demand_g[0]), float(demand_g[1]))
     c, s = math.cos(yaw_rad), math.sin(yaw_rad)
     return c * x + s * y + 0.0, -s * x + c * y + 0.0
 
@@ -32,10 +37,10 @@ def body_from_ground_xy(demand_g: np.ndarray, yaw_rad: float) -> tuple[float, fl
 def pilot_command(demand_g_xy: np.ndarray, climb: float, yaw_rate_ccw: float, yaw_rad: float) -> PilotCommand:
     """PCMD (flag 1) from ground-frame fractions, using the estimated yaw of the body in G."""
     forward, left = body_from_ground_xy(demand_g_xy, yaw_rad)
-    return PilotCommand(
-        hover=False,
-        roll=_clamp(-left),  # moving left is a negative roll
-        pitch=_clamp(-forward),  # moving forward is nose down, a negative pitch
-        gaz=_clamp(climb),
-        yaw=_clamp(-yaw_rate_ccw),  # counter-clockwise in G is anticlockwise: negative for the drone
-    )
+    return build_frozen(PilotCommand, (  # hover, roll, pitch, gaz, yaw
+        False,
+        _clamp1(-left),  # moving left is a negative roll
+        _clamp1(-forward),  # moving forward is nose down, a negative pitch
+        _clamp(climb),
+        _clamp(-yaw_rate_ccw),  # counter-clockwise in G is anticlockwise: negative for the drone
+    ))  # fmt: skip

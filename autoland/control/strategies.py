@@ -14,6 +14,7 @@ demand in frame G. It is pure: the time comes in the situation.
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -21,6 +22,7 @@ import numpy as np
 
 from autoland.control.params import ControlParams
 from autoland.control.pid import Pid
+from autoland.types import build_frozen
 
 
 @dataclass(frozen=True)
@@ -165,6 +167,17 @@ def _clip_norm(vector: np.ndarray, limit: float) -> np.ndarray:
     return vector if norm <= limit or norm == 0.0 else vector * (limit / norm)
 
 
+def _clip_norm_xy(x: float, y: float, limit: float) -> tuple[float, float]:
+    """_clip_norm on two floats (math.hypot for np.hypot: the same to rounding)."""
+    if abs(x) + abs(y) <= 0.99 * limit:
+        return x, y
+    norm = math.hypot(x, y)
+    if norm <= limit or norm == 0.0:
+        return x, y
+    scale = limit / norm
+    return x * scale, y * scale
+
+
 class MovementSlicer(Strategy):
     """Figure 6 in both axes at once: each axis moves for its own T, then one common halt."""
 
@@ -214,15 +227,19 @@ class MovementSlicer(Strategy):
         if not self.p.active_halt:
             return Horizontal.halt(centred=centred, note=note)
         velocity = s.velocity_xy_g_m_s
+        vx, vy = velocity.tolist()
         # Learn from the drift only, not from braking the move's momentum (which would teach
         # a trim against the last move): the halt's first half second and fast phases are out.
-        settled = s.now_s - self._halt_since >= self.p.halt_settle_s and _norm_within(*velocity, 2 * self.phases.still_speed_m_s)
-        if self._trim_t is not None and settled and s.marker_seen and not s.blind and _norm_within(*s.camera_xy_g_m, self.p.trim_zone_m):
+        settled = s.now_s - self._halt_since >= self.p.halt_settle_s and _norm_within(vx, vy, 2 * self.phases.still_speed_m_s)
+        if self._trim_t is not None and settled and s.marker_seen and not s.blind and _norm_within(*s.camera_xy_g_m.tolist(), self.p.trim_zone_m):
             dt = min(0.1, max(0.0, s.now_s - self._trim_t))
             self.trim = _clip_norm(self.trim - self.p.halt_ki * velocity * dt, self.p.trim_limit)
         self._trim_t = s.now_s
-        demand = _clip_norm(self.trim - self.p.halt_kv * velocity, self.p.max_command)
-        return Horizontal(hover=False, demand_g=demand, centred=centred, note=note)
+        # trim - halt_kv velocity, clipped, on floats (numpy's element-wise products are the same).
+        kv = self.p.halt_kv
+        t0, t1 = self.trim.tolist()
+        demand = _clip_norm_xy(t0 - kv * vx, t1 - kv * vy, self.p.max_command)
+        return build_frozen(Horizontal, (False, np.array(demand), centred, note))
 
     def centre(self, s: Situation) -> Horizontal:
         if not self._halting:
