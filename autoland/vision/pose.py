@@ -307,38 +307,47 @@ class PoseEstimator:
         # candidates()' RMS over the four corners' pixel distances: sqrt(2) x OpenCV's per coordinate.
         errors = [e * _SQRT2 for e in rms.ravel().tolist()]
         # choose(): the solver ranks in normalized units, we in pixels; the hint's pick if clearly better.
-        order = (0, 1) if errors[0] <= errors[1] else (1, 0)
-        chosen, flipped = order[0], False
-        use_hint = attitude_hint is not None and self.vision.use_attitude_hint
-        matrices = [_rotation_matrix(rs[0]) if use_hint or order[0] == 0 else None,
-                    _rotation_matrix(rs[1]) if use_hint or order[0] == 1 else None]
-        if use_hint:
+        chosen = 0 if errors[0] <= errors[1] else 1
+        flipped = False
+        r_cg = _rotation_matrix(rs[chosen])
+        if attitude_hint is not None and self.vision.use_attitude_hint:
+            other = _rotation_matrix(rs[1 - chosen])
             hinted = _hinted_up(attitude_hint)
-            first, second = (_tilt_disagreement(matrices[i], self._body_from_camera, hinted) for i in order)
+            first = _tilt_disagreement(r_cg, self._body_from_camera, hinted)
+            second = _tilt_disagreement(other, self._body_from_camera, hinted)
             if second < first and first - second > self.vision.attitude_hint_margin_rad:
-                chosen, flipped = order[1], True
+                chosen, flipped, r_cg = 1 - chosen, True, other
         self.solved += 1
-        self.flips_avoided += int(flipped)
-        self.without_hint += int(attitude_hint is None)
-        r_cg, t = matrices[chosen], ts[chosen]
-        r_gb = _mul3(_transpose3(r_cg), self._camera_from_body)  # R_GC R_CB
+        self.flips_avoided += flipped
+        self.without_hint += attitude_hint is None
+        t = ts[chosen]
+        (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = self._camera_from_body  # R_CB
         if self.vision.position_tilt == "imu" and attitude_hint is not None:
-            # final_pose(): the IMU's tilt with the solver's yaw, the solver's t.
-            yaw = math.atan2(r_gb[1][0], r_gb[0][0])
-            r_gb = _ground_from_body(attitude_hint[0], attitude_hint[1], yaw)
-            r_gc = _mul3(r_gb, self._body_from_camera)
+            # final_pose(): the IMU's tilt with the solver's yaw (from R_GB = R_CG^T R_CB's first
+            # column), the solver's t; the camera centre -R_GB (R_BC t).
+            g00 = r_cg[0][0] * b00 + r_cg[1][0] * b10 + r_cg[2][0] * b20
+            g10 = r_cg[0][1] * b00 + r_cg[1][1] * b10 + r_cg[2][1] * b20
+            r_gb = _ground_from_body(attitude_hint[0], attitude_hint[1], math.atan2(g10, g00))
+            c0, c1, c2 = _apply3(r_gb, _apply3(self._body_from_camera, t))
         else:
-            r_gc = _transpose3(r_cg)
-        c0, c1, c2 = _apply3(r_gc, t)
+            r_gb = _mul3(_transpose3(r_cg), self._camera_from_body)
+            (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = r_cg
+            t0, t1, t2 = t
+            c0, c1, c2 = m00 * t0 + m10 * t1 + m20 * t2, m01 * t0 + m11 * t1 + m21 * t2, m02 * t0 + m12 * t1 + m22 * t2  # R_CG^T t
         o0, o1, o2 = _apply3(r_gb, self._camera_offset)
-        camera_position = (-c0, -c1, -c2)  # eq. 14
-        position = np.array((camera_position[0] - o0, camera_position[1] - o1, camera_position[2] - o2))
-        roll = math.atan2(r_gb[2][1], r_gb[2][2])  # eqs. 16-17, as euler_from_ground_from_body
-        pitch = math.atan2(-r_gb[2][0], math.hypot(r_gb[2][1], r_gb[2][2]))
-        yaw = math.atan2(r_gb[1][0], r_gb[0][0])
+        (_, _, _), (r10, _, _), (r20, r21, r22) = r_gb
+        r00 = r_gb[0][0]
         return build_frozen(MarkerFix, (
-            float(t_capture_s), position, np.array(camera_position), roll, pitch, yaw, corners, errors[chosen],
-            self._project_centre(t), flipped,
+            float(t_capture_s),
+            np.array((-c0 - o0, -c1 - o1, -c2 - o2)),  # the body origin: eq. 14's camera centre minus the offset
+            np.array((-c0, -c1, -c2)),  # eq. 14
+            math.atan2(r21, r22),  # eqs. 16-17, as euler_from_ground_from_body
+            math.atan2(-r20, math.hypot(r21, r22)),
+            math.atan2(r10, r00),
+            corners,
+            errors[chosen],
+            self._project_centre(t),
+            flipped,
         ))  # fmt: skip
 
     def _project_centre(self, t: list) -> tuple[float, float]:
