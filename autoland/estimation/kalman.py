@@ -83,10 +83,13 @@ _COVARIANCE_FROM_STATE = np.array([
 ])
 
 
+_COVARIANCE_INDEX = _COVARIANCE_FROM_STATE.reshape(6, 6)  # take() with it gives P's shape at once
+
+
 def filter_from_state(s: tuple) -> tuple[np.ndarray, np.ndarray]:
-    """(x (6,), P (6, 6)) of a state tuple."""
+    """(x (6,), P (6, 6)) of a state tuple (x a view of a fresh array, P a fresh array)."""
     values = np.array(s + (0.0,))
-    return values[:6].copy(), values.take(_COVARIANCE_FROM_STATE).reshape(6, 6)
+    return values[:6], values.take(_COVARIANCE_INDEX)
 
 
 def predict_state(s: tuple, dt: float, q_position: float, q_velocity: float) -> tuple:
@@ -251,6 +254,18 @@ class _Entry:
         self.level_velocity: tuple[float, float, float] | None = None  # navdata: R(theta) R(phi) V_B
 
 
+def _counted(outcome: str | None) -> tuple[str, ...]:
+    """The counters an outcome ("nav_fused", "yaw_rejected+fix_fused", ...) adds one to."""
+    names: list[str] = []
+    for part in (outcome or "").split("+"):
+        names += {"nav_rejected": ["rejected_navdata"], "fix_rejected": ["rejected_fixes"], "fix_fused": ["fixes_fused"],
+                  "snap": ["snaps", "fixes_fused"], "yaw_rejected": ["rejected_yaw"]}.get(part, [])
+    return tuple(names)
+
+
+_COUNTED: dict[str | None, tuple[str, ...]] = {}  # outcome -> _counted(outcome), filled as they occur
+
+
 def _level_velocity(nav: NavSample) -> tuple[float, float, float]:
     """R(theta) R(phi) V_B of eq. 9: the body velocity in the yaw-aligned level frame."""
     vx, vy, vz = nav.velocity_body_m_s
@@ -292,7 +307,7 @@ class LandingEstimator:
     def add_navdata(self, sample: NavSample) -> None:
         values = (sample.t_capture_s, sample.roll_rad, sample.pitch_rad, sample.yaw_rad, sample.height_m,
                   *sample.velocity_body_m_s)
-        if not all(math.isfinite(v) for v in values):
+        if not all(map(math.isfinite, values)):
             return
         self.counters.navdata += 1
         bisect.insort(self._nav_yaw, (sample.t_capture_s, sample.yaw_rad))
@@ -302,7 +317,7 @@ class LandingEstimator:
 
     def add_marker_fix(self, fix: MarkerFix) -> None:
         values = (fix.t_capture_s, fix.yaw_rad, *np.asarray(fix.position_g_m, dtype=float).tolist())
-        if not all(math.isfinite(v) for v in values):
+        if not all(map(math.isfinite, values)):
             return
         self.counters.fixes += 1
         self._add(fix.t_capture_s, "fix", fix)
@@ -434,18 +449,11 @@ class LandingEstimator:
     def _count(self, before: str | None, after: str) -> None:
         c = self.counters
         for outcome, sign in ((before, -1), (after, +1)):
-            for part in (outcome or "").split("+"):
-                if part == "nav_rejected":
-                    c.rejected_navdata += sign
-                elif part == "fix_rejected":
-                    c.rejected_fixes += sign
-                elif part == "fix_fused":
-                    c.fixes_fused += sign
-                elif part == "snap":
-                    c.snaps += sign
-                    c.fixes_fused += sign
-                elif part == "yaw_rejected":
-                    c.rejected_yaw += sign
+            counted = _COUNTED.get(outcome)
+            if counted is None:
+                counted = _COUNTED[outcome] = _counted(outcome)
+            for name in counted:
+                setattr(c, name, getattr(c, name) + sign)
 
     def _apply_navdata(self, entry: _Entry) -> str:
         p = self.params
