@@ -120,10 +120,11 @@ def _gain2(s00: float, s01: float, s11: float, y0: float, y1: float):
     return y0 * w0 + y1 * w1, i00, i01, i11, w0, w1
 
 
-def _xy_block_updated(s: tuple, ci: tuple, cj: tuple, gain: tuple) -> list:
+def _xy_block_updated(s: tuple, ci: tuple, cj: tuple, gain: tuple, z_part: tuple) -> tuple:
     """filterpy's update restricted to the (x, y, vx, vy) block, two components measured:
     x += K y = P H^T S^-1 y, P -= K H P. ci, cj: the block's columns of the measured components
-    (P H^T), which by symmetry are also its rows (H P). Returns x, y, vx, vy and the 10 entries."""
+    (P H^T), which by symmetry are also its rows (H P). Returns the whole state tuple with
+    z_part = (z, vz, and the z block's three entries) as given."""
     _, i00, i01, i11, w0, w1 = gain
     c0, c1, c2, c3 = ci
     d0, d1, d2, d3 = cj
@@ -131,14 +132,16 @@ def _xy_block_updated(s: tuple, ci: tuple, cj: tuple, gain: tuple) -> list:
     k10, k11 = c1 * i00 + d1 * i01, c1 * i01 + d1 * i11
     k20, k21 = c2 * i00 + d2 * i01, c2 * i01 + d2 * i11
     k30, k31 = c3 * i00 + d3 * i01, c3 * i01 + d3 * i11
-    a00, a01, a02, a03, a11, a12, a13, a22, a23, a33 = s[6:16]
-    return [
-        s[0] + c0 * w0 + d0 * w1, s[1] + c1 * w0 + d1 * w1, s[3] + c2 * w0 + d2 * w1, s[4] + c3 * w0 + d3 * w1,
+    px, py, _, vx, vy, _, a00, a01, a02, a03, a11, a12, a13, a22, a23, a33 = s[:16]
+    pz, vz, z00, z01, z11 = z_part
+    return (
+        px + c0 * w0 + d0 * w1, py + c1 * w0 + d1 * w1, pz, vx + c2 * w0 + d2 * w1, vy + c3 * w0 + d3 * w1, vz,
         a00 - (k00 * c0 + k01 * d0), a01 - (k00 * c1 + k01 * d1), a02 - (k00 * c2 + k01 * d2), a03 - (k00 * c3 + k01 * d3),
         a11 - (k10 * c1 + k11 * d1), a12 - (k10 * c2 + k11 * d2), a13 - (k10 * c3 + k11 * d3),
         a22 - (k20 * c2 + k21 * d2), a23 - (k20 * c3 + k21 * d3),
         a33 - (k30 * c3 + k31 * d3),
-    ]
+        z00, z01, z11,
+    )
 
 
 def update_navdata(s: tuple, z: tuple, r: tuple, gate: float) -> tuple | None:
@@ -150,14 +153,12 @@ def update_navdata(s: tuple, z: tuple, r: tuple, gate: float) -> tuple | None:
     gain_xy = _gain2(a22 + r[1], a23, a33 + r[2], z[1] - s[3], z[2] - s[4])
     if gain_z[0] + gain_xy[0] > gate:
         return None
-    px, py, vx, vy, *xy = _xy_block_updated(s, (a02, a12, a22, a23), (a03, a13, a23, a33), gain_xy)
     _, i00, i01, i11, w0, w1 = gain_z
     k00, k01 = z00 * i00 + z01 * i01, z00 * i01 + z01 * i11
     k10, k11 = z01 * i00 + z11 * i01, z01 * i01 + z11 * i11
-    return (
-        px, py, s[2] + z00 * w0 + z01 * w1, vx, vy, s[5] + z01 * w0 + z11 * w1, *xy,
-        z00 - (k00 * z00 + k01 * z01), z01 - (k00 * z01 + k01 * z11), z11 - (k10 * z01 + k11 * z11),
-    )
+    z_part = (s[2] + z00 * w0 + z01 * w1, s[5] + z01 * w0 + z11 * w1,
+              z00 - (k00 * z00 + k01 * z01), z01 - (k00 * z01 + k01 * z11), z11 - (k10 * z01 + k11 * z11))
+    return _xy_block_updated(s, (a02, a12, a22, a23), (a03, a13, a23, a33), gain_xy, z_part)
 
 
 def update_vision(s: tuple, position: tuple, variances: tuple, gate: float) -> tuple | None:
@@ -172,11 +173,12 @@ def update_vision(s: tuple, position: tuple, variances: tuple, gate: float) -> t
         chi += y * y / sz
     if chi > gate:
         return None
-    px, py, vx, vy, *xy = _xy_block_updated(s, (a00, a01, a02, a03), (a01, a11, a12, a13), gain)
     if len(variances) == 2:
-        return (px, py, s[2], vx, vy, s[5], *xy, *s[16:19])
-    k0, k1 = z00 / sz, z01 / sz  # the scalar update of z on the (z, vz) block
-    return (px, py, s[2] + k0 * y, vx, vy, s[5] + k1 * y, *xy, z00 - k0 * z00, z01 - k0 * z01, z11 - k1 * z01)
+        z_part = (s[2], s[5], *s[16:19])
+    else:
+        k0, k1 = z00 / sz, z01 / sz  # the scalar update of z on the (z, vz) block
+        z_part = (s[2] + k0 * y, s[5] + k1 * y, z00 - k0 * z00, z01 - k0 * z01, z11 - k1 * z01)
+    return _xy_block_updated(s, (a00, a01, a02, a03), (a01, a11, a12, a13), gain, z_part)
 
 
 def turn_velocity(s: tuple, angle_rad: float) -> tuple:
