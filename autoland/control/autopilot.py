@@ -26,9 +26,9 @@ from autoland.control.bias import VelocityBiasObserver
 from autoland.control.commands import pilot_command
 from autoland.control.machine import Go, StateMachine, StateSpec, Transition
 from autoland.control.pid import Pid
-from autoland.control.strategies import Horizontal, Situation, make_strategy
+from autoland.control.strategies import Horizontal, Situation, make_strategy, situation
 from autoland.frames import wrap_angle
-from autoland.types import FlightAction, MarkerFix, NavSample, PilotCommand, build_frozen
+from autoland.types import FlightAction, MarkerFix, NavSample, PilotCommand
 
 # Navdata state word bits and ctrl_state majors (protocol sheet, section 2).
 _FLYING_BIT = 1 << 0
@@ -48,6 +48,11 @@ class ControlOutput:
     error_m: float | None = None  # horizontal, camera centre to marker centre (estimate)
     marker_seen: bool = False
     yaw_error_rad: float | None = None
+
+
+_new = object.__new__
+if tuple(f.name for f in dataclasses.fields(ControlOutput)) != ("action", "command", "state", "height_m", "error_m", "marker_seen", "yaw_error_rad"):
+    raise RuntimeError("ControlOutput's fields changed: update Autopilot.step's builder")
 
 
 @dataclass(frozen=True)
@@ -218,16 +223,18 @@ class Autopilot:
             vx, vy = np.asarray(self._estimate.velocity_g_m_s, dtype=float)[:2].tolist()
             self._estimate_bias.add_velocity_xy(now_s, vx, vy)
         action, command = self._machine.step(now_s, self._failsafe_guard)
-        self._last = build_frozen(ControlOutput, (
-            action,
-            command,
-            self._machine.state,
-            self._height(),
-            self._error_m(),
-            self._marker_seen(now_s),
-            self._yaw_error(),
-        ))
-        return self._last
+        # ControlOutput(...) with every field, built by filling its dict (its frozen __init__
+        # sets each through object.__setattr__); the values evaluated in the fields' order.
+        self._last = output = _new(ControlOutput)
+        d = output.__dict__
+        d["action"] = action
+        d["command"] = command
+        d["state"] = self._machine.state
+        d["height_m"] = self._height()
+        d["error_m"] = self._error_m()
+        d["marker_seen"] = self._marker_seen(now_s)
+        d["yaw_error_rad"] = self._yaw_error()
+        return output
 
     # ------------------------------------------------------------- knowledge
 
@@ -439,7 +446,7 @@ class Autopilot:
 
         camera_xy, velocity_xy, height, yaw = self._camera_xy(), self._velocity_xy(), self._height(), self._yaw()
         marker_seen, nav_speed, flow_speed, scale = self._marker_seen(now_s), self._nav_speed(), self._nav_speed(corrected=True), self._scale()
-        return build_frozen(Situation, (  # the values in the fields' order, as before
+        return situation(  # the values in the fields' order, as before
             now_s,
             camera_xy,
             velocity_xy,
@@ -454,7 +461,7 @@ class Autopilot:
             math.inf if self._last_fix is None else now_s - self._last_fix.t_capture_s,
             fixes_since,
             predict,
-        ))
+        )
 
     # ------------------------------------------------------------- commands
 

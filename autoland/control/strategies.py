@@ -16,13 +16,12 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
 from autoland.control.params import ControlParams
 from autoland.control.pid import Pid
-from autoland.types import build_frozen
 
 
 @dataclass(frozen=True)
@@ -71,6 +70,52 @@ class Horizontal:
     @classmethod
     def halt(cls, centred: bool = False, note: str = "") -> "Horizontal":
         return cls(hover=True, centred=centred, note=note)
+
+
+def _check_fields(cls, names: tuple[str, ...]) -> None:
+    """The hand-written builders below fill every field by name: refuse to import if they drift."""
+    if tuple(f.name for f in fields(cls)) != names:
+        raise RuntimeError(f"{cls.__name__}'s fields changed: update its builder")
+
+
+_new = object.__new__
+_check_fields(Situation, ("now_s", "camera_xy_g_m", "velocity_xy_g_m_s", "height_m", "yaw_rad", "marker_seen", "nav_speed_m_s",
+                          "flow_speed_m_s", "radius_m", "hold_radius_m", "blind", "fix_age_s", "fixes_since", "predict"))
+_check_fields(Horizontal, ("hover", "demand_g", "centred", "note"))
+
+
+def situation(now_s, camera_xy_g_m, velocity_xy_g_m_s, height_m, yaw_rad, marker_seen, nav_speed_m_s, flow_speed_m_s,
+              radius_m, hold_radius_m, blind, fix_age_s, fixes_since, predict) -> Situation:
+    """Situation(...) with every field given, built by filling its dict: the frozen __init__
+    sets each field through object.__setattr__ (2.6 us for these 14; this ~1 us)."""
+    s = _new(Situation)
+    d = s.__dict__
+    d["now_s"] = now_s
+    d["camera_xy_g_m"] = camera_xy_g_m
+    d["velocity_xy_g_m_s"] = velocity_xy_g_m_s
+    d["height_m"] = height_m
+    d["yaw_rad"] = yaw_rad
+    d["marker_seen"] = marker_seen
+    d["nav_speed_m_s"] = nav_speed_m_s
+    d["flow_speed_m_s"] = flow_speed_m_s
+    d["radius_m"] = radius_m
+    d["hold_radius_m"] = hold_radius_m
+    d["blind"] = blind
+    d["fix_age_s"] = fix_age_s
+    d["fixes_since"] = fixes_since
+    d["predict"] = predict
+    return s
+
+
+def _horizontal(hover: bool, demand_g: np.ndarray, centred: bool, note: str) -> Horizontal:
+    """Horizontal(...) with every field given, built as `situation` is."""
+    h = _new(Horizontal)
+    d = h.__dict__
+    d["hover"] = hover
+    d["demand_g"] = demand_g
+    d["centred"] = centred
+    d["note"] = note
+    return h
 
 
 @dataclass(frozen=True)
@@ -239,17 +284,22 @@ class MovementSlicer(Strategy):
         kv = self.p.halt_kv
         t0, t1 = self.trim.tolist()
         demand = _clip_norm_xy(t0 - kv * vx, t1 - kv * vy, self.p.max_command)
-        return build_frozen(Horizontal, (False, np.array(demand), centred, note))
+        return _horizontal(False, np.array(demand), centred, note)
 
     def centre(self, s: Situation) -> Horizontal:
         if not self._halting:
             elapsed = s.now_s - self._move_since
-            if elapsed < float(self._duration.max()):
-                demand = np.where(elapsed < self._duration, self._velocity, 0.0)
+            d0, d1 = self._duration.tolist()
+            longest = max(d0, d1) if d0 == d0 and d1 == d1 else math.nan  # as ndarray.max(), NaN included
+            if elapsed < longest:
+                # np.where(elapsed < duration, velocity, 0.0) (+ trim) on floats: the same values.
+                v0, v1 = self._velocity.tolist()
+                x, y = (v0 if elapsed < d0 else 0.0), (v1 if elapsed < d1 else 0.0)
                 if self.p.active_halt:
-                    demand = demand + self.trim  # the slice as in still air
+                    t0, t1 = self.trim.tolist()
+                    x, y = x + t0, y + t1  # the slice as in still air
                 self._trim_t = None
-                return Horizontal(hover=False, demand_g=demand, note=f"move slot {self.slices}")
+                return _horizontal(False, np.array((x, y)), False, f"move slot {self.slices}")
             self._halting = True
             self._halt_since = s.now_s
             self._still_since = None
