@@ -117,6 +117,7 @@ class Autopilot:
 
         self._nav: NavSample | None = None
         self._estimate = None
+        self._current: tuple[float, ...] | None = None  # the step's estimate as floats: x, y, z, vx, vy, vz, yaw
         self._now = 0.0
         vb = config.control.velocity_bias
         self._bias_enabled = vb.enabled
@@ -218,10 +219,14 @@ class Autopilot:
         if self.finished:
             return ControlOutput(FlightAction.NONE, PilotCommand.hovering(), self._machine.state or "IDLE")
         self._now = now_s
-        self._estimate = self._estimate_now(now_s)
-        if self._estimate is not None:
-            vx, vy = np.asarray(self._estimate.velocity_g_m_s, dtype=float)[:2].tolist()
+        self._estimate = estimate = self._estimate_now(now_s)
+        if estimate is not None:
+            px, py, pz = np.asarray(estimate.position_g_m, dtype=float)[:3].tolist()
+            vx, vy, vz = np.asarray(estimate.velocity_g_m_s, dtype=float)[:3].tolist()
+            self._current = (px, py, pz, vx, vy, vz, float(estimate.yaw_rad))
             self._estimate_bias.add_velocity_xy(now_s, vx, vy)
+        else:
+            self._current = None
         action, command = self._machine.step(now_s, self._failsafe_guard)
         # ControlOutput(...) with every field, built by filling its dict (its frozen __init__
         # sets each through object.__setattr__); the values evaluated in the fields' order.
@@ -305,11 +310,13 @@ class Autopilot:
         if estimate is None and self._estimate is not None and self._blind():
             return tuple(self._dead_reckoned_xy().tolist())
         current = estimate is None
-        estimate = estimate if estimate is not None else self._estimate
-        if estimate is None:
-            return None
-        px, py = np.asarray(estimate.position_g_m, dtype=float)[:2].tolist()
-        yaw = float(estimate.yaw_rad)
+        if current:
+            if self._current is None:
+                return None
+            px, py, _, _, _, _, yaw = self._current
+        else:
+            px, py = np.asarray(estimate.position_g_m, dtype=float)[:2].tolist()
+            yaw = float(estimate.yaw_rad)
         cache = self._offset_cache
         if cache is None or cache[0] != yaw:  # asked twice or more per step
             c, s = math.cos(yaw), math.sin(yaw)  # rotation_xy(yaw) @ offset on floats
@@ -326,16 +333,18 @@ class Autopilot:
     def _velocity_xy(self, estimate=None) -> np.ndarray:
         if estimate is None and self._estimate is not None and self._blind():
             return self._flow_velocity_xy()
-        estimate = estimate if estimate is not None else self._estimate
         if estimate is None:
-            return np.zeros(2)
-        vx, vy = np.asarray(estimate.velocity_g_m_s, dtype=float)[:2].tolist()
+            if self._current is None:
+                return np.zeros(2)
+            vx, vy = self._current[3:5]
+        else:
+            vx, vy = np.asarray(estimate.velocity_g_m_s, dtype=float)[:2].tolist()
         bx, by = self._bias_xy(self._estimate_bias)
         return np.array((vx - bx, vy - by))
 
     def _height(self) -> float | None:
-        if self._estimate is not None:
-            return float(self._estimate.position_g_m[2])
+        if self._current is not None:
+            return self._current[2]
         return None if self._nav is None else self._nav.height_m
 
     def _error_m(self) -> float | None:
@@ -343,8 +352,8 @@ class Autopilot:
         return None if xy is None else math.hypot(*xy)
 
     def _yaw(self) -> float:
-        if self._estimate is not None:
-            return float(self._estimate.yaw_rad)
+        if self._current is not None:
+            return self._current[6]
         return 0.0 if self._nav is None else self._nav.yaw_rad
 
     def _yaw_error(self) -> float | None:
@@ -709,8 +718,7 @@ class Autopilot:
 
     def _vertical_brake(self) -> float:
         """Hold the height while centring: oppose the vertical speed (gaz 0 would coast on)."""
-        vz = float(self._estimate.velocity_g_m_s[2])
-        return -self.phases.vertical_brake * vz
+        return -self.phases.vertical_brake * self._current[5]
 
     def _enter_align(self, now_s: float) -> FlightAction:
         self.strategy.reset(now_s)
