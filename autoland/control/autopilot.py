@@ -130,7 +130,7 @@ class Autopilot:
         self._nav_window: deque[tuple[float, float, float]] = deque(maxlen=1024)  # bounded: 5 s at 200 Hz
         self._fixes: deque[MarkerFix] = deque(maxlen=256)  # bounded: ~8 s of fixes at 30 fps
         self._fix_points: deque[tuple[float, float, float]] = deque(maxlen=256)  # (t_capture, x, y) of each fix's camera
-        self._fixes_in_order = True  # capture times never decreased: fixes_since is a suffix
+        self._fixes_in_order = True  # capture times never decreased (no NaN): fixes_since is a suffix
         self._consecutive_fixes = 0
         self._frames = 0
         self._last_fix: MarkerFix | None = None
@@ -180,10 +180,10 @@ class Autopilot:
         self._fixes.append(fix)
         self.estimator.add_marker_fix(fix)
         x, y = np.asarray(fix.camera_position_g_m, dtype=float)[:2].tolist()
-        points = self._fix_points
-        if points and fix.t_capture_s < points[-1][0]:
+        points, t = self._fix_points, fix.t_capture_s
+        if t != t or (points and t < points[-1][0]):  # a NaN time breaks the suffix too
             self._fixes_in_order = False
-        points.append((fix.t_capture_s, x, y))
+        points.append((t, x, y))
         self._estimate_bias.add_fix_xy(fix.t_capture_s, x, y, fix.yaw_rad)
         self._flow_bias.add_fix_xy(fix.t_capture_s, x, y, fix.yaw_rad)
 

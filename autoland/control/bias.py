@@ -48,7 +48,7 @@ class VelocityBiasObserver:
         # a window's sum is the difference of two running sums (rounding ~1e-16 of the running
         # sum, not the window's own sum in order) while the sample times increase.
         self._samples: deque[tuple[float, float, float, float, float]] = deque(maxlen=2048)
-        self._samples_in_order = True  # times never decreased (else: the windows are summed by a scan)
+        self._samples_in_order = True  # times never decreased, all finite (else: the windows are summed by a scan)
         self._fixes: deque[tuple[float, float, float]] = deque(maxlen=256)  # (t, x_G, y_G)
         self._bias = (0.0, 0.0)  # body frame
         self._last_update_t: float | None = None
@@ -64,6 +64,10 @@ class VelocityBiasObserver:
 
     def add_velocity_xy(self, t_s: float, vx: float, vy: float) -> None:
         samples = self._samples
+        if not (math.isfinite(t_s) and math.isfinite(vx) and math.isfinite(vy)):
+            # A NaN or inf would spoil every later running sum (a scan only sums it while it is
+            # inside the window) and the contiguous run: scan from now on.
+            self._samples_in_order = False
         if samples:
             t, px, py, sx, sy = samples[-1]
             if t_s < t:
