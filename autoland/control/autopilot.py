@@ -165,7 +165,7 @@ class Autopilot:
         vx, vy, _ = sample.velocity_body_m_s
         self._nav_window.append((sample.t_capture_s, vx, vy))
         yaw = self._yaw()
-        c, s = math.cos(yaw), math.sin(yaw)  # rotation_xy(yaw) @ (vx, vy) on floats
+        c, s = math.cos(yaw), math.sin(yaw)  # rot_z(yaw)[:2, :2] @ (vx, vy) on floats
         self._flow_bias.add_velocity_xy(sample.t_capture_s, c * vx - s * vy, s * vx + c * vy)
         self.estimator.add_navdata(sample)
 
@@ -272,7 +272,7 @@ class Autopilot:
         fix = self._last_fix
         x, y = np.asarray(fix.camera_position_g_m, dtype=float)[:2].tolist()
         yaw = self._yaw()
-        c, s = math.cos(yaw), math.sin(yaw)  # rotation_xy(yaw) on floats
+        c, s = math.cos(yaw), math.sin(yaw)  # rot_z(yaw)[:2, :2] on floats
         bx, by = self._bias_xy(self._flow_bias)
         previous = fix.t_capture_s
         for t, vx, vy in self._nav_window:
@@ -297,7 +297,7 @@ class Autopilot:
             return np.zeros(2)
         vx, vy, _ = self._nav.velocity_body_m_s
         yaw = self._yaw()
-        c, s = math.cos(yaw), math.sin(yaw)  # rotation_xy(yaw) on floats
+        c, s = math.cos(yaw), math.sin(yaw)  # rot_z(yaw)[:2, :2] on floats
         bx, by = self._bias_xy(self._flow_bias)
         return np.array((c * vx - s * vy - bx, s * vx + c * vy - by))
 
@@ -319,7 +319,7 @@ class Autopilot:
             yaw = float(estimate.yaw_rad)
         cache = self._offset_cache
         if cache is None or cache[0] != yaw:  # asked twice or more per step
-            c, s = math.cos(yaw), math.sin(yaw)  # rotation_xy(yaw) @ offset on floats
+            c, s = math.cos(yaw), math.sin(yaw)  # rot_z(yaw)[:2, :2] @ offset on floats
             ox, oy = self._camera_offset_xy
             cache = self._offset_cache = (yaw, (c * ox - s * oy, s * ox + c * oy))
         x, y = px + cache[1][0], py + cache[1][1]

@@ -18,26 +18,6 @@ from collections import deque
 
 import numpy as np
 
-from autoland.frames import rot_z
-
-_rotation_xy_cache: tuple = (None, None)  # (yaw key, rot_z(yaw)[:2, :2]), replaced whole
-
-
-def rotation_xy(yaw_rad: float) -> np.ndarray:
-    """rot_z(yaw)[:2, :2], the same view of the same 3x3 array, built once per yaw (the two
-    observers and the autopilot ask at the same yaw several times a step). Keyed by the float's
-    bits (-0.0 is not 0.0: its sine's sign reaches the products); read-only, shared. The cache is
-    one tuple swapped in a single assignment, so two autopilots in two threads never pair a key
-    with another yaw's matrix."""
-    global _rotation_xy_cache
-    key = (yaw_rad, math.copysign(1.0, yaw_rad))
-    cached_key, rotation = _rotation_xy_cache
-    if cached_key != key:
-        rotation = rot_z(yaw_rad)[:2, :2]
-        rotation.flags.writeable = False
-        _rotation_xy_cache = (key, rotation)
-    return rotation
-
 
 class VelocityBiasObserver:
     def __init__(self, window_s: float, time_constant_s: float, max_bias_m_s: float):
