@@ -22,13 +22,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from autoland.control.bias import VelocityBiasObserver, rotation_xy
+from autoland.control.bias import VelocityBiasObserver
 from autoland.control.commands import pilot_command
 from autoland.control.machine import Go, StateMachine, StateSpec, Transition
 from autoland.control.pid import Pid
-from autoland.control.strategies import Horizontal, Situation, make_strategy
+from autoland.control.strategies import Horizontal, Situation, make_strategy, situation
 from autoland.frames import wrap_angle
-from autoland.types import FlightAction, MarkerFix, NavSample, PilotCommand, build_frozen
+from autoland.types import FlightAction, MarkerFix, NavSample, PilotCommand
 
 # Navdata state word bits and ctrl_state majors (protocol sheet, section 2).
 _FLYING_BIT = 1 << 0
@@ -48,6 +48,11 @@ class ControlOutput:
     error_m: float | None = None  # horizontal, camera centre to marker centre (estimate)
     marker_seen: bool = False
     yaw_error_rad: float | None = None
+
+
+_new = object.__new__
+if tuple(f.name for f in dataclasses.fields(ControlOutput)) != ("action", "command", "state", "height_m", "error_m", "marker_seen", "yaw_error_rad"):
+    raise RuntimeError("ControlOutput's fields changed: update Autopilot.step's builder")
 
 
 @dataclass(frozen=True)
@@ -99,7 +104,7 @@ class Autopilot:
         self.dry_run = dry_run
         self._navdata_delay_s = config.estimator.navdata_delay_s
         self._video_delay_s = config.estimator.video_delay_s
-        self._camera_offset_xy = np.asarray(config.camera.mount_offset_body_m, dtype=float)[:2]
+        self._camera_offset_xy = tuple(np.asarray(config.camera.mount_offset_body_m, dtype=float)[:2].tolist())
         self._image_size = (config.camera.width_px, config.camera.height_px)
 
         gains = config.control.approach
@@ -112,6 +117,7 @@ class Autopilot:
 
         self._nav: NavSample | None = None
         self._estimate = None
+        self._current: tuple[float, ...] | None = None  # the step's estimate as floats: x, y, z, vx, vy, vz, yaw
         self._now = 0.0
         vb = config.control.velocity_bias
         self._bias_enabled = vb.enabled
@@ -120,9 +126,11 @@ class Autopilot:
         self._flow_bias = VelocityBiasObserver(vb.window_s, vb.time_constant_s, vb.max_m_s)
         self._nav_count = 0
         self._nav_mean_cache: tuple[int, tuple[float, float], float] | None = None  # (_nav_count, the still window's mean, its norm)
-        self._offset_cache: tuple[float, np.ndarray] | None = None  # (yaw, the camera offset in G at that yaw)
+        self._offset_cache: tuple[float, tuple[float, float]] | None = None  # (yaw, the camera offset in G at that yaw)
         self._nav_window: deque[tuple[float, float, float]] = deque(maxlen=1024)  # bounded: 5 s at 200 Hz
         self._fixes: deque[MarkerFix] = deque(maxlen=256)  # bounded: ~8 s of fixes at 30 fps
+        self._fix_points: deque[tuple[float, float, float]] = deque(maxlen=256)  # (t_capture, x, y) of each fix's camera
+        self._fixes_in_order = True  # capture times never decreased (no NaN): fixes_since is a suffix
         self._consecutive_fixes = 0
         self._frames = 0
         self._last_fix: MarkerFix | None = None
@@ -158,7 +166,9 @@ class Autopilot:
         self._nav_count += 1
         vx, vy, _ = sample.velocity_body_m_s
         self._nav_window.append((sample.t_capture_s, vx, vy))
-        self._flow_bias.add_velocity(sample.t_capture_s, rotation_xy(self._yaw()) @ np.array([vx, vy]))
+        yaw = self._yaw()
+        c, s = math.cos(yaw), math.sin(yaw)  # rot_z(yaw)[:2, :2] @ (vx, vy) on floats
+        self._flow_bias.add_velocity_xy(sample.t_capture_s, c * vx - s * vy, s * vx + c * vy)
         self.estimator.add_navdata(sample)
 
     def on_frame(self, t_capture_s: float, fix: MarkerFix | None) -> None:
@@ -171,9 +181,13 @@ class Autopilot:
         self._last_fix = fix
         self._fixes.append(fix)
         self.estimator.add_marker_fix(fix)
-        xy = np.asarray(fix.camera_position_g_m, dtype=float)[:2]
-        self._estimate_bias.add_fix(fix.t_capture_s, xy, fix.yaw_rad)
-        self._flow_bias.add_fix(fix.t_capture_s, xy, fix.yaw_rad)
+        x, y = np.asarray(fix.camera_position_g_m, dtype=float)[:2].tolist()
+        points, t = self._fix_points, fix.t_capture_s
+        if t != t or (points and t < points[-1][0]):  # a NaN time breaks the suffix too
+            self._fixes_in_order = False
+        points.append((t, x, y))
+        self._estimate_bias.add_fix_xy(fix.t_capture_s, x, y, fix.yaw_rad)
+        self._flow_bias.add_fix_xy(fix.t_capture_s, x, y, fix.yaw_rad)
 
     def request_abort(self, now_s: float) -> None:
         """Ctrl-C: land where it is; a second request cuts the motors."""
@@ -207,20 +221,27 @@ class Autopilot:
         if self.finished:
             return ControlOutput(FlightAction.NONE, PilotCommand.hovering(), self._machine.state or "IDLE")
         self._now = now_s
-        self._estimate = self._estimate_now(now_s)
-        if self._estimate is not None:
-            self._estimate_bias.add_velocity(now_s, np.asarray(self._estimate.velocity_g_m_s, dtype=float)[:2])
+        self._estimate = estimate = self._estimate_now(now_s)
+        if estimate is not None:
+            px, py, pz = np.asarray(estimate.position_g_m, dtype=float)[:3].tolist()
+            vx, vy, vz = np.asarray(estimate.velocity_g_m_s, dtype=float)[:3].tolist()
+            self._current = (px, py, pz, vx, vy, vz, float(estimate.yaw_rad))
+            self._estimate_bias.add_velocity_xy(now_s, vx, vy)
+        else:
+            self._current = None
         action, command = self._machine.step(now_s, self._failsafe_guard)
-        self._last = build_frozen(ControlOutput, (
-            action,
-            command,
-            self._machine.state,
-            self._height(),
-            self._error_m(),
-            self._marker_seen(now_s),
-            self._yaw_error(),
-        ))
-        return self._last
+        # ControlOutput(...) with every field, built by filling its dict (its frozen __init__
+        # sets each through object.__setattr__); the values evaluated in the fields' order.
+        self._last = output = _new(ControlOutput)
+        d = output.__dict__
+        d["action"] = action
+        d["command"] = command
+        d["state"] = self._machine.state
+        d["height_m"] = self._height()
+        d["error_m"] = self._error_m()
+        d["marker_seen"] = self._marker_seen(now_s)
+        d["yaw_error_rad"] = self._yaw_error()
+        return output
 
     # ------------------------------------------------------------- knowledge
 
@@ -251,19 +272,25 @@ class Autopilot:
         Used below blind_height_m: the flow (a few cm/s of bias) drifts less over the last second
         than a filter velocity learnt from jittery vision."""
         fix = self._last_fix
-        xy = np.asarray(fix.camera_position_g_m, dtype=float)[:2].copy()
-        rotation = rotation_xy(self._yaw())
-        bias = self._bias(self._flow_bias)
+        x, y = np.asarray(fix.camera_position_g_m, dtype=float)[:2].tolist()
+        yaw = self._yaw()
+        c, s = math.cos(yaw), math.sin(yaw)  # rot_z(yaw)[:2, :2] on floats
+        bx, by = self._bias_xy(self._flow_bias)
         previous = fix.t_capture_s
         for t, vx, vy in self._nav_window:
             if t <= fix.t_capture_s:
                 continue
-            xy += (rotation @ np.array([vx, vy]) - bias) * (t - previous)
+            dt = t - previous
+            x += (c * vx - s * vy - bx) * dt
+            y += (s * vx + c * vy - by) * dt
             previous = t
-        return xy
+        return np.array((x, y))
 
     def _bias(self, observer: VelocityBiasObserver) -> np.ndarray:
-        return observer.bias_g(self._yaw()) if self._bias_enabled else np.zeros(2)
+        return np.array(self._bias_xy(observer))
+
+    def _bias_xy(self, observer: VelocityBiasObserver) -> tuple[float, float]:
+        return observer.bias_g_xy(self._yaw()) if self._bias_enabled else (0.0, 0.0)
 
     def _flow_velocity_xy(self) -> np.ndarray:
         """The latest optical flow in G minus its learnt bias (averaging it over 0.2 s was
@@ -271,46 +298,64 @@ class Autopilot:
         if self._nav is None:
             return np.zeros(2)
         vx, vy, _ = self._nav.velocity_body_m_s
-        return rotation_xy(self._yaw()) @ np.array([vx, vy]) - self._bias(self._flow_bias)
+        yaw = self._yaw()
+        c, s = math.cos(yaw), math.sin(yaw)  # rot_z(yaw)[:2, :2] on floats
+        bx, by = self._bias_xy(self._flow_bias)
+        return np.array((c * vx - s * vy - bx, s * vx + c * vy - by))
 
     def _camera_xy(self, estimate=None) -> np.ndarray | None:
+        xy = self._camera_xy_pair(estimate)
+        return None if xy is None else np.array(xy)
+
+    def _camera_xy_pair(self, estimate=None) -> tuple[float, float] | None:
+        """_camera_xy as two floats."""
         if estimate is None and self._estimate is not None and self._blind():
-            return self._dead_reckoned_xy()
+            return tuple(self._dead_reckoned_xy().tolist())
         current = estimate is None
-        estimate = estimate if estimate is not None else self._estimate
-        if estimate is None:
-            return None
-        position = np.asarray(estimate.position_g_m, dtype=float)
-        yaw = float(estimate.yaw_rad)
-        if self._offset_cache is None or self._offset_cache[0] != yaw:  # asked twice or more per step
-            self._offset_cache = (yaw, rotation_xy(yaw) @ self._camera_offset_xy)
-        xy = position[:2] + self._offset_cache[1]
+        if current:
+            if self._current is None:
+                return None
+            px, py, _, _, _, _, yaw = self._current
+        else:
+            px, py = np.asarray(estimate.position_g_m, dtype=float)[:2].tolist()
+            yaw = float(estimate.yaw_rad)
+        cache = self._offset_cache
+        if cache is None or cache[0] != yaw:  # asked twice or more per step
+            c, s = math.cos(yaw), math.sin(yaw)  # rot_z(yaw)[:2, :2] @ offset on floats
+            ox, oy = self._camera_offset_xy
+            cache = self._offset_cache = (yaw, (c * ox - s * oy, s * ox + c * oy))
+        x, y = px + cache[1][0], py + cache[1][1]
         if current and self._last_fix is not None and self._marker_lost(self._now):
             # Without vision the filter dead-reckons on its biased velocity: take the drift back.
-            unseen_s = self._now - self._video_delay_s - self._last_fix.t_capture_s
-            xy = xy - self._bias(self._estimate_bias) * max(0.0, unseen_s)
-        return xy
+            unseen_s = max(0.0, self._now - self._video_delay_s - self._last_fix.t_capture_s)
+            bx, by = self._bias_xy(self._estimate_bias)
+            x, y = x - bx * unseen_s, y - by * unseen_s
+        return x, y
 
     def _velocity_xy(self, estimate=None) -> np.ndarray:
         if estimate is None and self._estimate is not None and self._blind():
             return self._flow_velocity_xy()
-        estimate = estimate if estimate is not None else self._estimate
         if estimate is None:
-            return np.zeros(2)
-        return np.asarray(estimate.velocity_g_m_s, dtype=float)[:2] - self._bias(self._estimate_bias)
+            if self._current is None:
+                return np.zeros(2)
+            vx, vy = self._current[3:5]
+        else:
+            vx, vy = np.asarray(estimate.velocity_g_m_s, dtype=float)[:2].tolist()
+        bx, by = self._bias_xy(self._estimate_bias)
+        return np.array((vx - bx, vy - by))
 
     def _height(self) -> float | None:
-        if self._estimate is not None:
-            return float(self._estimate.position_g_m[2])
+        if self._current is not None:
+            return self._current[2]
         return None if self._nav is None else self._nav.height_m
 
     def _error_m(self) -> float | None:
-        xy = self._camera_xy()
-        return None if xy is None else float(np.hypot(*xy))
+        xy = self._camera_xy_pair()
+        return None if xy is None else math.hypot(*xy)
 
     def _yaw(self) -> float:
-        if self._estimate is not None:
-            return float(self._estimate.yaw_rad)
+        if self._current is not None:
+            return self._current[6]
         return 0.0 if self._nav is None else self._nav.yaw_rad
 
     def _yaw_error(self) -> float | None:
@@ -366,7 +411,7 @@ class Autopilot:
         # product per row from +0.0, each product rounded, added in order (bit for bit, signed
         # zeros included, on 300 000 random cases; the untransposed product, whose kernel fuses
         # multiply-adds, stays numpy).
-        b0, b1 = self._bias(self._flow_bias).tolist()
+        b0, b1 = self._bias_xy(self._flow_bias)
         yaw = self._yaw()
         c, s = math.cos(yaw), math.sin(yaw)
         return math.hypot(mx - (0.0 + c * b0 + s * b1), my - (0.0 + -s * b0 + c * b1))
@@ -391,8 +436,16 @@ class Autopilot:
 
     def _situation(self, now_s: float) -> Situation:
         def fixes_since(t_s: float) -> list[tuple[float, float, float]]:
-            return [(f.t_capture_s, float(f.camera_position_g_m[0]), float(f.camera_position_g_m[1]))
-                    for f in self._fixes if f.t_capture_s >= t_s]
+            points = self._fix_points
+            if not self._fixes_in_order:
+                return [p for p in points if p[0] >= t_s]
+            since = []  # the newest ones, a suffix: read from the end
+            for p in reversed(points):
+                if p[0] < t_s:
+                    break
+                since.append(p)
+            since.reverse()
+            return since
 
         def predict(t_s: float):
             if self._blind():
@@ -402,22 +455,24 @@ class Autopilot:
             # The estimator extrapolated on its biased velocity: take the bias's share back.
             return self._camera_xy(estimate) - self._bias(self._estimate_bias) * (t_s - now_s), self._velocity_xy(estimate)
 
-        return build_frozen(Situation, (  # the values in the fields' order, as before
+        camera_xy, velocity_xy, height, yaw = self._camera_xy(), self._velocity_xy(), self._height(), self._yaw()
+        marker_seen, nav_speed, flow_speed, scale = self._marker_seen(now_s), self._nav_speed(), self._nav_speed(corrected=True), self._scale()
+        return situation(  # the values in the fields' order, as before
             now_s,
-            self._camera_xy(),
-            self._velocity_xy(),
-            self._height(),
-            self._yaw(),
-            self._marker_seen(now_s),
-            self._nav_speed(),
-            self._nav_speed(corrected=True),
-            self.phases.centre_radius_m * self._scale(),
-            self.phases.descent_hold_radius_m * self._scale(),
+            camera_xy,
+            velocity_xy,
+            height,
+            yaw,
+            marker_seen,
+            nav_speed,
+            flow_speed,
+            self.phases.centre_radius_m * scale,
+            self.phases.descent_hold_radius_m * scale,
             self._blind(),
             math.inf if self._last_fix is None else now_s - self._last_fix.t_capture_s,
             fixes_since,
             predict,
-        ))
+        )
 
     # ------------------------------------------------------------- commands
 
@@ -665,8 +720,7 @@ class Autopilot:
 
     def _vertical_brake(self) -> float:
         """Hold the height while centring: oppose the vertical speed (gaz 0 would coast on)."""
-        vz = float(self._estimate.velocity_g_m_s[2])
-        return -self.phases.vertical_brake * vz
+        return -self.phases.vertical_brake * self._current[5]
 
     def _enter_align(self, now_s: float) -> FlightAction:
         self.strategy.reset(now_s)

@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import bisect
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import NamedTuple
 
 import numpy as np
@@ -44,7 +44,7 @@ from filterpy.kalman import KalmanFilter
 from autoland.control.params import ControlParams
 from autoland.estimation.params import EstimatorParams
 from autoland.frames import wrap_angle
-from autoland.types import MarkerFix, NavSample, build_frozen
+from autoland.types import MarkerFix, NavSample
 
 # Eq. 10: the navdata measures [z vx vy vz]; vision [x y] or [x y z]. Each H selects components.
 _H_NAVDATA = np.hstack([np.zeros((4, 2)), np.eye(4)])  # eq. 4: H = [O_4x2 I_4]
@@ -83,10 +83,13 @@ _COVARIANCE_FROM_STATE = np.array([
 ])
 
 
+_COVARIANCE_INDEX = _COVARIANCE_FROM_STATE.reshape(6, 6)  # take() with it gives P's shape at once
+
+
 def filter_from_state(s: tuple) -> tuple[np.ndarray, np.ndarray]:
-    """(x (6,), P (6, 6)) of a state tuple."""
+    """(x (6,), P (6, 6)) of a state tuple (x a view of a fresh array, P a fresh array)."""
     values = np.array(s + (0.0,))
-    return values[:6].copy(), values.take(_COVARIANCE_FROM_STATE).reshape(6, 6)
+    return values[:6], values.take(_COVARIANCE_INDEX)
 
 
 def predict_state(s: tuple, dt: float, q_position: float, q_velocity: float) -> tuple:
@@ -117,10 +120,11 @@ def _gain2(s00: float, s01: float, s11: float, y0: float, y1: float):
     return y0 * w0 + y1 * w1, i00, i01, i11, w0, w1
 
 
-def _xy_block_updated(s: tuple, ci: tuple, cj: tuple, gain: tuple) -> list:
+def _xy_block_updated(s: tuple, ci: tuple, cj: tuple, gain: tuple, z_part: tuple) -> tuple:
     """filterpy's update restricted to the (x, y, vx, vy) block, two components measured:
     x += K y = P H^T S^-1 y, P -= K H P. ci, cj: the block's columns of the measured components
-    (P H^T), which by symmetry are also its rows (H P). Returns x, y, vx, vy and the 10 entries."""
+    (P H^T), which by symmetry are also its rows (H P). Returns the whole state tuple with
+    z_part = (z, vz, and the z block's three entries) as given."""
     _, i00, i01, i11, w0, w1 = gain
     c0, c1, c2, c3 = ci
     d0, d1, d2, d3 = cj
@@ -128,14 +132,16 @@ def _xy_block_updated(s: tuple, ci: tuple, cj: tuple, gain: tuple) -> list:
     k10, k11 = c1 * i00 + d1 * i01, c1 * i01 + d1 * i11
     k20, k21 = c2 * i00 + d2 * i01, c2 * i01 + d2 * i11
     k30, k31 = c3 * i00 + d3 * i01, c3 * i01 + d3 * i11
-    a00, a01, a02, a03, a11, a12, a13, a22, a23, a33 = s[6:16]
-    return [
-        s[0] + c0 * w0 + d0 * w1, s[1] + c1 * w0 + d1 * w1, s[3] + c2 * w0 + d2 * w1, s[4] + c3 * w0 + d3 * w1,
+    px, py, _, vx, vy, _, a00, a01, a02, a03, a11, a12, a13, a22, a23, a33 = s[:16]
+    pz, vz, z00, z01, z11 = z_part
+    return (
+        px + c0 * w0 + d0 * w1, py + c1 * w0 + d1 * w1, pz, vx + c2 * w0 + d2 * w1, vy + c3 * w0 + d3 * w1, vz,
         a00 - (k00 * c0 + k01 * d0), a01 - (k00 * c1 + k01 * d1), a02 - (k00 * c2 + k01 * d2), a03 - (k00 * c3 + k01 * d3),
         a11 - (k10 * c1 + k11 * d1), a12 - (k10 * c2 + k11 * d2), a13 - (k10 * c3 + k11 * d3),
         a22 - (k20 * c2 + k21 * d2), a23 - (k20 * c3 + k21 * d3),
         a33 - (k30 * c3 + k31 * d3),
-    ]
+        z00, z01, z11,
+    )
 
 
 def update_navdata(s: tuple, z: tuple, r: tuple, gate: float) -> tuple | None:
@@ -147,14 +153,12 @@ def update_navdata(s: tuple, z: tuple, r: tuple, gate: float) -> tuple | None:
     gain_xy = _gain2(a22 + r[1], a23, a33 + r[2], z[1] - s[3], z[2] - s[4])
     if gain_z[0] + gain_xy[0] > gate:
         return None
-    px, py, vx, vy, *xy = _xy_block_updated(s, (a02, a12, a22, a23), (a03, a13, a23, a33), gain_xy)
     _, i00, i01, i11, w0, w1 = gain_z
     k00, k01 = z00 * i00 + z01 * i01, z00 * i01 + z01 * i11
     k10, k11 = z01 * i00 + z11 * i01, z01 * i01 + z11 * i11
-    return (
-        px, py, s[2] + z00 * w0 + z01 * w1, vx, vy, s[5] + z01 * w0 + z11 * w1, *xy,
-        z00 - (k00 * z00 + k01 * z01), z01 - (k00 * z01 + k01 * z11), z11 - (k10 * z01 + k11 * z11),
-    )
+    z_part = (s[2] + z00 * w0 + z01 * w1, s[5] + z01 * w0 + z11 * w1,
+              z00 - (k00 * z00 + k01 * z01), z01 - (k00 * z01 + k01 * z11), z11 - (k10 * z01 + k11 * z11))
+    return _xy_block_updated(s, (a02, a12, a22, a23), (a03, a13, a23, a33), gain_xy, z_part)
 
 
 def update_vision(s: tuple, position: tuple, variances: tuple, gate: float) -> tuple | None:
@@ -169,11 +173,12 @@ def update_vision(s: tuple, position: tuple, variances: tuple, gate: float) -> t
         chi += y * y / sz
     if chi > gate:
         return None
-    px, py, vx, vy, *xy = _xy_block_updated(s, (a00, a01, a02, a03), (a01, a11, a12, a13), gain)
     if len(variances) == 2:
-        return (px, py, s[2], vx, vy, s[5], *xy, *s[16:19])
-    k0, k1 = z00 / sz, z01 / sz  # the scalar update of z on the (z, vz) block
-    return (px, py, s[2] + k0 * y, vx, vy, s[5] + k1 * y, *xy, z00 - k0 * z00, z01 - k0 * z01, z11 - k1 * z01)
+        z_part = (s[2], s[5], *s[16:19])
+    else:
+        k0, k1 = z00 / sz, z01 / sz  # the scalar update of z on the (z, vz) block
+        z_part = (s[2] + k0 * y, s[5] + k1 * y, z00 - k0 * z00, z01 - k0 * z01, z11 - k1 * z01)
+    return _xy_block_updated(s, (a00, a01, a02, a03), (a01, a11, a12, a13), gain, z_part)
 
 
 def turn_velocity(s: tuple, angle_rad: float) -> tuple:
@@ -210,6 +215,12 @@ class Estimate:
         return float(self.position_g_m[2])
 
 
+
+
+_new = object.__new__
+if tuple(f.name for f in fields(Estimate)) != ("t_s", "position_g_m", "velocity_g_m_s", "yaw_rad", "covariance", "marker_visible",
+                                               "last_fix_t_s", "vision_locked", "frame_resets", "roll_rad", "pitch_rad"):
+    raise RuntimeError("Estimate's fields changed: update LandingEstimator.predict's builder")
 
 
 @dataclass
@@ -249,6 +260,18 @@ class _Entry:
         self.outcome: str | None = None  # what applying it did last time (for the counters)
         self.snapshot: tuple | None = None  # (t, state, aux) after it
         self.level_velocity: tuple[float, float, float] | None = None  # navdata: R(theta) R(phi) V_B
+
+
+def _counted(outcome: str | None) -> tuple[str, ...]:
+    """The counters an outcome ("nav_fused", "yaw_rejected+fix_fused", ...) adds one to."""
+    names: list[str] = []
+    for part in (outcome or "").split("+"):
+        names += {"nav_rejected": ["rejected_navdata"], "fix_rejected": ["rejected_fixes"], "fix_fused": ["fixes_fused"],
+                  "snap": ["snaps", "fixes_fused"], "yaw_rejected": ["rejected_yaw"]}.get(part, [])
+    return tuple(names)
+
+
+_COUNTED: dict[str | None, tuple[str, ...]] = {}  # outcome -> _counted(outcome), filled as they occur
 
 
 def _level_velocity(nav: NavSample) -> tuple[float, float, float]:
@@ -292,7 +315,7 @@ class LandingEstimator:
     def add_navdata(self, sample: NavSample) -> None:
         values = (sample.t_capture_s, sample.roll_rad, sample.pitch_rad, sample.yaw_rad, sample.height_m,
                   *sample.velocity_body_m_s)
-        if not all(math.isfinite(v) for v in values):
+        if not all(map(math.isfinite, values)):
             return
         self.counters.navdata += 1
         bisect.insort(self._nav_yaw, (sample.t_capture_s, sample.yaw_rad))
@@ -302,7 +325,7 @@ class LandingEstimator:
 
     def add_marker_fix(self, fix: MarkerFix) -> None:
         values = (fix.t_capture_s, fix.yaw_rad, *np.asarray(fix.position_g_m, dtype=float).tolist())
-        if not all(math.isfinite(v) for v in values):
+        if not all(map(math.isfinite, values)):
             return
         self.counters.fixes += 1
         self._add(fix.t_capture_s, "fix", fix)
@@ -327,11 +350,22 @@ class LandingEstimator:
         if nav is not None:
             yaw_nav += self._nav_yaw_rate() * min(max(t_s - nav.t_capture_s, 0.0), self.params.marker_timeout_s)
         visible = aux.last_fix_t_s is not None and t_s - aux.last_fix_t_s <= self.params.marker_timeout_s
-        return build_frozen(Estimate, (  # its frozen __init__ was a fifth of this call
-            float(t_s), x[:3], x[3:], wrap_angle(yaw_nav + aux.yaw_offset_rad), cov, bool(visible),
-            aux.last_fix_t_s, aux.vision_locked, aux.frame_resets,
-            nav.roll_rad if nav is not None else 0.0, nav.pitch_rad if nav is not None else 0.0,
-        ))  # fmt: skip
+        # Estimate(...) with every field, built by filling its dict (its frozen __init__ was a
+        # fifth of this call).
+        estimate = _new(Estimate)
+        d = estimate.__dict__
+        d["t_s"] = float(t_s)
+        d["position_g_m"] = x[:3]
+        d["velocity_g_m_s"] = x[3:]
+        d["yaw_rad"] = wrap_angle(yaw_nav + aux.yaw_offset_rad)
+        d["covariance"] = cov
+        d["marker_visible"] = bool(visible)
+        d["last_fix_t_s"] = aux.last_fix_t_s
+        d["vision_locked"] = aux.vision_locked
+        d["frame_resets"] = aux.frame_resets
+        d["roll_rad"] = nav.roll_rad if nav is not None else 0.0
+        d["pitch_rad"] = nav.pitch_rad if nav is not None else 0.0
+        return estimate
 
     def estimate(self, now_s: float) -> Estimate:
         """The estimate at `now_s` (the newest capture time is older than now by the navdata delay)."""
@@ -434,18 +468,11 @@ class LandingEstimator:
     def _count(self, before: str | None, after: str) -> None:
         c = self.counters
         for outcome, sign in ((before, -1), (after, +1)):
-            for part in (outcome or "").split("+"):
-                if part == "nav_rejected":
-                    c.rejected_navdata += sign
-                elif part == "fix_rejected":
-                    c.rejected_fixes += sign
-                elif part == "fix_fused":
-                    c.fixes_fused += sign
-                elif part == "snap":
-                    c.snaps += sign
-                    c.fixes_fused += sign
-                elif part == "yaw_rejected":
-                    c.rejected_yaw += sign
+            counted = _COUNTED.get(outcome)
+            if counted is None:
+                counted = _COUNTED[outcome] = _counted(outcome)
+            for name in counted:
+                setattr(c, name, getattr(c, name) + sign)
 
     def _apply_navdata(self, entry: _Entry) -> str:
         p = self.params
