@@ -332,3 +332,54 @@ def test_wind_trim_removes_the_steady_offset_and_lands_without_stalling(config):
     assert np.hypot(*drone.touchdown[:2]) < 0.02
     trim = pilot.strategy.trim
     assert trim[0] < -0.01 and abs(trim[1]) < 0.005  # against the draught, in frame G
+
+
+# ---------------------------------------------------------------- marker lost high in DESCEND
+
+
+def _hide_high_in_descend(for_s: float | None):
+    """Hide the marker from the first DESCEND step below 0.68 m, for `for_s` seconds (None: for
+    good): the stand-in sinks ~0.2 m in the 0.5 s until it counts as lost, so the autopilot
+    finds it lost at ~0.5 m: under the precision height (0.55 m), above predictive's
+    lost_high_height_m (0.42 m)."""
+
+    def hidden(t, pilot):
+        if hidden.start is None and pilot.state == "DESCEND" and pilot.estimate is not None \
+                and pilot.estimate.position_g_m[2] < 0.68:
+            hidden.start = t
+        return hidden.start is not None and (for_s is None or t < hidden.start + for_s)
+
+    hidden.start = None
+    return hidden
+
+
+def _gaz_between(log, t0, t1):
+    return [out.command.gaz for t, out in log if t0 <= t < t1 and not out.command.hover]
+
+
+def test_predictive_climbs_back_to_a_marker_lost_high_then_lands_on_it(config):
+    hidden = _hide_high_in_descend(for_s=1.3)
+    pilot, drone, log = fly(config, "predictive", hide_marker=hidden)
+    lost_s = config.control.failsafe.marker_lost_s
+    recovering = _gaz_between(log, hidden.start + lost_s + 0.1, hidden.start + 1.3)
+    assert recovering and all(gaz > 0.0 for gaz in recovering), recovering  # climbing, not blind
+    assert "HOLD" not in states_of(pilot) and "REACQUIRE" not in states_of(pilot)
+    assert pilot.outcome.result == "landed" and np.hypot(*drone.touchdown[:2]) < 0.05
+
+
+def test_predictive_descends_blind_when_a_marker_lost_high_stays_away(config):
+    hidden = _hide_high_in_descend(for_s=None)
+    pilot, drone, log = fly(config, "predictive", hide_marker=hidden)
+    p, lost_s = config.control.predictive, config.control.failsafe.marker_lost_s
+    recovering = _gaz_between(log, hidden.start + lost_s + 0.1, hidden.start + lost_s + p.lost_high_recover_s)
+    assert min(recovering) >= 0.0 and max(recovering) == p.lost_high_climb_command  # up, eased near 0.55 m
+    after = _gaz_between(log, hidden.start + lost_s + p.lost_high_recover_s + 0.1, math.inf)
+    assert after and after[0] == -config.control.phases.blind_descent_command  # then blind, as before
+    assert "HOLD" not in states_of(pilot) and pilot.outcome.result == "landed"  # not the failsafe, above 0.55 m too
+
+
+def test_other_strategies_descend_blind_from_a_marker_lost_high(config):
+    hidden = _hide_high_in_descend(for_s=1.3)
+    pilot, drone, log = fly(config, "pid", hide_marker=hidden)
+    blind = _gaz_between(log, hidden.start + config.control.failsafe.marker_lost_s + 0.1, hidden.start + 1.3)
+    assert blind and all(gaz == -config.control.phases.blind_descent_command for gaz in blind)

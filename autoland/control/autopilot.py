@@ -261,7 +261,7 @@ class Autopilot:
             return True
         return (
             self._machine.state == "DESCEND"
-            and height <= self.phases.precision_height_m
+            and (height <= self.phases.precision_height_m or self._recovered)  # a recovery may climb past it
             and self._marker_lost(self._now)
             and self._blind_early
         )
