@@ -29,8 +29,12 @@ def test_fly_sim_lands_on_the_marker_from_the_papers_start(tmp_path):
     assert run.returncode == 0, run.stderr[-3000:]
     summary = json.loads(summary_path.read_text())
     assert set(summary) == SUMMARY_FIELDS
+    # The station's own belief: on the marker (within its 6.5 cm half-size, on_marker_radius_m).
+    # Not held to 5 cm: below the blind height it dead-reckons on the flow, whose near-floor
+    # spikes can move the estimate a few cm in the last 0.2 s (a CI flight: 3.4 -> 5.7 cm
+    # between 0.20 and 0.13 m); the 5 cm criterion is asserted on the simulated truth below.
     assert summary["landed"] and summary["on_marker"]
-    assert summary["final_error_m"] <= 0.05 and summary["yaw_error_deg"] <= 5.0
+    assert summary["final_error_m"] <= 0.065 and summary["yaw_error_deg"] <= 5.0
     states = [s["state"] for s in summary["states"]]
     assert states[0] == "IDLE" and states[-3:] == ["TOUCHDOWN", "LANDED", "DONE"]
     assert all(s["reason"] for s in summary["states"])
