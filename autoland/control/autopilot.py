@@ -28,7 +28,7 @@ from autoland.control.machine import Go, StateMachine, StateSpec, Transition
 from autoland.control.pid import Pid
 from autoland.control.strategies import Horizontal, Situation, make_strategy, situation
 from autoland.frames import wrap_angle
-from autoland.types import FlightAction, MarkerFix, NavSample, PilotCommand
+from autoland.types import FlightAction, MarkerFix, NavSample, PilotCommand, build_frozen
 
 # Navdata state word bits and ctrl_state majors (protocol sheet, section 2).
 _FLYING_BIT = 1 << 0
@@ -50,9 +50,6 @@ class ControlOutput:
     yaw_error_rad: float | None = None
 
 
-_new = object.__new__
-if tuple(f.name for f in dataclasses.fields(ControlOutput)) != ("action", "command", "state", "height_m", "error_m", "marker_seen", "yaw_error_rad"):
-    raise RuntimeError("ControlOutput's fields changed: update Autopilot.step's builder")
 
 
 @dataclass(frozen=True)
@@ -230,18 +227,16 @@ class Autopilot:
         else:
             self._current = None
         action, command = self._machine.step(now_s, self._failsafe_guard)
-        # ControlOutput(...) with every field, built by filling its dict (its frozen __init__
-        # sets each through object.__setattr__); the values evaluated in the fields' order.
-        self._last = output = _new(ControlOutput)
-        d = output.__dict__
-        d["action"] = action
-        d["command"] = command
-        d["state"] = self._machine.state
-        d["height_m"] = self._height()
-        d["error_m"] = self._error_m()
-        d["marker_seen"] = self._marker_seen(now_s)
-        d["yaw_error_rad"] = self._yaw_error()
-        return output
+        self._last = build_frozen(ControlOutput, (
+            action,
+            command,
+            self._machine.state,
+            self._height(),
+            self._error_m(),
+            self._marker_seen(now_s),
+            self._yaw_error(),
+        ))
+        return self._last
 
     # ------------------------------------------------------------- knowledge
 
@@ -407,10 +402,7 @@ class Autopilot:
         _, (mx, my), speed = self._nav_mean_cache
         if not corrected:
             return speed
-        # mean - rot_z(yaw)[:2, :2].T @ bias on floats: numpy computes that product as a dot
-        # product per row from +0.0, each product rounded, added in order (bit for bit, signed
-        # zeros included, on 300 000 random cases; the untransposed product, whose kernel fuses
-        # multiply-adds, stays numpy).
+        # mean - rot_z(yaw)[:2, :2].T @ bias (the bias turned into the body frame), on floats.
         b0, b1 = self._bias_xy(self._flow_bias)
         yaw = self._yaw()
         c, s = math.cos(yaw), math.sin(yaw)

@@ -16,8 +16,6 @@ from __future__ import annotations
 import math
 from collections import deque
 
-import numpy as np
-
 
 class VelocityBiasObserver:
     def __init__(self, window_s: float, time_constant_s: float, max_bias_m_s: float):
@@ -35,13 +33,6 @@ class VelocityBiasObserver:
         self._bias_g_cache: tuple[tuple[float, int], tuple[float, float]] | None = None  # ((yaw, updates), bias_g)
         self.updates = 0
 
-    @property
-    def _bias_body(self) -> np.ndarray:
-        return np.array(self._bias)
-
-    def add_velocity(self, t_s: float, velocity_g_xy: np.ndarray) -> None:
-        self.add_velocity_xy(t_s, float(velocity_g_xy[0]), float(velocity_g_xy[1]))
-
     def add_velocity_xy(self, t_s: float, vx: float, vy: float) -> None:
         samples = self._samples
         if not (math.isfinite(t_s) and math.isfinite(vx) and math.isfinite(vy)):
@@ -56,11 +47,8 @@ class VelocityBiasObserver:
         else:
             samples.append((t_s, vx, vy, 0.0, 0.0))
 
-    def add_fix(self, t_s: float, xy_g: np.ndarray, yaw_rad: float) -> None:
-        """A vision position; once one lies a window earlier, update the bias."""
-        self.add_fix_xy(t_s, float(xy_g[0]), float(xy_g[1]), yaw_rad)
-
     def add_fix_xy(self, t_s: float, x: float, y: float, yaw_rad: float) -> None:
+        """A vision position in G; once one lies a window earlier, update the bias."""
         fixes, samples = self._fixes, self._samples
         fixes.append((t_s, x, y))
         # Fix times increase: a fix older than 1.5 windows is never a start again, and a sample
@@ -124,6 +112,3 @@ class VelocityBiasObserver:
             c, s = math.cos(yaw_rad), math.sin(yaw_rad)
             cache = self._bias_g_cache = (key, (c * b0 - s * b1, s * b0 + c * b1))
         return cache[1]
-
-    def bias_g(self, yaw_rad: float) -> np.ndarray:
-        return np.array(self.bias_g_xy(yaw_rad))

@@ -8,16 +8,11 @@ right, pitch < 0 (nose down) moves forward, gaz > 0 climbs, yaw > 0 turns clockw
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
 
-from autoland.types import PilotCommand
-
-if tuple(f.name for f in dataclasses.fields(PilotCommand)) != ("hover", "roll", "pitch", "gaz", "yaw"):
-    raise RuntimeError("PilotCommand's fields changed: update pilot_command's builder")
-_new = object.__new__
+from autoland.types import PilotCommand, build_frozen
 
 
 def _clamp(value: float, limit: float = 1.0) -> float:
@@ -42,13 +37,10 @@ def body_from_ground_xy(demand_g: np.ndarray, yaw_rad: float) -> tuple[float, fl
 def pilot_command(demand_g_xy: np.ndarray, climb: float, yaw_rate_ccw: float, yaw_rad: float) -> PilotCommand:
     """PCMD (flag 1) from ground-frame fractions, using the estimated yaw of the body in G."""
     forward, left = body_from_ground_xy(demand_g_xy, yaw_rad)
-    # PilotCommand(...) with every field, built by filling its dict (its frozen __init__ sets
-    # each through object.__setattr__).
-    command = _new(PilotCommand)
-    d = command.__dict__
-    d["hover"] = False
-    d["roll"] = _clamp1(-left)  # moving left is a negative roll
-    d["pitch"] = _clamp1(-forward)  # moving forward is nose down, a negative pitch
-    d["gaz"] = _clamp(climb)
-    d["yaw"] = _clamp(-yaw_rate_ccw)  # counter-clockwise in G is anticlockwise: negative for the drone
-    return command
+    return build_frozen(PilotCommand, (
+        False,
+        _clamp1(-left),  # roll: moving left is a negative roll
+        _clamp1(-forward),  # pitch: moving forward is nose down, a negative pitch
+        _clamp(climb),  # gaz
+        _clamp(-yaw_rate_ccw),  # yaw: counter-clockwise in G is anticlockwise, negative for the drone
+    ))

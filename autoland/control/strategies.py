@@ -16,12 +16,13 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from autoland.control.params import ControlParams
 from autoland.control.pid import Pid
+from autoland.types import build_frozen
 
 
 @dataclass(frozen=True)
@@ -72,50 +73,16 @@ class Horizontal:
         return cls(hover=True, centred=centred, note=note)
 
 
-def _check_fields(cls, names: tuple[str, ...]) -> None:
-    """The hand-written builders below fill every field by name: refuse to import if they drift."""
-    if tuple(f.name for f in fields(cls)) != names:
-        raise RuntimeError(f"{cls.__name__}'s fields changed: update its builder")
-
-
-_new = object.__new__
-_check_fields(Situation, ("now_s", "camera_xy_g_m", "velocity_xy_g_m_s", "height_m", "yaw_rad", "marker_seen", "nav_speed_m_s",
-                          "flow_speed_m_s", "radius_m", "hold_radius_m", "blind", "fix_age_s", "fixes_since", "predict"))
-_check_fields(Horizontal, ("hover", "demand_g", "centred", "note"))
-
-
 def situation(now_s, camera_xy_g_m, velocity_xy_g_m_s, height_m, yaw_rad, marker_seen, nav_speed_m_s, flow_speed_m_s,
               radius_m, hold_radius_m, blind, fix_age_s, fixes_since, predict) -> Situation:
-    """Situation(...) with every field given, built by filling its dict: the frozen __init__
-    sets each field through object.__setattr__ (2.6 us for these 14; this ~1 us)."""
-    s = _new(Situation)
-    d = s.__dict__
-    d["now_s"] = now_s
-    d["camera_xy_g_m"] = camera_xy_g_m
-    d["velocity_xy_g_m_s"] = velocity_xy_g_m_s
-    d["height_m"] = height_m
-    d["yaw_rad"] = yaw_rad
-    d["marker_seen"] = marker_seen
-    d["nav_speed_m_s"] = nav_speed_m_s
-    d["flow_speed_m_s"] = flow_speed_m_s
-    d["radius_m"] = radius_m
-    d["hold_radius_m"] = hold_radius_m
-    d["blind"] = blind
-    d["fix_age_s"] = fix_age_s
-    d["fixes_since"] = fixes_since
-    d["predict"] = predict
-    return s
+    """Situation(...) with every field given, without its frozen __init__ (types.build_frozen)."""
+    return build_frozen(Situation, (now_s, camera_xy_g_m, velocity_xy_g_m_s, height_m, yaw_rad, marker_seen, nav_speed_m_s,
+                                    flow_speed_m_s, radius_m, hold_radius_m, blind, fix_age_s, fixes_since, predict))
 
 
 def _horizontal(hover: bool, demand_g: np.ndarray, centred: bool, note: str) -> Horizontal:
-    """Horizontal(...) with every field given, built as `situation` is."""
-    h = _new(Horizontal)
-    d = h.__dict__
-    d["hover"] = hover
-    d["demand_g"] = demand_g
-    d["centred"] = centred
-    d["note"] = note
-    return h
+    """Horizontal(...) with every field given, as `situation` is built."""
+    return build_frozen(Horizontal, (hover, demand_g, centred, note))
 
 
 @dataclass(frozen=True)

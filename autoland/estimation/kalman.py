@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import bisect
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -44,7 +44,7 @@ from filterpy.kalman import KalmanFilter
 from autoland.control.params import ControlParams
 from autoland.estimation.params import EstimatorParams
 from autoland.frames import wrap_angle
-from autoland.types import MarkerFix, NavSample
+from autoland.types import MarkerFix, NavSample, build_frozen
 
 # Eq. 10: the navdata measures [z vx vy vz]; vision [x y] or [x y z]. Each H selects components.
 _H_NAVDATA = np.hstack([np.zeros((4, 2)), np.eye(4)])  # eq. 4: H = [O_4x2 I_4]
@@ -217,10 +217,6 @@ class Estimate:
 
 
 
-_new = object.__new__
-if tuple(f.name for f in fields(Estimate)) != ("t_s", "position_g_m", "velocity_g_m_s", "yaw_rad", "covariance", "marker_visible",
-                                               "last_fix_t_s", "vision_locked", "frame_resets", "roll_rad", "pitch_rad"):
-    raise RuntimeError("Estimate's fields changed: update LandingEstimator.predict's builder")
 
 
 @dataclass
@@ -350,22 +346,12 @@ class LandingEstimator:
         if nav is not None:
             yaw_nav += self._nav_yaw_rate() * min(max(t_s - nav.t_capture_s, 0.0), self.params.marker_timeout_s)
         visible = aux.last_fix_t_s is not None and t_s - aux.last_fix_t_s <= self.params.marker_timeout_s
-        # Estimate(...) with every field, built by filling its dict (its frozen __init__ was a
-        # fifth of this call).
-        estimate = _new(Estimate)
-        d = estimate.__dict__
-        d["t_s"] = float(t_s)
-        d["position_g_m"] = x[:3]
-        d["velocity_g_m_s"] = x[3:]
-        d["yaw_rad"] = wrap_angle(yaw_nav + aux.yaw_offset_rad)
-        d["covariance"] = cov
-        d["marker_visible"] = bool(visible)
-        d["last_fix_t_s"] = aux.last_fix_t_s
-        d["vision_locked"] = aux.vision_locked
-        d["frame_resets"] = aux.frame_resets
-        d["roll_rad"] = nav.roll_rad if nav is not None else 0.0
-        d["pitch_rad"] = nav.pitch_rad if nav is not None else 0.0
-        return estimate
+        # Estimate's fields in order (its frozen __init__ was a fifth of this call).
+        return build_frozen(Estimate, (
+            float(t_s), x[:3], x[3:], wrap_angle(yaw_nav + aux.yaw_offset_rad), cov, bool(visible), aux.last_fix_t_s,
+            aux.vision_locked, aux.frame_resets, nav.roll_rad if nav is not None else 0.0,
+            nav.pitch_rad if nav is not None else 0.0,
+        ))  # fmt: skip
 
     def estimate(self, now_s: float) -> Estimate:
         """The estimate at `now_s` (the newest capture time is older than now by the navdata delay)."""

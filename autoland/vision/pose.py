@@ -17,13 +17,13 @@ the IMU is chosen; otherwise the solver's own best.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from autoland.frames import euler_from_ground_from_body, ground_from_body, rot_z
-from autoland.types import MarkerFix
+from autoland.types import MarkerFix, build_frozen
 from autoland.vision.camera import CameraModel
 from autoland.vision.detector import Detection
 from autoland.vision.params import MarkerParams, VisionParams
@@ -33,10 +33,6 @@ _IDENTITY = np.eye(3)
 _RETRY_TURN_RAD = 0.3
 _ZERO3 = np.zeros(3)
 _SQRT2 = math.sqrt(2.0)
-_new = object.__new__
-if tuple(f.name for f in fields(MarkerFix)) != ("t_capture_s", "position_g_m", "camera_position_g_m", "roll_rad", "pitch_rad", "yaw_rad",
-                                                "corners_px", "reprojection_error_px", "center_px", "flip_avoided"):
-    raise RuntimeError("MarkerFix's fields changed: update PoseEstimator._estimate_ippe's builder")
 
 
 def _transpose3(m: list) -> list:
@@ -341,21 +337,18 @@ class PoseEstimator:
         o0, o1, o2 = _apply3(r_gb, self._camera_offset)
         (_, _, _), (r10, _, _), (r20, r21, r22) = r_gb
         r00 = r_gb[0][0]
-        # MarkerFix(...) with every field, built by filling its dict (its frozen __init__ sets
-        # each through object.__setattr__).
-        fix = _new(MarkerFix)
-        d = fix.__dict__
-        d["t_capture_s"] = float(t_capture_s)
-        d["position_g_m"] = np.array((-c0 - o0, -c1 - o1, -c2 - o2))  # the body origin: eq. 14's camera centre minus the offset
-        d["camera_position_g_m"] = np.array((-c0, -c1, -c2))  # eq. 14
-        d["roll_rad"] = math.atan2(r21, r22)  # eqs. 16-17, as euler_from_ground_from_body
-        d["pitch_rad"] = math.atan2(-r20, math.hypot(r21, r22))
-        d["yaw_rad"] = math.atan2(r10, r00)
-        d["corners_px"] = corners
-        d["reprojection_error_px"] = errors[chosen]
-        d["center_px"] = self._project_centre(t)
-        d["flip_avoided"] = flipped
-        return fix
+        return build_frozen(MarkerFix, (
+            float(t_capture_s),
+            np.array((-c0 - o0, -c1 - o1, -c2 - o2)),  # the body origin: eq. 14's camera centre minus the offset
+            np.array((-c0, -c1, -c2)),  # eq. 14
+            math.atan2(r21, r22),  # roll, pitch, yaw: eqs. 16-17, as euler_from_ground_from_body
+            math.atan2(-r20, math.hypot(r21, r22)),
+            math.atan2(r10, r00),
+            corners,
+            errors[chosen],
+            self._project_centre(t),
+            flipped,
+        ))
 
     def _project_centre(self, t: list) -> tuple[float, float]:
         """The marker centre's distorted pixel (projectPoints of t) on floats for the usual
