@@ -21,8 +21,10 @@ from typing import Any, Mapping
 
 import yaml
 
+from autoland.errors import AutolandError
 
-class ConfigError(ValueError):
+
+class ConfigError(AutolandError, ValueError):
     """A config mistake; str(error) is the whole one-line message."""
 
 

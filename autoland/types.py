@@ -7,10 +7,12 @@ runtime (wall monotonic in real time, simulated time in lock-step): the core nev
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import Enum
 
 import numpy as np
+
+from autoland.ardrone.states import CtrlState, ctrl_state_of, is_airborne, is_emergency, is_landed
 
 _FIELD_NAMES: dict[type, tuple[str, ...]] = {}
 
@@ -32,17 +34,31 @@ def build_frozen(cls, values: tuple):
 
 @dataclass(frozen=True)
 class NavSample:
-    """One navdata demo report in SI, body frame FLU (converted from the drone's frame D)."""
+    """One navdata demo report in SI, body frame FLU (converted from the drone's frame D).
+
+    The drone's state is decoded once, here, by the rules of autoland.ardrone.states: `ctrl_state`,
+    `airborne`, `landed` and `emergency` are what every consumer reads."""
 
     t_capture_s: float  # receive time minus the configured navdata delay
-    state_flags: int  # the raw 32-bit state word (autoland.ardrone.navdata.DroneState)
-    ctrl_state_major: int  # 2 landed, 3 flying, 4 hovering, 6 taking off, 8 landing ...
+    state_flags: int  # the raw 32-bit state word (autoland.ardrone.states.DroneState)
+    ctrl_state_major: int  # the demo option's major value as received
     battery_pct: float
     roll_rad: float
     pitch_rad: float  # > 0 nose down (FLU)
     yaw_rad: float  # > 0 counter-clockwise from above; the drone's own (drifting) heading
     height_m: float  # ultrasound altitude above the floor
     velocity_body_m_s: tuple[float, float, float]  # FLU, from the drone's optical flow
+    ctrl_state: CtrlState = field(init=False)
+    airborne: bool = field(init=False)
+    landed: bool = field(init=False)
+    emergency: bool = field(init=False)
+
+    def __post_init__(self) -> None:
+        ctrl = ctrl_state_of(self.ctrl_state_major)
+        object.__setattr__(self, "ctrl_state", ctrl)
+        object.__setattr__(self, "airborne", is_airborne(self.state_flags, ctrl))
+        object.__setattr__(self, "landed", is_landed(self.state_flags, ctrl))
+        object.__setattr__(self, "emergency", is_emergency(self.state_flags))
 
 
 @dataclass(frozen=True)

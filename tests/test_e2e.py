@@ -10,7 +10,7 @@ import time
 import pytest
 
 from autoland.ardrone.link import ArDroneLink, LinkError
-from autoland.ardrone.navdata import DroneState
+from autoland.ardrone.states import DroneState
 from autoland.config import load_config
 from autoland.frames import body_from_drone_vector
 from autoland.sim.server import SimDroneServer

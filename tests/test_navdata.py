@@ -11,7 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from autoland.ardrone import navdata as nd
-from autoland.ardrone.navdata import DemoOption, DroneState, Navdata, NavdataError, RawOption
+from autoland.ardrone.navdata import DemoOption, Navdata, NavdataError, RawOption
+from autoland.ardrone.states import CtrlState, DroneState, state_flag_names
 from conftest import fixture_file
 
 # Deterministic (house rule): the same 200 examples every run, nothing stored between runs.
@@ -56,7 +57,7 @@ def test_node_ar_drone_full_packet_field_by_field():
     assert navdata.tags == list(range(28))
 
     demo = navdata.demo
-    assert demo.ctrl_state_major == nd.CtrlState.LANDED == 2
+    assert demo.ctrl_state_major == CtrlState.LANDED == 2
     assert demo.ctrl_state_minor == 0
     assert demo.battery_pct == 50
     assert (demo.theta_mdeg, demo.phi_mdeg, demo.psi_mdeg) == (2974.0, 550.0, 1933.0)
@@ -98,7 +99,7 @@ def test_node_ar_drone_full_packet_field_by_field():
     assert gps.longitude_deg == pytest.approx(-118.2766877)
     assert gps.elevation_m == pytest.approx(122.64)
     assert gps.nb_satellites == 9 and gps.gps_plugged == 1
-    assert nd.state_flag_names(navdata.state) == [
+    assert state_flag_names(navdata.state) == [
         "ALTITUDE", "COMMAND_ACK", "CAMERA_READY", "PIC_VERSION_OK", "ATCODEC_THREAD", "NAVDATA_THREAD",
         "VIDEO_THREAD", "ACQUISITION_THREAD", "COM_WATCHDOG",
     ]  # fmt: skip
@@ -131,7 +132,7 @@ def test_inflight_demo_packet():
     assert navdata.sequence == 6069
     assert navdata.tags == [0, 16]
     demo = navdata.demo
-    assert demo.ctrl_state_major == nd.CtrlState.FLYING
+    assert demo.ctrl_state_major == CtrlState.FLYING
     assert demo.battery_pct == 76
     assert demo.altitude_mm == 534 and demo.altitude_m == pytest.approx(0.534)
     assert demo.vx_m_s == pytest.approx(0.2685, abs=1e-4)
@@ -152,7 +153,7 @@ def test_ar_drone_1_packet_keeps_options_of_other_sizes_raw():
     raw = {opt.tag: len(opt.data) + 4 for opt in navdata.options if isinstance(opt, RawOption)}
     # Sizes that differ from the 2.0 layouts: kept raw rather than mis-decoded.
     assert raw == {2: 40, 6: 36, 9: 68, 16: 120, 19: 29}
-    assert navdata.demo.ctrl_state_major == nd.CtrlState.LANDED
+    assert navdata.demo.ctrl_state_major == CtrlState.LANDED
     assert navdata.demo.altitude_mm == 261
     assert isinstance(navdata.option(nd.OptionTag.ALTITUDE), nd.AltitudeOption)
 
@@ -244,7 +245,7 @@ def test_stream_of_datagrams_back_to_back():
 
 def test_demo_from_si_round_trips_through_the_wire():
     demo = DemoOption.from_si(
-        ctrl_state_major=nd.CtrlState.HOVERING,
+        ctrl_state_major=CtrlState.HOVERING,
         ctrl_state_minor=1,
         battery_pct=87.4,
         theta_rad=0.05,

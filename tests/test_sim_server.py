@@ -14,7 +14,8 @@ from hypothesis import strategies as st
 
 from autoland.ardrone import at
 from autoland.ardrone.h264 import H264Decoder
-from autoland.ardrone.navdata import DroneState, parse_navdata
+from autoland.ardrone.navdata import parse_navdata
+from autoland.ardrone.states import DroneState
 from autoland.ardrone.pave import PaveSplitter
 from autoland.config import load_config
 from autoland.sim.server import SimDroneServer

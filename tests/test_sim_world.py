@@ -452,7 +452,7 @@ def test_history_and_command_queue_stay_bounded(config):
 
 
 def test_state_bits_match_the_codec(config):
-    navdata = pytest.importorskip("autoland.ardrone.navdata")
+    navdata = pytest.importorskip("autoland.ardrone.states")
     state = navdata.DroneState
     assert FLYING_BIT == state.FLYING and EMERGENCY_BIT == state.EMERGENCY
     assert BATTERY_LOW_BIT == state.BATTERY_LOW and world_module.USER_EMERGENCY_BIT == state.USER_EMERGENCY

@@ -15,6 +15,7 @@ import threading
 from dataclasses import dataclass
 from typing import Iterable
 
+from autoland.errors import AutolandError
 from autoland.types import PilotCommand
 
 INT32_MIN = -(1 << 31)
@@ -45,7 +46,7 @@ _ARG_RE = re.compile(rb',(?:"([^"\r\n]*)"|(-?[0-9]+))')
 _MAX_DIGITS = 10  # int32 has at most 10 digits: longer runs are refused before int() sees them
 
 
-class AtError(ValueError):
+class AtError(AutolandError, ValueError):
     """A command that cannot be built, encoded or parsed; the message names the problem."""
 
 

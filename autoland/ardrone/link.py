@@ -28,8 +28,10 @@ from typing import Callable
 import numpy as np
 
 from autoland.ardrone import at
-from autoland.ardrone.navdata import DroneState, Navdata, NavdataError, BadChecksum, parse_navdata
+from autoland.ardrone.navdata import BadChecksum, Navdata, NavdataError, parse_navdata
 from autoland.ardrone.params import LinkParams
+from autoland.ardrone.states import DroneState
+from autoland.errors import AutolandError
 from autoland.types import PilotCommand
 
 log = logging.getLogger(__name__)
@@ -49,7 +51,7 @@ CAMERA_CHANNELS = {"front": 0, "bottom": 1}  # video:video_channel on the 2.0 (s
 RawTap = Callable[[str, float, bytes], None]
 
 
-class LinkError(RuntimeError):
+class LinkError(AutolandError, RuntimeError):
     """The drone did not do what was asked, or the link is not usable; the message says why."""
 
 

@@ -20,8 +20,11 @@ import dataclasses
 import math
 import struct
 from dataclasses import dataclass, field
-from enum import IntEnum, IntFlag
+from enum import IntEnum
 from typing import Any, ClassVar, Iterable, TypeVar, Union
+
+from autoland.ardrone.states import DroneState
+from autoland.errors import AutolandError
 
 NAVDATA_MAGIC = 0x55667788
 HEADER_SIZE = 16
@@ -36,63 +39,6 @@ _CHECKSUM_OPTION_HEADER = _OPTION_HEADER.pack(CHECKSUM_TAG, CHECKSUM_SIZE)
 _MDEG_TO_RAD = math.pi / 180_000.0
 _MG_TO_M_S2 = 9.80665e-3  # milli-g
 _DEG_TO_RAD = math.pi / 180.0
-
-
-class DroneState(IntFlag):
-    """The 32-bit state word of every navdata header (sheet, section 2)."""
-
-    FLYING = 1 << 0
-    VIDEO = 1 << 1
-    VISION = 1 << 2
-    CONTROL = 1 << 3  # 0 euler angles control, 1 angular speed control
-    ALTITUDE = 1 << 4  # altitude control active
-    USER_FEEDBACK = 1 << 5  # start button state
-    COMMAND_ACK = 1 << 6  # a CONFIG was received; cleared by AT*CTRL=5
-    CAMERA_READY = 1 << 7
-    TRAVELLING = 1 << 8
-    USB = 1 << 9
-    NAVDATA_DEMO = 1 << 10
-    NAVDATA_BOOTSTRAP = 1 << 11
-    MOTORS_PROBLEM = 1 << 12
-    COM_LOST = 1 << 13
-    SOFTWARE_FAULT = 1 << 14
-    BATTERY_LOW = 1 << 15
-    USER_EMERGENCY = 1 << 16
-    TIMER_ELAPSED = 1 << 17
-    MAGNETO_NEEDS_CALIB = 1 << 18
-    ANGLES_OUT_OF_RANGE = 1 << 19
-    TOO_MUCH_WIND = 1 << 20
-    ULTRASOUND_DEAF = 1 << 21
-    CUTOUT = 1 << 22
-    PIC_VERSION_OK = 1 << 23
-    ATCODEC_THREAD = 1 << 24
-    NAVDATA_THREAD = 1 << 25
-    VIDEO_THREAD = 1 << 26
-    ACQUISITION_THREAD = 1 << 27
-    CTRL_WATCHDOG = 1 << 28
-    ADC_WATCHDOG = 1 << 29
-    COM_WATCHDOG = 1 << 30
-    EMERGENCY = 1 << 31
-
-
-def state_flag_names(state: int) -> list[str]:
-    """Names of the bits set in a state word, lowest bit first."""
-    return [DroneState(1 << bit).name for bit in range(32) if state >> bit & 1]
-
-
-class CtrlState(IntEnum):
-    """Major control state, the high 16 bits of the demo option's ctrl_state."""
-
-    DEFAULT = 0
-    INIT = 1
-    LANDED = 2
-    FLYING = 3
-    HOVERING = 4
-    TEST = 5
-    TAKING_OFF = 6
-    GOTO_FIX = 7
-    LANDING = 8
-    LOOPING = 9
 
 
 class OptionTag(IntEnum):
@@ -130,7 +76,7 @@ class OptionTag(IntEnum):
 # Errors -----------------------------------------------------------------------------------------
 
 
-class NavdataError(ValueError):
+class NavdataError(AutolandError, ValueError):
     """A datagram that is not valid navdata; `.offset` is the byte where the problem is."""
 
     def __init__(self, message: str, offset: int | None = None) -> None:

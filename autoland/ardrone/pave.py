@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from autoland.ardrone._annexb import parameter_set_sizes
+from autoland.errors import AutolandError
 from autoland.types import build_frozen
 
 SIGNATURE = b"PaVE"
@@ -45,7 +46,7 @@ _PLAUSIBLE_PREFIX = 12  # signature, version, codec, header_size, payload_size
 _SIZES = struct.Struct("<HI")  # header_size, payload_size at offset 6
 
 
-class PaveError(ValueError):
+class PaveError(AutolandError, ValueError):
     """A frame that cannot be encoded (a field out of range); the splitter never raises."""
 
 

@@ -72,7 +72,8 @@ def _script(t: float, truth, duration_s: float):
 
 def make_stream(config, width: int, height: int, frames: int, seed: int = 0) -> SyntheticStream:
     from autoland.ardrone.h264 import H264Encoder
-    from autoland.ardrone.navdata import DemoOption, DroneState, demo_navdata_bytes, parse_navdata
+    from autoland.ardrone.navdata import DemoOption, demo_navdata_bytes, parse_navdata
+    from autoland.ardrone.states import DroneState
     from autoland.ardrone.pave import FRAME_TYPE_IDR, FRAME_TYPE_P, encode_pave
     from autoland.sim.server_video import macroblock_ceil
     from autoland.sim.world import SimWorld

@@ -36,7 +36,7 @@ def _finite(value: Any) -> Any:
 
 def navdata_record(navdata) -> dict[str, Any]:
     """The JSON object of one datagram (issue 2's field list)."""
-    from autoland.ardrone.navdata import state_flag_names
+    from autoland.ardrone.states import state_flag_names
 
     demo = navdata.demo
     return {
@@ -59,7 +59,8 @@ def navdata_record(navdata) -> dict[str, Any]:
 
 
 def _navdata_summary(path: Path, index: int, navdata) -> str:
-    from autoland.ardrone.navdata import CtrlState, RawOption, state_flag_names
+    from autoland.ardrone.navdata import RawOption
+    from autoland.ardrone.states import CtrlState, state_flag_names
 
     lines = [
         f"{path} #{index}: sequence {navdata.sequence}, state 0x{int(navdata.state):08X} "

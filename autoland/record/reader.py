@@ -20,14 +20,16 @@ from typing import Any, Iterable, Iterator
 
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, Message as McapMessage, Metadata, Schema
+from mcap.records import Channel, Chunk, Metadata, Schema
+from mcap.records import Message as McapMessage
 
+from autoland.errors import AutolandError
 from autoland.record.schemas import KNOWN_TOPICS, RAW_ENCODING, RAW_PREFIX, derived_topic, raw_topic, topic_name
 
 MAGIC = bytes([137, 77, 67, 65, 80, 48, 13, 10])
 
 
-class RecordingError(ValueError):
+class RecordingError(AutolandError, ValueError):
     """The file cannot be read as a recording at all; str() is one line naming the file."""
 
 

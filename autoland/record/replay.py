@@ -27,12 +27,13 @@ from typing import Callable
 
 import numpy as np
 
-from autoland.record.reader import Recording, RecordedMessage
+from autoland.errors import AutolandError
+from autoland.record.reader import RecordedMessage, Recording
 from autoland.record.schemas import raw_topic
 from autoland.types import FlightAction, PilotCommand
 
 
-class ReplayError(ValueError):
+class ReplayError(AutolandError, ValueError):
     """The recording cannot be replayed (nothing in it to replay); one line."""
 
 
@@ -201,7 +202,8 @@ class ReplayDrone:
     # -- the link's receive path, synchronously -------------------------------------------
 
     def _navdata(self, data: bytes, t_s: float) -> None:
-        from autoland.ardrone.navdata import BadChecksum, DroneState, NavdataError, parse_navdata
+        from autoland.ardrone.navdata import BadChecksum, NavdataError, parse_navdata
+        from autoland.ardrone.states import DroneState
 
         c = self.counters
         c.navdata_datagrams += 1
@@ -448,7 +450,7 @@ def expected_ref_edges(received: list[ReceivedCommand]) -> list[tuple[float, str
     raises bit 9 unless already airborne; land and emergency drop it; emergency pulses bit 8
     unless navdata already shows emergency, reset_emergency only if it does."""
     from autoland.ardrone.link import _is_airborne
-    from autoland.ardrone.navdata import DroneState
+    from autoland.ardrone.states import DroneState
 
     edges: list[tuple[float, str]] = []
     takeoff_bit = False

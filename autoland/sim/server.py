@@ -32,7 +32,7 @@ from dataclasses import dataclass, replace
 from typing import Callable
 
 from autoland.ardrone import at
-from autoland.ardrone.navdata import DroneState
+from autoland.ardrone.states import DroneState
 from autoland.sim.server_params import ServerParams, SimFaults
 from autoland.sim.server_video import FrontView, macroblock_ceil
 from autoland.types import FlightAction, PilotCommand

@@ -34,7 +34,7 @@ CTRL_TAKING_OFF = 6
 CTRL_LANDING = 8
 
 # State-word bits the firmware itself sets (sheet, section 2; the same values as
-# autoland.ardrone.navdata.DroneState). COMMAND_ACK, NAVDATA_DEMO, BOOTSTRAP, COM_LOST and
+# autoland.ardrone.states.DroneState). COMMAND_ACK, NAVDATA_DEMO, BOOTSTRAP, COM_LOST and
 # COM_WATCHDOG belong to the link layer: the server ORs them in.
 FLYING_BIT = 1 << 0
 VIDEO_BIT = 1 << 1

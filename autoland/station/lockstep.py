@@ -23,7 +23,8 @@ from typing import Callable
 
 import numpy as np
 
-from autoland.ardrone.navdata import DemoOption, DroneState, demo_navdata_bytes, parse_navdata
+from autoland.ardrone.navdata import DemoOption, demo_navdata_bytes, parse_navdata
+from autoland.ardrone.states import DroneState
 from autoland.station.inputs import nav_sample_from_navdata
 from autoland.station.summary import flight_summary
 from autoland.types import FlightAction

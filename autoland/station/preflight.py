@@ -44,7 +44,7 @@ _CTRL_NAMES = {0: "default", 1: "init", 2: "landed", 3: "flying", 4: "hovering",
 def run_preflight(link, config, *, select_camera: bool = True) -> PreflightReport:
     """Navdata, video from the bottom camera, battery, emergency, ctrl state; never raises for a
     drone-side problem (those become `problems`)."""
-    from autoland.ardrone.navdata import DroneState
+    from autoland.ardrone.states import DroneState
 
     report = PreflightReport()
     station = config.station

@@ -12,6 +12,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from autoland.errors import AutolandError
 from autoland.frames import R_BODY_FROM_CAMERA_NOMINAL, rot_x, rot_y, rot_z
 from autoland.vision.params import CameraParams
 
@@ -95,7 +96,7 @@ class CameraModel:
 # and ROS camera_info YAML (camera_calibration_parsers). Both spell the same four fields.
 
 
-class CalibrationError(ValueError):
+class CalibrationError(AutolandError, ValueError):
     """A calibration file that cannot be used; str() is one line naming the file and field."""
 
 

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from autoland.errors import AutolandError
 from autoland.frames import euler_from_ground_from_body, ground_from_body, rot_z
 from autoland.types import MarkerFix, build_frozen
 from autoland.vision.camera import CameraModel
@@ -108,7 +109,7 @@ def _rodrigues(matrix: np.ndarray) -> np.ndarray:
     return cv2.Rodrigues(matrix)[0].reshape(3)
 
 
-class PoseError(ValueError):
+class PoseError(AutolandError, ValueError):
     """No physically valid pose for these corners (degenerate quad, marker behind the camera)."""
 
 
