@@ -24,6 +24,8 @@ import numpy as np
 
 from autoland.control.bias import VelocityBiasObserver
 from autoland.control.commands import pilot_command
+from autoland.control.outcome import NOT_LANDED, Outcome
+from autoland.control.states import AIRBORNE, State
 from autoland.control.machine import Go, StateMachine, StateSpec, Transition
 from autoland.control.pid import Pid
 from autoland.control.strategies import Horizontal, Situation, make_strategy, situation
@@ -35,14 +37,13 @@ _FLYING_BIT = 1 << 0
 _EMERGENCY_BIT = 1 << 31
 _MAJOR_LANDED, _MAJOR_FLYING, _MAJOR_HOVERING, _MAJOR_TAKING_OFF, _MAJOR_GOTO_FIX, _MAJOR_LANDING = 2, 3, 4, 6, 7, 8
 
-AIRBORNE = ("TAKEOFF", "CLIMB", "APPROACH", "ACQUIRE", "CENTRE", "ALIGN", "DESCEND", "HOLD", "REACQUIRE", "LAND_HERE")
 
 
 @dataclass(frozen=True)
 class ControlOutput:
     action: FlightAction
     command: PilotCommand
-    state: str
+    state: State
     # For the status line and the recorder.
     height_m: float | None = None
     error_m: float | None = None  # horizontal, camera centre to marker centre (estimate)
@@ -50,40 +51,6 @@ class ControlOutput:
     yaw_error_rad: float | None = None
 
 
-
-
-@dataclass(frozen=True)
-class Outcome:
-    """How the mission ended. `result` is one of RESULTS."""
-
-    result: str
-    landed: bool
-    on_marker: bool
-    final_error_m: float | None  # estimated camera centre to marker centre at touchdown
-    yaw_error_deg: float | None
-    started_s: float | None  # start of the autoland proper (APPROACH, the paper's t = 10 s)
-    touchdown_s: float | None
-    reason: str
-
-    @property
-    def duration_s(self) -> float | None:
-        if self.started_s is None or self.touchdown_s is None:
-            return None
-        return self.touchdown_s - self.started_s
-
-
-RESULTS = (
-    "landed",  # touched down by the landing sequence (on_marker says where)
-    "marker_lost",  # retries exhausted, landed where it was
-    "battery_low",
-    "aborted",  # Ctrl-C: landed where it was
-    "emergency",  # second Ctrl-C: motors cut
-    "link_lost",
-    "timeout",
-    "takeoff_failed",
-    "refused",  # the drone was not in a state to take off
-    "dry_run",
-)
 
 
 class Autopilot:
@@ -136,7 +103,7 @@ class Autopilot:
         self._result: str | None = None  # set when a failsafe takes over, else "landed"
         self._result_reason = ""
         self._retries = 0
-        self._resume_state = "CENTRE"
+        self._resume_state = State.CENTRE
         self._align_given_up = False
         self._precision_done = False  # the descent's stop at precision_height_m happened
         self._blind_early = False  # lost below the precision height, centred: descending blind
@@ -154,7 +121,7 @@ class Autopilot:
         self._last: ControlOutput | None = None
         self.finished = False
         self.outcome: Outcome | None = None
-        self._machine = StateMachine(self._specs(), "IDLE")
+        self._machine = StateMachine(self._specs(), State.IDLE)
 
     # ------------------------------------------------------------------ inputs
 
@@ -198,7 +165,7 @@ class Autopilot:
         return self._machine.transitions
 
     @property
-    def state(self) -> str | None:
+    def state(self) -> State | None:
         return self._machine.state
 
     @property
@@ -216,7 +183,7 @@ class Autopilot:
 
     def step(self, now_s: float) -> ControlOutput:
         if self.finished:
-            return ControlOutput(FlightAction.NONE, PilotCommand.hovering(), self._machine.state or "IDLE")
+            return ControlOutput(FlightAction.NONE, PilotCommand.hovering(), self._machine.state or State.IDLE)
         self._now = now_s
         self._estimate = estimate = self._estimate_now(now_s)
         if estimate is not None:
@@ -255,7 +222,7 @@ class Autopilot:
         if height <= self.phases.blind_height_m:
             return True
         return (
-            self._machine.state == "DESCEND"
+            self._machine.state == State.DESCEND
             and (height <= self.phases.precision_height_m or self._recovered)  # a recovery may climb past it
             and self._marker_lost(self._now)
             and self._blind_early
@@ -496,25 +463,25 @@ class Autopilot:
     def _land_here(self, result: str, reason: str) -> Go:
         if self._result is None:
             self._result, self._result_reason = result, reason
-        return Go("LAND_HERE", reason)
+        return Go(State.LAND_HERE, reason)
 
     def _failsafe_guard(self, now_s: float) -> Go | None:
         state = self._machine.state
         if self._abort_pending is not None:
             request, self._abort_pending = self._abort_pending, None
-            if request == "emergency" and state != "EMERGENCY":
+            if request == "emergency" and state != State.EMERGENCY:
                 self._result, self._result_reason = "emergency", "second abort request: motors cut"
-                return Go("EMERGENCY", "second abort request: cut the motors")
+                return Go(State.EMERGENCY, "second abort request: cut the motors")
             if request == "abort":
-                if state in ("IDLE", "DRY_RUN"):
+                if state in (State.IDLE, State.DRY_RUN):
                     return self._finish_go("dry_run" if self.dry_run else "aborted", "abort requested before takeoff")
-                if (state in AIRBORNE or state == "LINK_LOST") and state != "LAND_HERE":
+                if (state in AIRBORNE or state == State.LINK_LOST) and state != State.LAND_HERE:
                     self._result, self._result_reason = "aborted", "abort requested"
-                    return Go("LAND_HERE", "abort requested: landing where it is")
-        if state in AIRBORNE and state != "LINK_LOST" and self._navdata_age(now_s) > self.failsafe.link_lost_s:
+                    return Go(State.LAND_HERE, "abort requested: landing where it is")
+        if state in AIRBORNE and state != State.LINK_LOST and self._navdata_age(now_s) > self.failsafe.link_lost_s:
             self._link_lost_since_count = self._nav_count
-            return Go("LINK_LOST", f"no navdata for {self._navdata_age(now_s):.2f} s")
-        if state in AIRBORNE and state != "LAND_HERE" and self._mission_start_s is not None:
+            return Go(State.LINK_LOST, f"no navdata for {self._navdata_age(now_s):.2f} s")
+        if state in AIRBORNE and state != State.LAND_HERE and self._mission_start_s is not None:
             if now_s - self._mission_start_s > self.phases.mission_timeout_s:
                 return self._land_here("timeout", f"mission timeout ({self.phases.mission_timeout_s:g} s)")
         battery = None if self._nav is None else self._nav.battery_pct
@@ -522,7 +489,7 @@ class Autopilot:
             battery is not None
             and battery < self.failsafe.battery_land_pct
             and state in AIRBORNE
-            and state not in ("LAND_HERE", "DESCEND")
+            and state not in (State.LAND_HERE, State.DESCEND)
         ):
             return self._land_here("battery_low", f"battery {battery:.0f} % < {self.failsafe.battery_land_pct:g} %")
         return None
@@ -530,65 +497,65 @@ class Autopilot:
     def _finish_go(self, result: str, reason: str) -> Go:
         if self._result is None or result in ("link_lost",):
             self._result, self._result_reason = result, reason
-        return Go("DONE", reason)
+        return Go(State.DONE, reason)
 
     # ---------------------------------------------------------------- states
 
-    def _specs(self) -> dict[str, StateSpec]:
+    def _specs(self) -> dict[State, StateSpec]:
         ph, fs = self.phases, self.failsafe
         none = lambda now_s: FlightAction.NONE  # noqa: E731
         return {
-            "IDLE": StateSpec(none, self._step_idle, ph.takeoff_timeout_s, self._idle_timeout),
-            "DRY_RUN": StateSpec(none, lambda now: PilotCommand.hovering()),
-            "TAKEOFF": StateSpec(
+            State.IDLE: StateSpec(none, self._step_idle, ph.takeoff_timeout_s, self._idle_timeout),
+            State.DRY_RUN: StateSpec(none, lambda now: PilotCommand.hovering()),
+            State.TAKEOFF: StateSpec(
                 self._enter_takeoff,
                 self._step_takeoff,
                 ph.takeoff_timeout_s,
                 lambda now: self._land_here("takeoff_failed", f"not flying after {ph.takeoff_timeout_s:g} s"),
             ),
-            "CLIMB": StateSpec(self._enter_climb, self._step_climb, ph.climb_timeout_s, self._climb_timeout),
-            "APPROACH": StateSpec(
+            State.CLIMB: StateSpec(self._enter_climb, self._step_climb, ph.climb_timeout_s, self._climb_timeout),
+            State.APPROACH: StateSpec(
                 self._enter_approach,
                 self._step_approach,
                 ph.approach_timeout_s,
-                lambda now: Go("REACQUIRE", f"approach timeout ({ph.approach_timeout_s:g} s) without the marker"),
+                lambda now: Go(State.REACQUIRE, f"approach timeout ({ph.approach_timeout_s:g} s) without the marker"),
             ),
-            "ACQUIRE": StateSpec(
+            State.ACQUIRE: StateSpec(
                 self._enter_acquire, self._step_acquire, ph.acquire_timeout_s,
-                lambda now: Go("CENTRE", f"acquire timeout, speed {self._speed():.2f} m/s"),
+                lambda now: Go(State.CENTRE, f"acquire timeout, speed {self._speed():.2f} m/s"),
             ),
-            "CENTRE": StateSpec(
+            State.CENTRE: StateSpec(
                 self._enter_centre, self._step_centre, ph.centre_timeout_s,
                 lambda now: self._land_here("timeout", f"not centred within {ph.centre_timeout_s:g} s (error {self._error_m():.3f} m)"),
             ),
-            "ALIGN": StateSpec(self._enter_align, self._step_align, ph.align_timeout_s, self._align_timeout),
-            "DESCEND": StateSpec(self._enter_descend, self._step_descend),
-            "TOUCHDOWN": StateSpec(
+            State.ALIGN: StateSpec(self._enter_align, self._step_align, ph.align_timeout_s, self._align_timeout),
+            State.DESCEND: StateSpec(self._enter_descend, self._step_descend),
+            State.TOUCHDOWN: StateSpec(
                 self._enter_touchdown, self._step_touchdown, ph.touchdown_timeout_s,
-                lambda now: Go("LANDED", "touchdown: no landed state seen, assuming down"),
+                lambda now: Go(State.LANDED, "touchdown: no landed state seen, assuming down"),
             ),
-            "LANDED": StateSpec(
+            State.LANDED: StateSpec(
                 self._enter_landed, self._step_landed, ph.landed_timeout_s,
                 lambda now: self._finish_go(self._result or "landed", "landed (emergency flag still set at timeout)"),
             ),
-            "HOLD": StateSpec(none, self._step_hold, fs.hold_s, lambda now: Go("REACQUIRE", f"marker not back after {fs.hold_s:g} s")),
-            "REACQUIRE": StateSpec(
+            State.HOLD: StateSpec(none, self._step_hold, fs.hold_s, lambda now: Go(State.REACQUIRE, f"marker not back after {fs.hold_s:g} s")),
+            State.REACQUIRE: StateSpec(
                 self._enter_reacquire, self._step_reacquire, fs.reacquire_timeout_s,
-                lambda now: Go("REACQUIRE", f"no marker within {fs.reacquire_timeout_s:g} s at {self._height():.2f} m"),
+                lambda now: Go(State.REACQUIRE, f"no marker within {fs.reacquire_timeout_s:g} s at {self._height():.2f} m"),
             ),
-            "LAND_HERE": StateSpec(
+            State.LAND_HERE: StateSpec(
                 lambda now: FlightAction.LAND, self._step_land_here, ph.touchdown_timeout_s + 10.0,
                 lambda now: self._finish_go(self._result or "landed", "land: no landed state seen"),
             ),
-            "LINK_LOST": StateSpec(
+            State.LINK_LOST: StateSpec(
                 none, self._step_link_lost, fs.link_lost_timeout_s,
                 lambda now: self._finish_go("link_lost", f"navdata did not come back within {fs.link_lost_timeout_s:g} s"),
             ),
-            "EMERGENCY": StateSpec(
+            State.EMERGENCY: StateSpec(
                 lambda now: FlightAction.EMERGENCY, lambda now: PilotCommand.hovering(), fs.emergency_s,
                 lambda now: self._finish_go("emergency", "motors cut"),
             ),
-            "DONE": StateSpec(self._enter_done, lambda now: PilotCommand.hovering(), terminal=True),
+            State.DONE: StateSpec(self._enter_done, lambda now: PilotCommand.hovering(), terminal=True),
         }
 
     def _speed(self) -> float:
@@ -598,15 +565,15 @@ class Autopilot:
         if self._nav is None:
             return PilotCommand.hovering()
         if self.dry_run:
-            return Go("DRY_RUN", "dry run: everything but takeoff")
+            return Go(State.DRY_RUN, "dry run: everything but takeoff")
         if self._emergency_flag():
             return self._finish_go("refused", "the drone is in emergency; reset it first")
         if self._nav.battery_pct < self.failsafe.battery_land_pct:
             return self._finish_go("refused", f"battery {self._nav.battery_pct:.0f} % too low to take off")
         if self._flying():
-            return Go("CLIMB", "already airborne")
+            return Go(State.CLIMB, "already airborne")
         if self._on_ground():
-            return Go("TAKEOFF", f"on the ground, battery {self._nav.battery_pct:.0f} %")
+            return Go(State.TAKEOFF, f"on the ground, battery {self._nav.battery_pct:.0f} %")
         return PilotCommand.hovering()  # taking off or landing by itself: wait
 
     def _idle_timeout(self, now_s: float) -> Go:
@@ -620,7 +587,7 @@ class Autopilot:
 
     def _step_takeoff(self, now_s: float) -> PilotCommand | Go:
         if self._flying():
-            return Go("CLIMB", f"flying at {self._height():.2f} m")
+            return Go(State.CLIMB, f"flying at {self._height():.2f} m")
         return PilotCommand.hovering()
 
     def _enter_climb(self, now_s: float) -> FlightAction:
@@ -647,8 +614,8 @@ class Autopilot:
 
     def _after_climb(self, reason: str) -> Go:
         if self._acquired(self._now):
-            return Go("ACQUIRE", f"{reason}; marker already in view")
-        return Go("APPROACH", f"{reason}; flying to the guessed marker position")
+            return Go(State.ACQUIRE, f"{reason}; marker already in view")
+        return Go(State.APPROACH, f"{reason}; flying to the guessed marker position")
 
     def _enter_approach(self, now_s: float) -> FlightAction:
         if self._started_s is None:
@@ -658,10 +625,10 @@ class Autopilot:
 
     def _step_approach(self, now_s: float) -> PilotCommand | Go:
         if self._acquired(now_s):
-            return Go("ACQUIRE", f"marker in view ({self._consecutive_fixes} frames)")
+            return Go(State.ACQUIRE, f"marker in view ({self._consecutive_fixes} frames)")
         if self._error_m() <= self.phases.approach_arrival_radius_m:
-            self._resume_state = "ACQUIRE"
-            return Go("HOLD", "at the guessed position without seeing the marker: hovering to look")
+            self._resume_state = State.ACQUIRE
+            return Go(State.HOLD, "at the guessed position without seeing the marker: hovering to look")
         return self._approach_command(now_s, np.zeros(2), self._climb_target_m)
 
     def _enter_acquire(self, now_s: float) -> FlightAction:
@@ -672,19 +639,19 @@ class Autopilot:
         if self._started_s is None:
             self._started_s = now_s
         if self._marker_lost(now_s):
-            return self._lost("ACQUIRE")
+            return self._lost(State.ACQUIRE)
         if not self.strategy.halts_on_acquire:
-            return Go("CENTRE", f"marker in view, error {self._error_m():.3f} m")
+            return Go(State.CENTRE, f"marker in view, error {self._error_m():.3f} m")
         if self._nav_speed() < self.phases.still_speed_m_s and self.time_in_state(now_s) >= self.phases.still_dwell_s:
-            return Go("CENTRE", f"still ({self._nav_speed():.3f} m/s), error {self._error_m():.3f} m")
+            return Go(State.CENTRE, f"still ({self._nav_speed():.3f} m/s), error {self._error_m():.3f} m")
         return PilotCommand.hovering()
 
     def time_in_state(self, now_s: float) -> float:
         return self._machine.time_in_state(now_s)
 
-    def _lost(self, state: str) -> Go:
-        self._resume_state = "ACQUIRE" if state == "ACQUIRE" else "CENTRE"
-        return Go("HOLD", f"marker lost in {state} (no fix for {self.failsafe.marker_lost_s:g} s)")
+    def _lost(self, state: State) -> Go:
+        self._resume_state = State.ACQUIRE if state == State.ACQUIRE else State.CENTRE
+        return Go(State.HOLD, f"marker lost in {state} (no fix for {self.failsafe.marker_lost_s:g} s)")
 
     def _enter_centre(self, now_s: float) -> FlightAction:
         self.strategy.reset(now_s)
@@ -696,13 +663,13 @@ class Autopilot:
 
     def _step_centre(self, now_s: float) -> PilotCommand | Go:
         if self._marker_lost(now_s):
-            return self._lost("CENTRE")
+            return self._lost(State.CENTRE)
         horizontal: Horizontal = self.strategy.centre(self._situation(now_s))
         if horizontal.centred:
             if self._aligned():
-                return Go("DESCEND", f"centred ({self._error_m():.3f} m) and aligned ({math.degrees(self._yaw_error()):.1f} deg)")
+                return Go(State.DESCEND, f"centred ({self._error_m():.3f} m) and aligned ({math.degrees(self._yaw_error()):.1f} deg)")
             if self._reference_point_valid(now_s):  # else keep centring: Figure 7 forbids turning
-                return Go("ALIGN", f"centred ({self._error_m():.3f} m), yaw error {math.degrees(self._yaw_error()):.1f} deg")
+                return Go(State.ALIGN, f"centred ({self._error_m():.3f} m), yaw error {math.degrees(self._yaw_error()):.1f} deg")
         if horizontal.hover:
             return PilotCommand.hovering()
         yaw_rate = 0.0
@@ -722,15 +689,15 @@ class Autopilot:
 
     def _step_align(self, now_s: float) -> PilotCommand | Go:
         if self._marker_lost(now_s):
-            return self._lost("ALIGN")
+            return self._lost(State.ALIGN)
         if not self._reference_point_valid(now_s):
             u, v = self._last_fix.center_px
-            return Go("CENTRE", f"marker centre image ({u:.0f}, {v:.0f}) px left the valid region: re-centring")
+            return Go(State.CENTRE, f"marker centre image ({u:.0f}, {v:.0f}) px left the valid region: re-centring")
         if abs(self._yaw_error()) <= self.phases.align_tolerance_rad:
             if self._aligned_since is None:
                 self._aligned_since = now_s
             if now_s - self._aligned_since >= self.phases.still_dwell_s:
-                return Go("CENTRE", f"aligned (yaw error {math.degrees(self._yaw_error()):.1f} deg): re-centring")
+                return Go(State.CENTRE, f"aligned (yaw error {math.degrees(self._yaw_error()):.1f} deg): re-centring")
         else:
             self._aligned_since = None
         demand = self.strategy.hold(self._situation(now_s))
@@ -738,7 +705,7 @@ class Autopilot:
 
     def _align_timeout(self, now_s: float) -> Go:
         self._align_given_up = True
-        return Go("CENTRE", f"align timeout, yaw error {math.degrees(self._yaw_error()):.1f} deg: landing unaligned")
+        return Go(State.CENTRE, f"align timeout, yaw error {math.degrees(self._yaw_error()):.1f} deg: landing unaligned")
 
     def _enter_descend(self, now_s: float) -> FlightAction:
         self.strategy.reset(now_s)
@@ -754,9 +721,9 @@ class Autopilot:
         own = self.strategy.descend(self._situation(now_s))  # the px4 / ardupilot baselines' own descent
         if own is not None:
             if height < self.control.cut_height_m:
-                return Go("TOUCHDOWN", f"height {height:.3f} m < {self.control.cut_height_m:g} m")
+                return Go(State.TOUCHDOWN, f"height {height:.3f} m < {self.control.cut_height_m:g} m")
             if own.lost:
-                return self._lost("DESCEND")
+                return self._lost(State.DESCEND)
             return self._command(own.demand_g, own.climb, 0.0)
         if not self._marker_lost(now_s):
             self._blind_early = False
@@ -775,27 +742,27 @@ class Autopilot:
                 self._recovered = True
         blind = self._blind()
         if not blind and self._marker_lost(now_s):
-            return self._lost("DESCEND")
+            return self._lost(State.DESCEND)
         if self._recover_since is not None and now_s - self._recover_since > self.strategy.lost_high_recover_s:
             self._recover_since = None  # not seen again: descend blind after all
         recovering = blind and self._recover_since is not None
         lowest = min(height, self._nav.height_m)  # the fused height lags the ultrasound near the floor
         if lowest < self.control.cut_height_m:
-            return Go("TOUCHDOWN", f"height {lowest:.3f} m < {self.control.cut_height_m:g} m")
+            return Go(State.TOUCHDOWN, f"height {lowest:.3f} m < {self.control.cut_height_m:g} m")
         error = self._error_m()
         scale = self._scale()
         if not self._precision_done and height <= self.phases.precision_height_m:
             self._precision_done = True
             if self.strategy.verifies_at_precision_height:
-                return Go("CENTRE", f"precision centring at {height:.2f} m (error {error:.3f} m)")
+                return Go(State.CENTRE, f"precision centring at {height:.2f} m (error {error:.3f} m)")
         if error > self.phases.recentre_radius_m * scale and not blind:
-            return Go("CENTRE", f"off-centre {error:.3f} m > {self.phases.recentre_radius_m * scale:.3f} m: re-centring")
+            return Go(State.CENTRE, f"off-centre {error:.3f} m > {self.phases.recentre_radius_m * scale:.3f} m: re-centring")
         if height <= self._progress[1] - self.phases.descend_progress_m:
             self._progress = (now_s, height)
         elif now_s - self._progress[0] > self.phases.descend_stall_s and not blind:
             # Held between the no-descent and the re-centre radii (a draught against the hold):
             # measure and re-centre rather than wait for the mission timeout.
-            return Go("CENTRE", f"descent stalled at {height:.2f} m for {self.phases.descend_stall_s:g} s (error {error:.3f} m): re-centring")
+            return Go(State.CENTRE, f"descent stalled at {height:.2f} m for {self.phases.descend_stall_s:g} s (error {error:.3f} m): re-centring")
         demand = self.strategy.hold(self._situation(now_s))
         climb = 0.0
         if recovering:
@@ -844,9 +811,9 @@ class Autopilot:
 
     def _step_touchdown(self, now_s: float) -> PilotCommand | Go:
         if self._cut_used and (self._emergency_flag() or not self._flying()):
-            return Go("LANDED", "motors cut")
+            return Go(State.LANDED, "motors cut")
         if not self._cut_used and self._on_ground():
-            return Go("LANDED", "the drone reports landed")
+            return Go(State.LANDED, "the drone reports landed")
         return PilotCommand.hovering()
 
     def _enter_landed(self, now_s: float) -> FlightAction:
@@ -877,13 +844,13 @@ class Autopilot:
         if self._retries > self.failsafe.max_retries:
             return self._land_here("marker_lost", f"marker not reacquired after {self.failsafe.max_retries} retries: landing here")
         if self._acquired(now_s):
-            return Go("ACQUIRE", f"marker reacquired at {self._height():.2f} m (retry {self._retries})")
+            return Go(State.ACQUIRE, f"marker reacquired at {self._height():.2f} m (retry {self._retries})")
         return self._approach_command(now_s, np.zeros(2), self._climb_target_m)
 
     def _step_land_here(self, now_s: float) -> PilotCommand | Go:
         if self._on_ground():
             self._record_touchdown(now_s)
-            return Go("LANDED", "the drone reports landed")
+            return Go(State.LANDED, "the drone reports landed")
         return PilotCommand.hovering()
 
     def _step_link_lost(self, now_s: float) -> PilotCommand | Go:
@@ -891,8 +858,8 @@ class Autopilot:
         # com watchdog lands it. Either way we report it.
         if self._nav_count > self._link_lost_since_count and self._navdata_age(now_s) <= self.failsafe.link_lost_s:
             if self._flying():
-                self._resume_state = "CENTRE"
-                return Go("HOLD", "navdata back; flying: holding to re-establish the marker")
+                self._resume_state = State.CENTRE
+                return Go(State.HOLD, "navdata back; flying: holding to re-establish the marker")
             return self._finish_go("link_lost", "navdata back, the drone is no longer flying")
         return PilotCommand.hovering()
 
@@ -900,7 +867,7 @@ class Autopilot:
         self.finished = True
         result = self._result or "landed"
         touchdown = self._touchdown
-        landed = result not in ("link_lost", "takeoff_failed", "refused", "dry_run") and touchdown is not None
+        landed = result not in NOT_LANDED and touchdown is not None
         error = touchdown[1] if touchdown else None
         yaw_error = touchdown[2] if touchdown else None
         on_marker = bool(landed and error is not None and error <= self.failsafe.on_marker_radius_m)

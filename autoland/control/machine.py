@@ -1,17 +1,17 @@
-"""A small clock-injected state machine: entry actions, exit guards, per-state timeouts, and a
-logged reason for every transition. The landing states themselves live in autopilot.py.
-"""
+"""A small clock-injected state machine: entry actions, guards, per-state timeouts, and a logged
+reason for every transition. The landing states are autoland.control.states.State."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import Callable, NamedTuple
 
+from autoland.control.states import State
 from autoland.types import FlightAction, PilotCommand
 
 
 class Transition(NamedTuple):
-    state: str  # the state entered
+    state: State  # the state entered
     t_s: float
     reason: str
 
@@ -20,7 +20,7 @@ class Transition(NamedTuple):
 class Go:
     """A state's step asks to leave: where to, and why (the reason is logged)."""
 
-    state: str
+    state: State
     reason: str
 
 
@@ -38,10 +38,10 @@ class StateSpec:
 class StateMachine:
     MAX_CHAIN = 6  # transitions within one tick; more is a bug in the guards
 
-    def __init__(self, specs: dict[str, StateSpec], initial: str):
+    def __init__(self, specs: dict[State, StateSpec], initial: State):
         self.specs = specs
         self.initial = initial
-        self.state: str | None = None
+        self.state: State | None = None
         self.entered_s = 0.0
         self.transitions: list[Transition] = []
         self._pending_actions: list[FlightAction] = []
@@ -49,7 +49,7 @@ class StateMachine:
     def time_in_state(self, now_s: float) -> float:
         return now_s - self.entered_s
 
-    def go(self, state: str, now_s: float, reason: str) -> None:
+    def go(self, state: State, now_s: float, reason: str) -> None:
         if state not in self.specs:
             raise KeyError(f"no state {state!r}")
         self.state = state
