@@ -37,6 +37,13 @@ def rot_z(angle_rad: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
+def rotate_xy(x: float, y: float, angle_rad: float) -> tuple[float, float]:
+    """(x, y) turned counter-clockwise about z by the angle: rot_z(angle)[:2, :2] @ (x, y) on floats.
+    The yaw turns a body-frame horizontal vector into frame G; minus the yaw turns it back."""
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    return c * x - s * y, s * x + c * y
+
+
 def ground_from_body(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
     """R_GB of the paper's eq. 9: V_G = R(psi) R(theta) R(phi) V_B."""
     return rot_z(yaw_rad) @ rot_y(pitch_rad) @ rot_x(roll_rad)

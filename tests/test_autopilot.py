@@ -271,11 +271,11 @@ def test_align_runs_only_while_the_reference_point_is_in_the_valid_region(config
         return MarkerFix(0.0, np.zeros(3), np.zeros(3), 0, 0, 0, np.zeros((4, 2)), 0.1, (u, v))
 
     pilot2.on_frame(0.0, fix_at(width / 2, height / 2))
-    assert pilot2._reference_point_valid(0.05)
+    assert pilot2.perception.sense(0.05).reference_point_valid
     pilot2.on_frame(0.0, fix_at(width / 2 + fx * width / 2 + 5, height / 2))
-    assert not pilot2._reference_point_valid(0.05)
+    assert not pilot2.perception.sense(0.05).reference_point_valid
     pilot2.on_frame(0.0, fix_at(width / 2, height / 2 - fy * height / 2 - 5))
-    assert not pilot2._reference_point_valid(0.05)
+    assert not pilot2.perception.sense(0.05).reference_point_valid
 
 
 def test_touchdown_can_be_the_drones_own_landing_instead_of_a_cut(config):

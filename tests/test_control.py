@@ -14,7 +14,8 @@ from autoland.config import ConfigError, load_config
 from autoland.control.commands import pilot_command
 from autoland.control.params import PidGains
 from autoland.control.pid import Pid
-from autoland.control.strategies import MovementSlicer, Situation, make_strategy
+from autoland.control.perception import Situation
+from autoland.control.strategies import MovementSlicer, make_strategy
 
 
 @pytest.fixture(scope="module")
@@ -132,7 +133,7 @@ def _situation(t, xy, v=(0.0, 0.0), fixes=()):
     return Situation(
         now_s=t, camera_xy_g_m=np.array(xy, float), velocity_xy_g_m_s=np.array(v, float), height_m=1.3,
         yaw_rad=0.0, marker_seen=True, nav_speed_m_s=float(np.hypot(*v)), radius_m=0.02, hold_radius_m=0.05,
-        fixes_since=lambda since: [(f[0], *f[1]) for f in fixes if f[0] >= since],
+        fixes=tuple((f[0], *f[1]) for f in fixes),
     )
 
 
@@ -297,12 +298,12 @@ def _predictive_loop(control, seed=3, duration_s=10.0, noise_m_s=0.04, wind=(0.0
         s = Situation(
             now_s=t, camera_xy_g_m=x.copy(), velocity_xy_g_m_s=measured, height_m=0.5, yaw_rad=0.0,
             marker_seen=True, radius_m=0.02, hold_radius_m=0.03,
-            predict=lambda t_s, x=x.copy(), m=measured, t=t: (x + m * (t_s - t), m),
+            predicted=(x + measured * strategy.traits.prediction_horizon_s, measured),
         )
         demand = strategy.hold(s)
-        if strategy._velocity_f is not None:
+        if strategy.observer.velocity is not None:
             truth.append(v.copy())
-            seen.append(strategy._velocity_f.copy())
+            seen.append(strategy.observer.velocity.copy())
         demands.append(demand.copy())
         pending.append(demand)
         applied = pending.popleft()

@@ -23,7 +23,7 @@ def _estimator(**changes) -> LandingEstimator:
     control = CONFIG.control
     if "marker_guess_m" in changes:
         control = dataclasses.replace(control, marker_guess_m=changes.pop("marker_guess_m"))
-    return LandingEstimator(dataclasses.replace(CONFIG.estimator, **changes), control)
+    return LandingEstimator(dataclasses.replace(CONFIG.estimator, **changes), control.marker_guess_m)
 
 
 def _nav(t, velocity_b=(0.0, 0.0, 0.0), height=1.0, roll=0.0, pitch=0.0, yaw=0.0) -> NavSample:

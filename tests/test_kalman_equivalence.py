@@ -422,7 +422,7 @@ class _Twins:
     answer. `disturb` may rewrite measurements (outliers to exercise the gates), the same for both."""
 
     def __init__(self, params, control=CONFIG.control, disturb=None):
-        self.new = kalman.LandingEstimator(params, control)
+        self.new = kalman.LandingEstimator(params, control.marker_guess_m)
         self.old = ReferenceEstimator(params, control)
         self.disturb = disturb or (lambda kind, k, item: item)
         self.navdata = self.fixes = self.compared = 0

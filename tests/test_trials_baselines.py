@@ -9,8 +9,9 @@ import pytest
 
 from autoland.config import load_config
 from autoland.control.autopilot import Autopilot
-from autoland.control.baseline_px4 import position_control, tilt_demand
-from autoland.control.strategies import Situation, make_strategy, strategy_names
+from autoland.control.baseline import position_control, tilt_demand
+from autoland.control.perception import Situation
+from autoland.control.strategies import make_strategy, strategy_names
 from autoland.sim.world import SimWorld
 
 
@@ -24,7 +25,7 @@ def situation(now, xy, *, velocity=(0.0, 0.0), height=1.3, fix_times=(), yaw=0.0
     return Situation(
         now_s=now, camera_xy_g_m=np.asarray(xy, dtype=float), velocity_xy_g_m_s=np.asarray(velocity, dtype=float),
         height_m=height, yaw_rad=yaw, marker_seen=bool(fix_times),
-        fixes_since=lambda t: [np.asarray(xy)] * sum(1 for f in fix_times if f >= t),
+        fixes=tuple((t, *map(float, xy)) for t in sorted(fix_times)),
     )
 
 
@@ -47,7 +48,7 @@ def test_tilt_demand_maps_acceleration_onto_the_drones_maximum_tilt(config):
 def test_px4_descends_only_after_two_seconds_inside_the_acceptance_radius(config):
     px4 = make_strategy("px4", config.control)
     p = config.control.px4
-    assert px4.yaw_tolerance_to_descend() == math.inf and not px4.halts_on_acquire
+    assert px4.traits.yaw_tolerance_to_descend_rad == math.inf and not px4.traits.halts_on_acquire
     out = px4.centre(situation(0.0, (0.3, 0.0), fix_times=[0.0]))
     assert not out.centred and out.demand_g[0] < 0  # moves towards the marker (camera at +x)
     inside = (p.hacc_rad_m * 0.9, -p.hacc_rad_m * 0.9)
@@ -79,7 +80,7 @@ def test_ardupilot_descends_at_once_slowing_with_the_error_in_the_precision_band
     ap = make_strategy("ardupilot", config.control)
     p = config.control.ardupilot
     assert ap.centre(situation(0.0, (0.4, 0.0), fix_times=[0.0])).centred
-    assert ap.yaw_tolerance_to_descend() == math.inf
+    assert ap.traits.yaw_tolerance_to_descend_rad == math.inf
 
     def speed(xy, height, fixes=(9.95,), now=10.0):
         return -ap.descend(situation(now, xy, height=height, fix_times=fixes)).climb * p.drone.vz_max_m_s

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import click
 
+from autoland.control.params import STRATEGY_NAMES
 from autoland.station import summary as codes
 
 _EPILOG = "\b\nExit codes: " + "; ".join(f"{k} {v}" for k, v in codes.EXIT_CODE_TEXT.items())
@@ -110,7 +111,7 @@ def _sim_truth_line(server) -> str | None:
 @click.option("--sim", is_flag=True, help="Fly a simulated drone started here on loopback (real sockets, real time).")
 @click.option("--host", help="The drone's address (default: link.host, 192.168.1.1).")
 @click.option("--config", "config_path", type=click.Path(dir_okay=False), help="User YAML merged onto the defaults.")
-@click.option("--strategy", type=click.Choice(["slicing", "pid", "predictive", "px4", "ardupilot"]),
+@click.option("--strategy", type=click.Choice(STRATEGY_NAMES),
               help="Landing strategy (default: control.strategy).")
 @click.option("--marker-id", type=int, help="ArUco id of the landing marker (default: marker.id).")
 @click.option("--marker-size", type=float, help="Side of the marker's black square in metres (default: marker.size_m).")

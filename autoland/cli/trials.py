@@ -10,6 +10,7 @@ from pathlib import Path
 import click
 
 from autoland.cli import write_output
+from autoland.control.params import STRATEGY_NAMES
 
 
 def machine_info() -> dict:
@@ -46,7 +47,8 @@ def _command_line() -> str | None:
 @click.option("--trials", "trials", type=click.IntRange(1, 1000000), default=20, show_default=True,
               help="Landings per strategy (the paper flew 20).")
 @click.option("--strategy", "strategy", metavar="LIST", default=None,
-              help="Comma-separated strategies [default: trials.strategies of the config].")
+              help=f"Comma-separated strategies of {', '.join(STRATEGY_NAMES)} "
+                   "[default: trials.strategies of the config].")
 @click.option("--seed", type=click.IntRange(0, 2**63 - 1), default=0, show_default=True,
               help="Seed of the whole run; each trial's is derived from (seed, strategy, index).")
 @click.option("--config", "config_path", type=click.Path(dir_okay=False), help="User YAML merged onto the defaults.")

@@ -16,53 +16,41 @@ out), as a tilt fraction of the AR.Drone's maximum.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
+from autoland.control.baseline import FirmwareBaseline, position_control, tilt_demand
 from autoland.control.baseline_params import ArduPilotParams
-from autoland.control.baseline_px4 import position_control, tilt_demand
-from autoland.control.strategies import Descent, Horizontal, Situation, Strategy
+from autoland.control.params import ControlParams
+from autoland.control.perception import Situation
+from autoland.control.strategy import Descent, Horizontal
 
 
-class ArduPilotPrecLand(Strategy):
+class ArduPilotPrecLand(FirmwareBaseline):
+    """AC_PrecLand::target_acquired() is `target_valid`: a measurement within LANDING_TARGET_TIMEOUT_MS."""
+
     name = "ardupilot"
-    halts_on_acquire = False
-    concurrent_align = False
-    aligns_yaw = False
 
-    def __init__(self, control):
-        super().__init__(control)
+    def __init__(self, control: ControlParams):
         if control.ardupilot is None:
             raise ValueError("control.ardupilot: missing (the ardupilot strategy's parameters)")
         self.p: ArduPilotParams = control.ardupilot
-        self.reset(0.0)
+        super().__init__(control, self.p.target_timeout_s)
 
     def reset(self, now_s: float) -> None:
         self._lost_since: float | None = None
 
-    def yaw_tolerance_to_descend(self) -> float:
-        return math.inf  # LAND keeps the heading it had
-
-    def _acquired(self, s: Situation) -> bool:
-        """AC_PrecLand::target_acquired(): a measurement within LANDING_TARGET_TIMEOUT_MS."""
-        return bool(s.fixes_since(s.now_s - self.p.target_timeout_s))
-
-    def _track(self, s: Situation) -> np.ndarray:
+    def track(self, s: Situation) -> np.ndarray:
         p = self.p
-        if self._acquired(s):
+        if self.target_valid(s):
             return position_control(-s.camera_xy_g_m, s.velocity_xy_g_m_s, p.pos_p, p.vel_p, p.vel_max_m_s, p.drone)
         return tilt_demand(-p.vel_p * s.velocity_xy_g_m_s, p.drone)  # hold: brake to a stop
 
     def centre(self, s: Situation) -> Horizontal:
-        return Horizontal(hover=False, demand_g=self._track(s), centred=True, note="LAND descends at once")
-
-    def hold(self, s: Situation) -> np.ndarray:
-        return self._track(s)
+        return Horizontal(hover=False, demand_g=self.track(s), centred=True, note="LAND descends at once")
 
     def _descent_speed(self, s: Situation) -> float:
         p = self.p
-        if not self._acquired(s):
+        if not self.target_valid(s):
             return p.land_speed_m_s
         error = s.error_m
         if p.xy_dist_max_m > 0 and error > p.xy_dist_max_m:
@@ -74,7 +62,7 @@ class ArduPilotPrecLand(Strategy):
 
     def descend(self, s: Situation) -> Descent:
         p = self.p
-        if self._acquired(s):
+        if self.target_valid(s):
             self._lost_since = None
         elif self._lost_since is None:
             self._lost_since = s.now_s
@@ -82,4 +70,4 @@ class ArduPilotPrecLand(Strategy):
                 and s.height_m > p.retry_alt_min_m):
             return Descent(np.zeros(2), 0.0, lost=True, note=f"target lost for {p.retry_timeout_s:g} s: retry")
         climb = -min(1.0, self._descent_speed(s) / p.drone.vz_max_m_s)
-        return Descent(self._track(s), climb, note="land with precision landing")
+        return Descent(self.track(s), climb, note="land with precision landing")

@@ -21,59 +21,30 @@ What is not PX4's is everything around it (takeoff, approach, touchdown cut at
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from autoland.control.baseline_params import DroneLimits, Px4Params
-from autoland.control.strategies import Descent, Horizontal, Situation, Strategy
+from autoland.control.baseline import FirmwareBaseline, position_control
+from autoland.control.baseline_params import Px4Params
+from autoland.control.params import ControlParams
+from autoland.control.perception import Situation
+from autoland.control.strategy import Descent, Horizontal
 
 
-def tilt_demand(acceleration_g: np.ndarray, drone: DroneLimits) -> np.ndarray:
-    """The horizontal demand (fractions of the maximum tilt, frame G) for this acceleration."""
-    magnitude = float(np.hypot(*acceleration_g))
-    if magnitude == 0.0:
-        return np.zeros(2)
-    tilt = math.atan(magnitude / drone.gravity_m_s2)
-    return acceleration_g / magnitude * min(1.0, tilt / drone.tilt_max_rad)
-
-
-def position_control(error_g: np.ndarray, velocity_g: np.ndarray, pos_p: float, vel_p: float, vel_max: float,
-                     drone: DroneLimits) -> np.ndarray:
-    """Cascaded P position -> P velocity control of a multicopter, as a tilt demand."""
-    velocity_setpoint = pos_p * error_g
-    speed = float(np.hypot(*velocity_setpoint))
-    if speed > vel_max:
-        velocity_setpoint = velocity_setpoint * (vel_max / speed)
-    return tilt_demand(vel_p * (velocity_setpoint - velocity_g), drone)
-
-
-class Px4PrecLand(Strategy):
+class Px4PrecLand(FirmwareBaseline):
     name = "px4"
-    halts_on_acquire = False
-    concurrent_align = False
-    aligns_yaw = False
 
-    def __init__(self, control):
-        super().__init__(control)
+    def __init__(self, control: ControlParams):
         if control.px4 is None:
             raise ValueError("control.px4: missing (the px4 strategy's parameters)")
         self.p: Px4Params = control.px4
-        self.reset(0.0)
+        super().__init__(control, self.p.target_timeout_s)
 
     def reset(self, now_s: float) -> None:
         self._inside_since: float | None = None
 
-    def yaw_tolerance_to_descend(self) -> float:
-        return math.inf  # PX4 never aligns the yaw with the target
-
-    def _track(self, s: Situation) -> np.ndarray:
+    def track(self, s: Situation) -> np.ndarray:
         p = self.p
         return position_control(-s.camera_xy_g_m, s.velocity_xy_g_m_s, p.xy_p, p.xy_vel_p, p.xy_vel_max_m_s, p.drone)
-
-    def _target_valid(self, s: Situation) -> bool:
-        """PX4's _target_pose_valid: a target measurement within PLD_BTOUT (capture times)."""
-        return bool(s.fixes_since(s.now_s - self.p.target_timeout_s))
 
     def centre(self, s: Situation) -> Horizontal:
         """HorizontalApproach: track; descend once within PLD_HACC_RAD per axis for 2 s."""
@@ -84,19 +55,16 @@ class Px4PrecLand(Strategy):
         else:
             self._inside_since = None
         centred = self._inside_since is not None and s.now_s - self._inside_since > self.p.hacc_dwell_s
-        return Horizontal(hover=False, demand_g=self._track(s), centred=centred, note="horizontal approach")
-
-    def hold(self, s: Situation) -> np.ndarray:
-        return self._track(s)
+        return Horizontal(hover=False, demand_g=self.track(s), centred=centred, note="horizontal approach")
 
     def descend(self, s: Situation) -> Descent:
         """DescendAboveTarget at MPC_LAND_SPEED while tracking; FinalApproach or Start on a loss."""
         climb = -min(1.0, self.p.land_speed_m_s / self.p.drone.vz_max_m_s)
-        if self._target_valid(s):
+        if self.target_valid(s):
             # Once the marker no longer fits in the image (below ~0.4 m) the target stays valid
             # for PLD_BTOUT: PX4's landing-target estimator predicts it, ours is the autopilot's
             # last fix dead-reckoned on the optical flow (its Situation).
-            return Descent(self._track(s), climb, note="descend above target")
+            return Descent(self.track(s), climb, note="descend above target")
         if s.height_m < self.p.final_approach_alt_m:
             return Descent(np.zeros(2), climb, note="final approach")
         return Descent(np.zeros(2), 0.0, lost=True, note=f"target lost for {self.p.target_timeout_s:g} s")

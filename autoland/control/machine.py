@@ -3,8 +3,9 @@ reason for every transition. The landing states are autoland.control.states.Stat
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable, NamedTuple
+from typing import NamedTuple
 
 from autoland.control.states import State
 from autoland.types import FlightAction, PilotCommand
@@ -59,15 +60,18 @@ class StateMachine:
         if action is not FlightAction.NONE:
             self._pending_actions.append(action)
 
-    def step(self, now_s: float, guard: Callable[[float], Go | None] | None = None) -> tuple[FlightAction, PilotCommand]:
+    def step(self, now_s: float,
+             guard: Callable[[float], Go | None] | None = None) -> tuple[FlightAction, PilotCommand]:
         """One tick: start, global guards (failsafes), the state's timeout, then its step."""
         if self.state is None:
             self.go(self.initial, now_s, "start")
         for _ in range(self.MAX_CHAIN):
-            spec = self.specs[self.state]
+            state = self.state
+            assert state is not None
+            spec = self.specs[state]
             decision = guard(now_s) if guard is not None else None
             if decision is None and spec.timeout_s is not None and self.time_in_state(now_s) >= spec.timeout_s:
-                decision = spec.on_timeout(now_s) if spec.on_timeout else Go(self.state, "timeout")
+                decision = spec.on_timeout(now_s) if spec.on_timeout else Go(state, "timeout")
             if decision is None:
                 result = spec.step(now_s)
                 if not isinstance(result, Go):

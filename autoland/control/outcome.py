@@ -1,8 +1,25 @@
-"""How a mission ended: the autopilot's `Outcome` and the results it may carry."""
+"""What the autopilot reports: each step's `ControlOutput`, and how the mission ended (`Outcome`)."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+
+from autoland.control.states import State
+from autoland.types import FlightAction, PilotCommand
+
+
+@dataclass(frozen=True)
+class ControlOutput:
+    action: FlightAction
+    command: PilotCommand
+    state: State
+    # For the status line and the recorder.
+    height_m: float | None = None
+    error_m: float | None = None  # horizontal, camera centre to marker centre (estimate)
+    marker_seen: bool = False
+    yaw_error_rad: float | None = None
+
 
 RESULTS = (
     "landed",  # touched down by the landing sequence (on_marker says where)
@@ -39,3 +56,21 @@ class Outcome:
         if self.started_s is None or self.touchdown_s is None:
             return None
         return self.touchdown_s - self.started_s
+
+    @classmethod
+    def of(cls, result: str, touchdown: tuple[float, float | None, float] | None, started_s: float | None,
+           reason: str, on_marker_radius_m: float) -> Outcome:
+        """The outcome of a mission with this result and touchdown (t_s, error_m, yaw_error_rad)."""
+        landed = result not in NOT_LANDED and touchdown is not None
+        error = touchdown[1] if touchdown else None
+        yaw_error = touchdown[2] if touchdown else None
+        return cls(
+            result=result,
+            landed=landed,
+            on_marker=bool(landed and error is not None and error <= on_marker_radius_m),
+            final_error_m=error,
+            yaw_error_deg=None if yaw_error is None else abs(math.degrees(yaw_error)),
+            started_s=started_s,
+            touchdown_s=touchdown[0] if touchdown else None,
+            reason=reason,
+        )

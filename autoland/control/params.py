@@ -9,8 +9,13 @@ normalised commands, as its drivers send them. Errors are in metres and radians 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal, get_args
 
 from autoland.control.baseline_params import ArduPilotParams, Px4Params
+
+# The landing strategies (autoland/control/strategies.py registers a class for each, in this order).
+StrategyName = Literal["slicing", "pid", "predictive", "px4", "ardupilot"]
+STRATEGY_NAMES: tuple[str, ...] = get_args(StrategyName)
 
 _POSITIVE = {"min": 0, "min_exclusive": True}
 _NON_NEGATIVE = {"min": 0}
@@ -216,7 +221,7 @@ class VelocityBiasParams:
 
 @dataclass(frozen=True)
 class ControlParams:
-    strategy: str = field(metadata={"choices": ("slicing", "pid", "predictive", "px4", "ardupilot")})
+    strategy: StrategyName
     climb_height_m: float = field(metadata={"min": 0, "min_exclusive": True})
     # Approximate marker position in the ground frame, as the operator knows it before takeoff,
     # expressed relative to the takeoff point (the IMU frame's origin).
@@ -226,7 +231,7 @@ class ControlParams:
     descent: PidGains  # eq. 28-29
     cut_height_m: float = field(metadata={"min": 0})  # paper: motors off below 15 cm
     # What touchdown does: "cut" the motors (paper, section 4.4) or "land" (the drone's own).
-    touchdown: str = field(metadata={"choices": ("cut", "land")})
+    touchdown: Literal["cut", "land"]
     # Command to effect (sheet, section 3); the predictive strategy looks this far ahead.
     command_delay_s: float = field(metadata={"min": 0})
     yaw_target_rad: float  # eq. 25 psi_d: nose along the marker's x_G axis

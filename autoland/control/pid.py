@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 
 from autoland.control.params import PidGains
+from autoland.frames import wrap_angle
 
 
 class Pid:
@@ -29,20 +30,18 @@ class Pid:
         self.last_output = 0.0
         self.saturated = False
 
-    def _wrap(self, value: float) -> float:
-        if not self.angle:
-            return value
-        return (value + math.pi) % (2.0 * math.pi) - math.pi
+    def _difference(self, value: float) -> float:
+        return wrap_angle(value) if self.angle else value
 
     def update(self, setpoint: float, measurement: float, t_s: float, measurement_rate: float | None = None) -> float:
         g = self.gains
-        error = self._wrap(setpoint - measurement)
+        error = self._difference(setpoint - measurement)
         dt = 0.0 if self._last_t_s is None else max(0.0, t_s - self._last_t_s)
         if measurement_rate is None:
             if self._last_measurement is None or dt <= 0.0:
                 measurement_rate = 0.0
             else:
-                measurement_rate = self._wrap(measurement - self._last_measurement) / dt
+                measurement_rate = self._difference(measurement - self._last_measurement) / dt
         proportional = g.kp * error
         derivative = -g.kd * measurement_rate
         integral_term = g.ki * self._integral

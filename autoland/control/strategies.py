@@ -1,4 +1,4 @@
-"""How the drone is moved over the marker once vision has it: three strategies, one state machine.
+"""The strategies of the paper and ours, and the registry of every strategy (baselines included).
 
 - `slicing` (the paper, section 4.2, Figure 6): a move slot at V = Kp e for T = Kpt e (eqs. 22,
   24), then a halt slot (PCMD flag 0, the drone's own hover) until still, measuring during the
@@ -8,164 +8,26 @@
 - `predictive` (ours): PD on the state the delay-aware estimator predicts for now + the command
   delay, so the command acts on where the drone will be when it takes effect.
 
-A strategy sees a `Situation` (what the autopilot knows this tick) and returns a `Horizontal`
-demand in frame G. It is pure: the time comes in the situation.
+The interface they implement is strategy.py's; `make_strategy` builds any of STRATEGIES by name.
 """
 
 from __future__ import annotations
 
 import math
-from collections import deque
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from autoland.control.params import ControlParams
+from autoland.control.baseline_ardupilot import ArduPilotPrecLand
+from autoland.control.baseline_px4 import Px4PrecLand
+from autoland.control.params import STRATEGY_NAMES, ControlParams
+from autoland.control.perception import CommandedVelocityObserver, Situation
 from autoland.control.pid import Pid
-from autoland.types import build_frozen
+from autoland.control.strategy import Horizontal, Strategy
 
 
-@dataclass(frozen=True)
-class Situation:
-    """One tick's view: the camera centre's estimate in G (the point to put over the marker)."""
-
-    now_s: float
-    camera_xy_g_m: np.ndarray  # (2,) estimated now
-    velocity_xy_g_m_s: np.ndarray  # (2,)
-    height_m: float  # fused, eq. 23
-    yaw_rad: float
-    marker_seen: bool
-    # The drone's own optical-flow speed (navdata): what "still" is judged on, as in the paper.
-    nav_speed_m_s: float = 0.0
-    flow_speed_m_s: float = 0.0  # the same minus the learnt flow bias
-    # The acceptance and no-descent radii at this height (they grow with height, as vision's error).
-    radius_m: float = 0.025
-    hold_radius_m: float = 0.05
-    # Below blind_height_m: the position is dead-reckoned from the last fix on the (biased)
-    # optical flow; strategies may prefer to hold velocity only.
-    blind: bool = False
-    fix_age_s: float = 0.0  # since the capture of the last marker fix (video delay included)
-    # (t_capture, x, y) camera positions of the marker fixes captured at or after a given time.
-    fixes_since: callable = field(repr=False, default=lambda t_s: [])
-    # (camera_xy, velocity_xy) predicted for a later time by the delay-aware estimator.
-    predict: callable = field(repr=False, default=None)
-
-    @property
-    def speed_m_s(self) -> float:
-        return float(np.hypot(*self.velocity_xy_g_m_s))
-
-    @property
-    def error_m(self) -> float:
-        return float(np.hypot(*self.camera_xy_g_m))
-
-
-@dataclass(frozen=True)
-class Horizontal:
-    """Flag 0 hover, or a demand in frame G (fractions of the maximum tilt)."""
-
-    hover: bool
-    demand_g: np.ndarray = field(default_factory=lambda: np.zeros(2))
-    centred: bool = False  # inside the acceptance radius, still: the strategy's part is done
-    note: str = ""
-
-    @classmethod
-    def halt(cls, centred: bool = False, note: str = "") -> "Horizontal":
-        return cls(hover=True, centred=centred, note=note)
-
-
-def situation(now_s, camera_xy_g_m, velocity_xy_g_m_s, height_m, yaw_rad, marker_seen, nav_speed_m_s, flow_speed_m_s,
-              radius_m, hold_radius_m, blind, fix_age_s, fixes_since, predict) -> Situation:
-    """Situation(...) with every field given, without its frozen __init__ (types.build_frozen)."""
-    return build_frozen(Situation, (now_s, camera_xy_g_m, velocity_xy_g_m_s, height_m, yaw_rad, marker_seen, nav_speed_m_s,
-                                    flow_speed_m_s, radius_m, hold_radius_m, blind, fix_age_s, fixes_since, predict))
-
-
-def _horizontal(hover: bool, demand_g: np.ndarray, centred: bool, note: str) -> Horizontal:
-    """Horizontal(...) with every field given, as `situation` is built."""
-    return build_frozen(Horizontal, (hover, demand_g, centred, note))
-
-
-@dataclass(frozen=True)
-class Descent:
-    """A strategy's own DESCEND step (the px4 / ardupilot baselines fly their firmware's descent):
-    horizontal demand in frame G and climb, fractions of the maxima, no yaw; or `lost`: the
-    target is lost, the autopilot's marker-lost failsafe takes over."""
-
-    demand_g: np.ndarray
-    climb: float
-    lost: bool = False
-    note: str = ""
-
-
-class Strategy:
-    name = "?"
-    halts_on_acquire = True  # ACQUIRE waits for stillness before CENTRE
-    concurrent_align = False  # CENTRE also runs the yaw PID while Figure 7 allows it
-    # At the precision height, CENTRE is entered to measure (and correct) even if the
-    # estimate says centred: the halt's averaged measurement is what the paper trusts.
-    verifies_at_precision_height = False
-    # DESCEND: a marker lost above this height (or above the blind height farther off than
-    # the radius) is steered back to while climbing to the precision height at the climb
-    # command, for up to this long (0 s: descend blind, the phases' rule).
-    lost_high_height_m = 0.0
-    lost_high_radius_m = 0.0
-    lost_high_recover_s = 0.0
-    lost_high_climb_command = 0.0
-
-    def __init__(self, control: ControlParams):
-        self.control = control
-        self.phases = control.phases
-
-    def reset(self, now_s: float) -> None:
-        """Called on entering CENTRE (and ALIGN, DESCEND): forget slots."""
-
-    def on_acquire(self, now_s: float) -> None:
-        """Called when the marker is (re)acquired: forget what was learnt about the last one."""
-
-    def centre(self, s: Situation) -> Horizontal:
-        raise NotImplementedError
-
-    def hold(self, s: Situation) -> np.ndarray:
-        """Horizontal demand while aligning or descending (flag 1: the drone's hover is off)."""
-        raise NotImplementedError
-
-    def descent_target_m(self) -> float:
-        return self.control.descent_target_m
-
-    def descent_limit(self) -> float:
-        return self.control.descent.output_limit
-
-    def yaw_tolerance_to_descend(self) -> float:
-        """CENTRE goes to ALIGN first when the yaw error is larger than this."""
-        return self.phases.align_tolerance_rad
-
-    def descend(self, s: Situation) -> Descent | None:
-        """The strategy's own descent (the baselines); None: the autopilot's (Figures 8-9)."""
-        return None
-
-    def precision_radii_m(self, radius_m: float, hold_radius_m: float) -> tuple[float, float]:
-        """DESCEND's (full-speed, no-descent) radii below the precision height."""
-        return radius_m, hold_radius_m
-
-    def feed_forward(self) -> np.ndarray:
-        """The learnt part of the hold (frame G) that holds the drone still against a draught, a
-        tilt trim error or a residual bias: kept when the last centimetres are flown level."""
-        return np.zeros(2)
-
-    def yaw_gains(self):
-        return self.control.yaw  # eq. 27
-
-    def approach_limit(self) -> float:
-        return self.control.approach.output_limit
-
-    def _still_tracker(self, s: Situation, corrected: bool = False) -> bool:
-        """True once the drone's speed has stayed under the still threshold for the dwell."""
-        if (s.flow_speed_m_s if corrected else s.nav_speed_m_s) < self.phases.still_speed_m_s:
-            if self._still_since is None:
-                self._still_since = s.now_s
-            return s.now_s - self._still_since >= self.phases.still_dwell_s
-        self._still_since = None
-        return False
+def _xy(vector: np.ndarray) -> tuple[float, float]:
+    x, y = vector.tolist()
+    return x, y
 
 
 def _norm_within(x: float, y: float, limit: float) -> bool:
@@ -201,10 +63,9 @@ class MovementSlicer(Strategy):
     """Figure 6 in both axes at once: each axis moves for its own T, then one common halt."""
 
     name = "slicing"
-    verifies_at_precision_height = True
 
     def __init__(self, control: ControlParams):
-        super().__init__(control)
+        super().__init__(control, verifies_at_precision_height=True)
         self.p = control.slicing
         self.slices = 0
         # The command that holds the drone still against a draught (frame G), learnt by the
@@ -220,7 +81,7 @@ class MovementSlicer(Strategy):
         self._move_since = now_s
         self._velocity = np.zeros(2)
         self._duration = np.zeros(2)
-        self.last_measured_error = None
+        self.last_measured_error: float | None = None
         self.last_drift = np.zeros(2)
         self._trim_t = None  # no integration across the gap between two holds
 
@@ -249,8 +110,10 @@ class MovementSlicer(Strategy):
         vx, vy = velocity.tolist()
         # Learn from the drift only, not from braking the move's momentum (which would teach
         # a trim against the last move): the halt's first half second and fast phases are out.
-        settled = s.now_s - self._halt_since >= self.p.halt_settle_s and _norm_within(vx, vy, 2 * self.phases.still_speed_m_s)
-        if self._trim_t is not None and settled and s.marker_seen and not s.blind and _norm_within(*s.camera_xy_g_m.tolist(), self.p.trim_zone_m):
+        slow = _norm_within(vx, vy, 2 * self.phases.still_speed_m_s)
+        settled = s.now_s - self._halt_since >= self.p.halt_settle_s and slow
+        near = _norm_within(*_xy(s.camera_xy_g_m), self.p.trim_zone_m)
+        if self._trim_t is not None and settled and s.marker_seen and not s.blind and near:
             dt = min(0.1, max(0.0, s.now_s - self._trim_t))
             self.trim = _clip_norm(self.trim - self.p.halt_ki * velocity * dt, self.p.trim_limit)
         self._trim_t = s.now_s
@@ -258,7 +121,7 @@ class MovementSlicer(Strategy):
         kv = self.p.halt_kv
         t0, t1 = self.trim.tolist()
         demand = _clip_norm_xy(t0 - kv * vx, t1 - kv * vy, self.p.max_command)
-        return _horizontal(False, np.array(demand), centred, note)
+        return Horizontal(hover=False, demand_g=np.array(demand), centred=centred, note=note)
 
     def centre(self, s: Situation) -> Horizontal:
         if not self._halting:
@@ -273,7 +136,7 @@ class MovementSlicer(Strategy):
                     t0, t1 = self.trim.tolist()
                     x, y = x + t0, y + t1  # the slice as in still air
                 self._trim_t = None
-                return _horizontal(False, np.array((x, y)), False, f"move slot {self.slices}")
+                return Horizontal(hover=False, demand_g=np.array((x, y)), note=f"move slot {self.slices}")
             self._halting = True
             self._halt_since = s.now_s
             self._still_since = None
@@ -282,7 +145,7 @@ class MovementSlicer(Strategy):
         if not (still or timed_out):
             return self._halt(s, note="halt slot: waiting until still")
         # Measure during the still part of the halt (or the whole halt after its timeout).
-        since = self._still_since if still else self._halt_since
+        since = self._still_since if still and self._still_since is not None else self._halt_since
         fixes = s.fixes_since(since)
         if len(fixes) < self.p.measure_fixes:
             return self._halt(s, note="halt slot: measuring")
@@ -291,11 +154,13 @@ class MovementSlicer(Strategy):
         self.last_measured_error = float(np.hypot(*error))
         self.last_drift = drift
         if self.last_measured_error <= s.radius_m:
-            return self._halt(s, centred=True, note=f"measured {self.last_measured_error:.3f} m inside {s.radius_m:.3f} m")
+            note = f"measured {self.last_measured_error:.3f} m inside {s.radius_m:.3f} m"
+            return self._halt(s, centred=True, note=note)
         # The drone's own hover drifts (it holds the biased optical flow at zero): aim at where
         # the drift will have taken it by the end of the move and the next halt.
         self._velocity, self._duration = self.plan(error)
-        self._velocity, self._duration = self.plan(error - drift * (float(self._duration.max()) + self.p.drift_horizon_s))
+        horizon_s = float(self._duration.max()) + self.p.drift_horizon_s
+        self._velocity, self._duration = self.plan(error - drift * horizon_s)
         if not self._duration.any():
             return self._halt(s, centred=True, note="every axis inside its tolerance")
         self._halting = False
@@ -329,7 +194,7 @@ class MovementSlicer(Strategy):
             and self.p.descent_ki > 0
             and not s.blind
             and s.marker_seen
-            and _norm_within(*error, self.p.trim_zone_m)
+            and _norm_within(*_xy(error), self.p.trim_zone_m)
         ):
             dt = min(0.1, max(0.0, s.now_s - self._trim_t))
             self.trim = _clip_norm(self.trim + self.p.descent_ki * error * dt, self.p.trim_limit)
@@ -342,12 +207,10 @@ class ContinuousPid(Strategy):
     """Per-axis PID on the estimate, no halts (Figure 12's controller)."""
 
     name = "pid"
-    halts_on_acquire = False
 
     def __init__(self, control: ControlParams):
-        super().__init__(control)
+        super().__init__(control, halts_on_acquire=False)
         self._pids = (Pid(control.pid.gains), Pid(control.pid.gains))
-        self._still_since = None
 
     def reset(self, now_s: float) -> None:
         for pid in self._pids:
@@ -376,17 +239,33 @@ class Predictive(Strategy):
     """PD on the predicted state; aligns while centring, no halt on acquisition."""
 
     name = "predictive"
-    halts_on_acquire = False
-    concurrent_align = True
 
     def __init__(self, control: ControlParams):
-        super().__init__(control)
-        self.p = control.predictive
-        self.lost_high_height_m = self.p.lost_high_height_m
-        self.lost_high_radius_m = self.p.lost_high_radius_m
-        self.lost_high_climb_command = self.p.lost_high_climb_command
-        self.lost_high_recover_s = self.p.lost_high_recover_s
-        self._still_since = None
+        p = control.predictive
+        super().__init__(
+            control,
+            yaw_gains=p.yaw,
+            approach_limit=p.approach_limit,
+            descent_target_m=p.descent_target_m,
+            descent_limit=p.descent_limit,
+            yaw_tolerance_to_descend_rad=p.descend_yaw_tolerance_rad,
+            halts_on_acquire=False,
+            concurrent_align=True,
+            # Vision is at its best there and the blind end keeps whatever offset it starts with.
+            precision_radii_cap_m=p.precision_radii_m,
+            lost_high_height_m=p.lost_high_height_m,
+            lost_high_radius_m=p.lost_high_radius_m,
+            lost_high_recover_s=p.lost_high_recover_s,
+            lost_high_climb_command=p.lost_high_climb_command,
+            prediction_horizon_s=control.command_delay_s + p.lookahead_s,
+        )
+        self.p = p
+        self.horizon_s = control.command_delay_s + p.lookahead_s
+        # The estimate's velocity carries the flow's noise (~4 cm/s a report): low-passed, it
+        # damps and extrapolates without shaking the drone (kd * noise is a random push).
+        self.observer = CommandedVelocityObserver(
+            p.velocity_time_constant_s, control.command_delay_s, p.velocity_model, p.disturbance_time_constant_s
+        )
         self.on_acquire(0.0)
 
     def reset(self, now_s: float) -> None:
@@ -395,49 +274,20 @@ class Predictive(Strategy):
     def on_acquire(self, now_s: float) -> None:
         self._integral = np.zeros(2)  # of the predicted error, m s
         self._integral_t: float | None = None
-        self._velocity_f: np.ndarray | None = None
-        self._velocity_t: float | None = None
-        self._demands: deque[tuple[float, np.ndarray]] = deque(maxlen=64)  # (t, demand sent), ~2 s
-        self._disturbance = np.zeros(2)  # m/s: the observer's draught
+        self.observer.reset()
 
     def _predicted(self, s: Situation) -> tuple[np.ndarray, np.ndarray]:
-        if s.predict is None:
+        if s.predicted is None:
             return s.camera_xy_g_m, s.velocity_xy_g_m_s
-        horizon = self.control.command_delay_s + self.p.lookahead_s
-        xy, velocity = s.predict(s.now_s + horizon)
-        tau = self.p.velocity_time_constant_s
-        if tau <= 0:
+        xy, velocity = s.predicted
+        if self.p.velocity_time_constant_s <= 0:
             return xy, velocity
-        # The estimate's velocity carries the flow's noise (~4 cm/s a report): low-passed, it
-        # damps and extrapolates without shaking the drone (kd * noise is a random push).
-        # With `velocity_model`, the identified response to our own commands (v' = (K u - v) /
-        # tau_v after the command delay, tum_ardrone's c1, c2) carries the filtered velocity
-        # through what we commanded, so the low-pass lags only the noise and the draught.
-        if self._velocity_f is None:
-            self._velocity_f = np.asarray(velocity, dtype=float).copy()
-        else:
-            dt = min(0.1, max(0.0, s.now_s - self._velocity_t))
-            if self.p.velocity_model:
-                applied = np.zeros(2)
-                for t, demand in self._demands:
-                    if t <= s.now_s - self.control.command_delay_s:
-                        applied = demand
-                gain, time_constant = self.p.velocity_model
-                # The draught (and any other steady push) as a slow disturbance state, so the
-                # observer is not biased by it (it would damp the drone downwind).
-                innovation = velocity - self._velocity_f
-                self._velocity_f = self._velocity_f + dt * ((gain * applied + self._disturbance - self._velocity_f) / time_constant
-                                                            + innovation / tau)
-                if self.p.disturbance_time_constant_s > 0:
-                    self._disturbance = self._disturbance + innovation * dt / self.p.disturbance_time_constant_s
-            else:
-                self._velocity_f = self._velocity_f + (velocity - self._velocity_f) * (1.0 - np.exp(-dt / tau))
-        self._velocity_t = s.now_s
-        return xy - (velocity - self._velocity_f) * horizon, self._velocity_f
+        filtered = self.observer.update(s.now_s, velocity)
+        return xy - (velocity - filtered) * self.horizon_s, filtered
 
     def _demand(self, s: Situation) -> tuple[np.ndarray, float, float]:
         demand, error, speed = self._demand_raw(s)
-        self._demands.append((s.now_s, demand))
+        self.observer.command_sent(s.now_s, demand)
         return demand, error, speed
 
     def _demand_raw(self, s: Situation) -> tuple[np.ndarray, float, float]:
@@ -448,14 +298,15 @@ class Predictive(Strategy):
             # integral learnt while vision saw the marker already cancels it: damp, keep it,
             # and trust the dead-reckoned position only while the last fix is fresh.
             trust = float(np.exp(-max(0.0, s.fix_age_s) / self.p.blind_position_time_constant_s))
-            demand = trust * self.p.kp * error - self.p.kd * velocity + self.p.ki * self._integral + self._disturbance_trim()
+            demand = (trust * self.p.kp * error - self.p.kd * velocity + self.p.ki * self._integral
+                      + self._disturbance_trim())
             return _clip_norm(demand, self.p.output_limit), float(np.hypot(*camera_xy)), float(np.hypot(*velocity))
         # Integrate only near the marker: far off, the P term does the work and an integral
         # wound up during the acquisition would push the drone past it later.
         if self._integral_t is not None and self.p.ki > 0:
             dt = min(0.1, max(0.0, s.now_s - self._integral_t))
             step = error * dt
-            if not _norm_within(*error, self.p.integral_zone * s.hold_radius_m):
+            if not _norm_within(*_xy(error), self.p.integral_zone * s.hold_radius_m):
                 # Outside the zone it may only unwind: an integral frozen at a wrong value holds
                 # the drone outside the zone by kp e = ki I (measured: 3 cm, then blind).
                 step = np.where(step * self._integral < 0, step, 0.0)
@@ -469,7 +320,7 @@ class Predictive(Strategy):
         """The command that cancels the observer's draught (-d / K), when enabled."""
         if not (self.p.disturbance_feed_forward and self.p.velocity_model):
             return np.zeros(2)
-        return _clip_norm(-self._disturbance / self.p.velocity_model[0], self.p.integral_limit)
+        return _clip_norm(-self.observer.disturbance / self.p.velocity_model[0], self.p.integral_limit)
 
     def centre(self, s: Situation) -> Horizontal:
         # Hand over to DESCEND as soon as the predicted error is inside the acceptance radius:
@@ -478,55 +329,28 @@ class Predictive(Strategy):
         centred = error <= s.radius_m and speed < 2 * self.phases.still_speed_m_s
         return Horizontal(hover=False, demand_g=demand, centred=centred)
 
-    def yaw_tolerance_to_descend(self) -> float:
-        return self.p.descend_yaw_tolerance_rad
-
     def feed_forward(self) -> np.ndarray:
         return self.p.ki * self._integral + self._disturbance_trim()
-
-    def precision_radii_m(self, radius_m: float, hold_radius_m: float) -> tuple[float, float]:
-        # Vision is at its best there and the blind end keeps whatever offset it starts with.
-        radius, hold = self.p.precision_radii_m
-        return min(radius, radius_m), min(hold, hold_radius_m)
-
-    def yaw_gains(self):
-        return self.p.yaw
-
-    def approach_limit(self) -> float:
-        return self.p.approach_limit
 
     def hold(self, s: Situation) -> np.ndarray:
         return self._demand(s)[0]
 
-    def descent_target_m(self) -> float:
-        return self.p.descent_target_m
 
-    def descent_limit(self) -> float:
-        return self.p.descent_limit
-
-
-STRATEGIES = {cls.name: cls for cls in (MovementSlicer, ContinuousPid, Predictive)}
-
-
-# The published PX4 and ArduPilot precision landings (autoland/control/baseline_*.py): imported
-# when asked for, since they subclass Strategy.
-BASELINES = {
-    "px4": ("autoland.control.baseline_px4", "Px4PrecLand"),
-    "ardupilot": ("autoland.control.baseline_ardupilot", "ArduPilotPrecLand"),
+# Every strategy by name: the config's and the CLI's choices (params.StrategyName) and construction.
+STRATEGIES: dict[str, type[Strategy]] = {
+    cls.name: cls for cls in (MovementSlicer, ContinuousPid, Predictive, Px4PrecLand, ArduPilotPrecLand)
 }
+if tuple(STRATEGIES) != STRATEGY_NAMES:
+    raise ImportError(f"control.params.StrategyName lists {STRATEGY_NAMES}, the registry {tuple(STRATEGIES)}")
 
 
 def strategy_names() -> tuple[str, ...]:
-    return tuple(STRATEGIES) + tuple(BASELINES)
+    return tuple(STRATEGIES)
 
 
 def make_strategy(name: str, control: ControlParams) -> Strategy:
-    if name in BASELINES:
-        import importlib
-
-        module, cls = BASELINES[name]
-        return getattr(importlib.import_module(module), cls)(control)
     try:
-        return STRATEGIES[name](control)
+        cls = STRATEGIES[name]
     except KeyError:
         raise ValueError(f"unknown strategy {name!r} (known: {', '.join(strategy_names())})") from None
+    return cls(control)

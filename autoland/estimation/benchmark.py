@@ -51,7 +51,7 @@ def run_estimator_bench(config, fix_source_factory: Callable[[int], FixSource], 
             params = dataclasses.replace(est, height_mode=mode, delay_compensation=aware)
             per_seed = []
             for seed in seeds:
-                estimator = LandingEstimator(params, config.control)
+                estimator = LandingEstimator(params, config.control.marker_guess_m)
                 record = fly(estimator, flight, fix_source_factory(seed), seed=seed, navdata=navdata,
                              video_delay_s=est.video_delay_s, navdata_delay_s=est.navdata_delay_s,
                              command_delay_s=est.command_delay_s, marker_timeout_s=est.marker_timeout_s)
@@ -64,7 +64,7 @@ def run_estimator_bench(config, fix_source_factory: Callable[[int], FixSource], 
         # The guess is exact (the takeoff point seen from the marker in the drone's heading frame),
         # so the final error is the integrated optical-flow error alone.
         control = dataclasses.replace(config.control, marker_guess_m=(2.0, 2.0))
-        estimator = LandingEstimator(est, control)
+        estimator = LandingEstimator(est, control.marker_guess_m)
         record = fly(estimator, dead_reckoning_flight(10.0), lambda truth, nav: None, seed=seed, navdata=navdata,
                      video_delay_s=est.video_delay_s, navdata_delay_s=est.navdata_delay_s)
         error = record.estimate_position_g_m - record.truth_position_g_m

@@ -41,7 +41,6 @@ from typing import NamedTuple
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
-from autoland.control.params import ControlParams
 from autoland.estimation.params import EstimatorParams
 from autoland.frames import wrap_angle
 from autoland.types import MarkerFix, NavSample, build_frozen
@@ -282,13 +281,13 @@ def _level_velocity(nav: NavSample) -> tuple[float, float, float]:
 class LandingEstimator:
     """Position and velocity of the drone in G from navdata and marker fixes (times = capture times)."""
 
-    def __init__(self, params: EstimatorParams, control: ControlParams):
+    def __init__(self, params: EstimatorParams, marker_guess_m: tuple[float, float]):
         self.params = params
         p = params
         # The model (F, Q, H, R; navdata updates, eq. 10); its x and P are synced only when it is
         # asked for (`kalman_filter`): the closed forms below work on the state tuple.
         self._kf = KalmanFilter(dim_x=6, dim_z=4)
-        guess_x, guess_y = control.marker_guess_m
+        guess_x, guess_y = marker_guess_m
         # The takeoff point relative to the marker, in the assumed G.
         self._kf.x = np.array([-guess_x, -guess_y, 0.0, 0.0, 0.0, 0.0])
         self._kf.P = np.diag([p.initial_position_std_m**2] * 3 + [p.initial_velocity_std_m_s**2] * 3)

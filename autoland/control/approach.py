@@ -1,0 +1,30 @@
+"""The approach controller (the paper's eqs. 18-20): one PID per axis on the camera centre's
+position in G and on the height, for CLIMB, APPROACH and REACQUIRE."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from autoland.control.params import PidGains
+from autoland.control.pid import Pid
+
+
+class ApproachController:
+    def __init__(self, gains: PidGains, xy_output_limit: float):
+        xy = dataclasses.replace(gains, output_limit=xy_output_limit)
+        self.x, self.y, self.z = Pid(xy), Pid(xy), Pid(gains)
+
+    def reset(self) -> None:
+        for pid in (self.x, self.y, self.z):
+            pid.reset()
+
+    def update(self, now_s: float, xy: np.ndarray, velocity_xy: np.ndarray, height_m: float, vz_m_s: float,
+               target_xy: np.ndarray, target_z_m: float) -> tuple[np.ndarray, float]:
+        """(horizontal demand in G, climb), fractions of the maxima."""
+        demand = np.array([
+            self.x.update(float(target_xy[0]), float(xy[0]), now_s, float(velocity_xy[0])),
+            self.y.update(float(target_xy[1]), float(xy[1]), now_s, float(velocity_xy[1])),
+        ])
+        return demand, self.z.update(target_z_m, height_m, now_s, vz_m_s)
