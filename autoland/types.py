@@ -6,30 +6,12 @@ runtime (wall monotonic in real time, simulated time in lock-step): the core nev
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 from enum import Enum
 
 import numpy as np
 
 from autoland.ardrone.states import CtrlState, ctrl_state_of, is_airborne, is_emergency, is_landed
-
-_FIELD_NAMES: dict[type, tuple[str, ...]] = {}
-
-
-def build_frozen(cls, values: tuple):
-    """`cls(*values)` for a frozen dataclass on the per-frame path, without its generated
-    __init__ (which sets each field with object.__setattr__: a few us per object). Every field is
-    given, in declaration order; the classes this serves have no __post_init__ and no defaults
-    to fill."""
-    names = _FIELD_NAMES.get(cls)
-    if names is None:
-        names = _FIELD_NAMES[cls] = tuple(f.name for f in dataclasses.fields(cls))
-    if len(values) != len(names):
-        raise TypeError(f"{cls.__name__}: {len(values)} values for {len(names)} fields")
-    instance = object.__new__(cls)
-    instance.__dict__.update(zip(names, values))
-    return instance
 
 
 @dataclass(frozen=True)
@@ -88,7 +70,7 @@ class PilotCommand:
     yaw: float = 0.0  # > 0 turns clockwise seen from above
 
     @classmethod
-    def hovering(cls) -> "PilotCommand":
+    def hovering(cls) -> PilotCommand:
         return cls(hover=True)
 
 

@@ -24,7 +24,6 @@ from typing import Any
 
 from autoland.ardrone._annexb import parameter_set_sizes
 from autoland.errors import AutolandError
-from autoland.types import build_frozen
 
 SIGNATURE = b"PaVE"
 PAVE_VERSION = 2
@@ -164,13 +163,15 @@ def parse_pave_header(header: bytes, payload: bytes = b"") -> PaveFrame:
         position_low, position_high, stream_id, total_slices, slice_index, sps_size, pps_size,
         advertised_size,
     ) = _FIXED.unpack_from(header)  # fmt: skip
-    # The frozen __init__ setting 23 fields was a third of the splitter's time per frame.
-    return build_frozen(PaveFrame, (
-        version, codec, header_size, payload_size, encoded_width, encoded_height, display_width,
-        display_height, frame_number, timestamp_ms, total_chunks, chunk_index, frame_type, control,
-        position_low | position_high << 32, stream_id, total_slices, slice_index, sps_size, pps_size,
-        advertised_size, bytes(payload), bytes(header[_FIXED.size : header_size]),
-    ))  # fmt: skip
+    return PaveFrame(
+        version=version, codec=codec, header_size=header_size, payload_size=payload_size,
+        encoded_width=encoded_width, encoded_height=encoded_height, display_width=display_width,
+        display_height=display_height, frame_number=frame_number, timestamp_ms=timestamp_ms,
+        total_chunks=total_chunks, chunk_index=chunk_index, frame_type=frame_type, control=control,
+        stream_bytes_position=position_low | position_high << 32, stream_id=stream_id, total_slices=total_slices,
+        slice_index=slice_index, sps_size=sps_size, pps_size=pps_size, advertised_size=advertised_size,
+        payload=bytes(payload), reserved=bytes(header[_FIXED.size : header_size]),
+    )
 
 
 class PaveSplitter:

@@ -1,20 +1,19 @@
-"""The slowly varying bias of a velocity source, learnt against vision. Pure (times passed in).
+"""The slowly varying bias of a velocity source (the optical flow, the filter fusing it), learnt
+against vision. Pure (times passed in).
 
-The AR.Drone's optical-flow velocity carries a bias of a few cm/s (sheet, section 3; simulated
-per flight), and a filter fusing it (the paper's eq. 7 has no bias state) inherits it. For a
-controller that damps on velocity, kd * bias is a steady push: the drone parks kd * bias / kp
-off the marker, and below the blind height dead reckoning walks off at the bias.
-
-While the marker is seen, vision positions (millimetre-precise near the marker) give the true
-velocity over a short window; the difference to the source's mean over the same interval is the
-bias, smoothed with a time constant. It is kept in the body frame: the bias is the sensor's, and
-the drone turns by up to 90 degrees while aligning.
+While the marker is seen, vision positions over a short window give the true velocity; the
+difference to the source's mean over the same interval is the bias, smoothed with a time
+constant. It is kept in the body frame (the bias is the sensor's; the drone turns while aligning).
+A damping controller would otherwise park kd * bias / kp off the marker, and dead reckoning below
+the blind height walk off at the bias.
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
+
+from autoland.frames import rotate_xy
 
 
 class VelocityBiasObserver:
@@ -30,7 +29,6 @@ class VelocityBiasObserver:
         self._fixes: deque[tuple[float, float, float]] = deque(maxlen=256)  # (t, x_G, y_G)
         self._bias = (0.0, 0.0)  # body frame
         self._last_update_t: float | None = None
-        self._bias_g_cache: tuple[tuple[float, int], tuple[float, float]] | None = None  # ((yaw, updates), bias_g)
         self.updates = 0
 
     def add_velocity_xy(self, t_s: float, vx: float, vy: float) -> None:
@@ -85,12 +83,11 @@ class VelocityBiasObserver:
                     n, sx, sy = n + 1, sx + vx, sy + vy
             if n < 3:
                 return
-        # source - vision, turned into the body frame: rot_z(yaw)[:2, :2].T @ it.
+        # source - vision, turned into the body frame.
         dt = t_s - t0
         d0 = sx / n - (x - x0) / dt
         d1 = sy / n - (y - y0) / dt
-        c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-        m0, m1 = c * d0 + s * d1, c * d1 - s * d0
+        m0, m1 = rotate_xy(d0, d1, -yaw_rad)
         since = dt if self._last_update_t is None else max(0.0, t_s - self._last_update_t)
         gain = 1.0 - math.exp(-since / self.time_constant_s)
         b0, b1 = self._bias
@@ -105,10 +102,4 @@ class VelocityBiasObserver:
 
     def bias_g_xy(self, yaw_rad: float) -> tuple[float, float]:
         """The bias to subtract from the source's velocity, in frame G at this yaw: rot_z(yaw) b."""
-        key = (yaw_rad, self.updates)  # asked several times per step at the same yaw
-        cache = self._bias_g_cache
-        if cache is None or cache[0] != key:
-            b0, b1 = self._bias
-            c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-            cache = self._bias_g_cache = (key, (c * b0 - s * b1, s * b0 + c * b1))
-        return cache[1]
+        return rotate_xy(*self._bias, yaw_rad)

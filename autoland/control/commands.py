@@ -8,11 +8,10 @@ right, pitch < 0 (nose down) moves forward, gaz > 0 climbs, yaw > 0 turns clockw
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from autoland.types import PilotCommand, build_frozen
+from autoland.frames import rotate_xy
+from autoland.types import PilotCommand
 
 
 def _clamp(value: float, limit: float = 1.0) -> float:
@@ -26,21 +25,18 @@ def _clamp1(value: float) -> float:
 
 def body_from_ground_xy(demand_g: np.ndarray, yaw_rad: float) -> tuple[float, float]:
     """(forward, left) in the body frame FLU of a horizontal ground-frame vector, given the yaw:
-    rot_z(yaw).T @ (x, y, 0) on floats as numpy computes it, a dot product per row, each product
-    rounded, added in order, the zero z term included (it turns -0.0 into 0.0); bit for bit on
-    200 000 random cases."""
-    x, y = demand_g.tolist()[:2] if type(demand_g) is np.ndarray else (float(demand_g[0]), float(demand_g[1]))
-    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-    return c * x + s * y + 0.0, -s * x + c * y + 0.0
+    rot_z(yaw).T @ (x, y, 0); + 0.0 turns a -0.0 into 0.0, as numpy's product with the zero z does."""
+    forward, left = rotate_xy(float(demand_g[0]), float(demand_g[1]), -yaw_rad)
+    return forward + 0.0, left + 0.0
 
 
 def pilot_command(demand_g_xy: np.ndarray, climb: float, yaw_rate_ccw: float, yaw_rad: float) -> PilotCommand:
     """PCMD (flag 1) from ground-frame fractions, using the estimated yaw of the body in G."""
     forward, left = body_from_ground_xy(demand_g_xy, yaw_rad)
-    return build_frozen(PilotCommand, (
-        False,
-        _clamp1(-left),  # roll: moving left is a negative roll
-        _clamp1(-forward),  # pitch: moving forward is nose down, a negative pitch
-        _clamp(climb),  # gaz
-        _clamp(-yaw_rate_ccw),  # yaw: counter-clockwise in G is anticlockwise, negative for the drone
-    ))
+    return PilotCommand(
+        hover=False,
+        roll=_clamp1(-left),  # moving left is a negative roll
+        pitch=_clamp1(-forward),  # moving forward is nose down, a negative pitch
+        gaz=_clamp(climb),
+        yaw=_clamp(-yaw_rate_ccw),  # counter-clockwise in G is anticlockwise, negative for the drone
+    )

@@ -1,34 +1,11 @@
 """The IMU-vision Kalman filter of the paper's section 3.1, delay-aware. Pure: time is passed in.
 
-State (eq. 1): x = [x y z vx vy vz] of the body in the ground frame G, constant-velocity model
-F = [[I3, dt I3], [0, I3]] (eq. 4) with dt the real interval between measurements, Q of eq. 7
-scaled by dt / q_reference_dt_s. Measurements:
-
-- navdata (eq. 10): m = [z vx vy vz] with H = [O_4x2 I_4] and R of eq. 7; the body velocity is
-  rotated into G by eq. 9, V_G = R(psi) R(theta) R(phi) V_B, with navdata roll and pitch and
-  yaw_G = navdata yaw + an offset learnt from vision (gyro drift corrected at every fix).
-  In `paper_eq23` mode the height is eq. 23's w1 z_ultrasound + w2 z_vision.
-- marker fixes: position [x y] (`paper_eq23`) or [x y z] (`fused`), noise growing with height.
-
-Before the first fix G is only assumed: its origin at the operator's marker guess (given from the
-takeoff point in the drone's own heading frame) and its axes along that heading frame. The first
-fix snaps the position to vision and turns the velocity into the true G (no filter transient).
-
-Every measurement carries its capture time. The filter keeps a short history of measurements and
-of its state after each; a late one (video arrives ~100 ms after capture, navdata ~40 ms) is
-inserted at its own time and everything after it re-applied. `predict(t)` extrapolates without
-changing the filter, e.g. to now + command delay for the controller.
-
-The model lives in a filterpy KalmanFilter (x, P, and eq. 4's F, eq. 7's Q, eq. 10's H and R).
-Its generic predict/update are replaced by their closed form for this model's fixed shapes,
-which are exactly equivalent (tests/test_kalman_equivalence.py compares both, and the whole
-estimator against the generic one it replaced). F couples each position only with its own
-velocity, every H selects state components with a diagonal R, and the yaw corrections rotate
-(vx, vy) only: so from the diagonal P0, P stays block-diagonal, one block over (x, y, vx, vy) and
-one over (z, vz), the cross terms exactly zero. Each update is then at most a 2x2 innovation per
-block, and a joint measurement's chi-square is the sum of its blocks'. The state and the two
-symmetric blocks are kept as one tuple of floats (cheap, immutable snapshots for the replays);
-the KalmanFilter's x and P are written from it when `kalman_filter` is read.
+State (eq. 1) [x y z vx vy vz] of the body in G, constant velocity (eq. 4), Q of eq. 7 scaled by
+the real interval. Navdata updates [z vx vy vz] (eq. 10, the body velocity rotated by eq. 9,
+the height by eq. 23 in `paper_eq23` mode); marker fixes update the position and learn the yaw
+offset. Late measurements are inserted at their capture time and the later ones re-applied.
+The updates are the closed form of filterpy's for this model's block-diagonal P
+(tests/test_kalman_equivalence.py compares both).
 """
 
 from __future__ import annotations
@@ -36,14 +13,14 @@ from __future__ import annotations
 import bisect
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import NamedTuple, cast
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from autoland.estimation.params import EstimatorParams
 from autoland.frames import wrap_angle
-from autoland.types import MarkerFix, NavSample, build_frozen
+from autoland.types import MarkerFix, NavSample
 
 # Eq. 10: the navdata measures [z vx vy vz]; vision [x y] or [x y z]. Each H selects components.
 _H_NAVDATA = np.hstack([np.zeros((4, 2)), np.eye(4)])  # eq. 4: H = [O_4x2 I_4]
@@ -135,7 +112,8 @@ def _xy_block_updated(s: tuple, ci: tuple, cj: tuple, gain: tuple, z_part: tuple
     pz, vz, z00, z01, z11 = z_part
     return (
         px + c0 * w0 + d0 * w1, py + c1 * w0 + d1 * w1, pz, vx + c2 * w0 + d2 * w1, vy + c3 * w0 + d3 * w1, vz,
-        a00 - (k00 * c0 + k01 * d0), a01 - (k00 * c1 + k01 * d1), a02 - (k00 * c2 + k01 * d2), a03 - (k00 * c3 + k01 * d3),
+        a00 - (k00 * c0 + k01 * d0), a01 - (k00 * c1 + k01 * d1),
+        a02 - (k00 * c2 + k01 * d2), a03 - (k00 * c3 + k01 * d3),
         a11 - (k10 * c1 + k11 * d1), a12 - (k10 * c2 + k11 * d2), a13 - (k10 * c3 + k11 * d3),
         a22 - (k20 * c2 + k21 * d2), a23 - (k20 * c3 + k21 * d3),
         a33 - (k30 * c3 + k31 * d3),
@@ -261,8 +239,9 @@ def _counted(outcome: str | None) -> tuple[str, ...]:
     """The counters an outcome ("nav_fused", "yaw_rejected+fix_fused", ...) adds one to."""
     names: list[str] = []
     for part in (outcome or "").split("+"):
-        names += {"nav_rejected": ["rejected_navdata"], "fix_rejected": ["rejected_fixes"], "fix_fused": ["fixes_fused"],
-                  "snap": ["snaps", "fixes_fused"], "yaw_rejected": ["rejected_yaw"]}.get(part, [])
+        names += {"nav_rejected": ["rejected_navdata"], "fix_rejected": ["rejected_fixes"],
+                  "fix_fused": ["fixes_fused"], "snap": ["snaps", "fixes_fused"],
+                  "yaw_rejected": ["rejected_yaw"]}.get(part, [])
     return tuple(names)
 
 
@@ -345,12 +324,19 @@ class LandingEstimator:
         if nav is not None:
             yaw_nav += self._nav_yaw_rate() * min(max(t_s - nav.t_capture_s, 0.0), self.params.marker_timeout_s)
         visible = aux.last_fix_t_s is not None and t_s - aux.last_fix_t_s <= self.params.marker_timeout_s
-        # Estimate's fields in order (its frozen __init__ was a fifth of this call).
-        return build_frozen(Estimate, (
-            float(t_s), x[:3], x[3:], wrap_angle(yaw_nav + aux.yaw_offset_rad), cov, bool(visible), aux.last_fix_t_s,
-            aux.vision_locked, aux.frame_resets, nav.roll_rad if nav is not None else 0.0,
-            nav.pitch_rad if nav is not None else 0.0,
-        ))  # fmt: skip
+        return Estimate(
+            t_s=float(t_s),
+            position_g_m=x[:3],
+            velocity_g_m_s=x[3:],
+            yaw_rad=wrap_angle(yaw_nav + aux.yaw_offset_rad),
+            covariance=cov,
+            marker_visible=bool(visible),
+            last_fix_t_s=aux.last_fix_t_s,
+            vision_locked=aux.vision_locked,
+            frame_resets=aux.frame_resets,
+            roll_rad=nav.roll_rad if nav is not None else 0.0,
+            pitch_rad=nav.pitch_rad if nav is not None else 0.0,
+        )
 
     def estimate(self, now_s: float) -> Estimate:
         """The estimate at `now_s` (the newest capture time is older than now by the navdata delay)."""
@@ -409,7 +395,8 @@ class LandingEstimator:
                 self._apply(later)
         self._trim()
 
-    def _restore(self, snapshot: tuple) -> None:
+    def _restore(self, snapshot: tuple | None) -> None:
+        assert snapshot is not None, "every applied entry has a snapshot"
         self._t, self._state, self._aux = snapshot
 
     def _trim(self) -> None:
@@ -417,10 +404,13 @@ class LandingEstimator:
         newest = entries[-1].t_s
         limit = self.params.history_max_entries
         drop = 0
-        while len(entries) - drop > limit or (len(entries) - drop > 1 and entries[drop].t_s < newest - self.params.history_s):
+        oldest_s = newest - self.params.history_s
+        while len(entries) - drop > limit or (len(entries) - drop > 1 and entries[drop].t_s < oldest_s):
             drop += 1
         if drop:
-            self._base = entries[drop - 1].snapshot
+            snapshot = entries[drop - 1].snapshot
+            assert snapshot is not None, "every applied entry has a snapshot"
+            self._base = snapshot
             del entries[:drop]
 
     # -- the filter -------------------------------------------------------------------------------
@@ -444,7 +434,7 @@ class LandingEstimator:
         if entry.kind == "nav":
             outcome = self._apply_navdata(entry)
         else:
-            outcome = self._apply_fix(entry.payload)
+            outcome = self._apply_fix(cast(MarkerFix, entry.payload))
         if entry.outcome != outcome:
             self._count(entry.outcome, outcome)
             entry.outcome = outcome
@@ -461,7 +451,7 @@ class LandingEstimator:
 
     def _apply_navdata(self, entry: _Entry) -> str:
         p = self.params
-        nav = entry.payload
+        nav = cast(NavSample, entry.payload)
         aux = self._aux
         if entry.level_velocity is None:
             entry.level_velocity = _level_velocity(nav)
@@ -474,7 +464,7 @@ class LandingEstimator:
             t_v, z_v = aux.vision_height
             if nav.t_capture_s - t_v <= p.eq23_max_vision_age_s:
                 height = p.height_weight_ultrasound * nav.height_m + p.height_weight_vision * z_v  # eq. 23
-        self._aux = _Aux._make((*aux[:-1], nav))  # _replace(last_nav=nav) at a third of its cost
+        self._aux = aux._replace(last_nav=nav)
         updated = update_navdata(self._state, (height, *velocity_g), self._r_navdata, p.gate_chi2_navdata)
         if updated is None:
             return "nav_rejected"
@@ -505,7 +495,8 @@ class LandingEstimator:
     def _vision_noise(self, height_m: float) -> tuple[float, float]:
         p = self.params
         h = max(height_m, 0.0)
-        return max(p.vision_min_std_m, p.vision_lateral_std_per_m * h), max(p.vision_min_std_m, p.vision_height_std_per_m * h)
+        lateral = max(p.vision_min_std_m, p.vision_lateral_std_per_m * h)
+        return lateral, max(p.vision_min_std_m, p.vision_height_std_per_m * h)
 
     def _turn_velocity(self, angle_rad: float) -> None:
         """Re-express the velocity after the assumed G turned by `angle_rad` about z."""
@@ -535,8 +526,8 @@ class LandingEstimator:
             updated = update_vision(self._state, (px, py), (lateral, lateral), p.gate_chi2_vision)
         if updated is not None:
             self._state = updated
-            self._aux = _Aux._make((yaw_offset, aux.vision_locked, fix.t_capture_s, (fix.t_capture_s, pz), 0,
-                                    aux.frame_resets, aux.last_nav))  # _replace(...) at a third of its cost
+            self._aux = aux._replace(yaw_offset_rad=yaw_offset, last_fix_t_s=fix.t_capture_s,
+                                     vision_height=(fix.t_capture_s, pz), rejections_in_row=0)
             outcome = "fix_fused"
         else:
             self._aux = aux._replace(yaw_offset_rad=yaw_offset, rejections_in_row=aux.rejections_in_row + 1)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 _POSITIVE = {"min": 0, "min_exclusive": True}
 _NON_NEGATIVE = {"min": 0}
@@ -23,7 +24,7 @@ class EstimatorParams:
     vision_min_std_m: float = field(metadata=_POSITIVE)
     # "paper_eq23": the navdata height is z = w1 z_ultrasound + w2 z_vision (eq. 23), vision
     # updates x, y; "fused": ultrasound and vision heights are separate updates with their variances.
-    height_mode: str = field(metadata={"choices": ("paper_eq23", "fused")})
+    height_mode: Literal["paper_eq23", "fused"]
     # Eq. 23: z = w_ultrasound * z_sensor + w_vision * z_vision.
     height_weight_ultrasound: float = field(metadata={"min": 0, "max": 1})
     height_weight_vision: float = field(metadata={"min": 0, "max": 1})

@@ -24,7 +24,7 @@ import numpy as np
 
 from autoland.errors import AutolandError
 from autoland.frames import euler_from_ground_from_body, ground_from_body, rot_z
-from autoland.types import MarkerFix, build_frozen
+from autoland.types import MarkerFix
 from autoland.vision.camera import CameraModel
 from autoland.vision.detector import Detection
 from autoland.vision.params import MarkerParams, VisionParams
@@ -338,18 +338,18 @@ class PoseEstimator:
         o0, o1, o2 = _apply3(r_gb, self._camera_offset)
         (_, _, _), (r10, _, _), (r20, r21, r22) = r_gb
         r00 = r_gb[0][0]
-        return build_frozen(MarkerFix, (
-            float(t_capture_s),
-            np.array((-c0 - o0, -c1 - o1, -c2 - o2)),  # the body origin: eq. 14's camera centre minus the offset
-            np.array((-c0, -c1, -c2)),  # eq. 14
-            math.atan2(r21, r22),  # roll, pitch, yaw: eqs. 16-17, as euler_from_ground_from_body
-            math.atan2(-r20, math.hypot(r21, r22)),
-            math.atan2(r10, r00),
-            corners,
-            errors[chosen],
-            self._project_centre(t),
-            flipped,
-        ))
+        return MarkerFix(
+            t_capture_s=float(t_capture_s),
+            position_g_m=np.array((-c0 - o0, -c1 - o1, -c2 - o2)),  # eq. 14's camera centre minus the offset
+            camera_position_g_m=np.array((-c0, -c1, -c2)),  # eq. 14
+            roll_rad=math.atan2(r21, r22),  # eqs. 16-17, as euler_from_ground_from_body
+            pitch_rad=math.atan2(-r20, math.hypot(r21, r22)),
+            yaw_rad=math.atan2(r10, r00),
+            corners_px=corners,
+            reprojection_error_px=errors[chosen],
+            center_px=self._project_centre(t),
+            flip_avoided=flipped,
+        )
 
     def _project_centre(self, t: list) -> tuple[float, float]:
         """The marker centre's distorted pixel (projectPoints of t) on floats for the usual
