@@ -9,22 +9,11 @@ import math
 import numpy as np
 import pytest
 
+from autoland.ardrone.states import CtrlState, DroneState
 from autoland.config import load_config
 from autoland.frames import body_from_drone_attitude, body_from_drone_vector, wrap_angle
 from autoland.sim import world as world_module
-from autoland.sim.world import (
-    CTRL_DEFAULT,
-    CTRL_FLYING,
-    CTRL_HOVERING,
-    CTRL_LANDED,
-    CTRL_LANDING,
-    CTRL_TAKING_OFF,
-    EMERGENCY_BIT,
-    FLYING_BIT,
-    BATTERY_LOW_BIT,
-    Mode,
-    SimWorld,
-)
+from autoland.sim.world import Mode, SimWorld
 from autoland.types import FlightAction, PilotCommand
 
 DT = 0.005
@@ -198,19 +187,19 @@ def _majors(world, seconds):
 def test_takeoff_fly_land_state_sequence(config):
     world = make_world(config)
     report = world.navdata_report()
-    assert report.ctrl_state_major == CTRL_LANDED and not report.state_word & FLYING_BIT
+    assert report.ctrl_state_major == CtrlState.LANDED and not report.state_word & DroneState.FLYING
     world.command(FlightAction.TAKEOFF)
-    assert _majors(world, 6.0) == [CTRL_LANDED, CTRL_TAKING_OFF, CTRL_HOVERING]
+    assert _majors(world, 6.0) == [CtrlState.LANDED, CtrlState.TAKING_OFF, CtrlState.HOVERING]
     assert world.truth.height_m == pytest.approx(config.sim.flight.takeoff_height_m, abs=0.1)
-    assert world.navdata_report().state_word & FLYING_BIT
+    assert world.navdata_report().state_word & DroneState.FLYING
     world.pcmd(PilotCommand(hover=False, pitch=-0.1))
-    assert _majors(world, 1.0) == [CTRL_HOVERING, CTRL_FLYING]
+    assert _majors(world, 1.0) == [CtrlState.HOVERING, CtrlState.FLYING]
     world.command(FlightAction.LAND)
-    assert _majors(world, 6.0) == [CTRL_FLYING, CTRL_LANDING, CTRL_LANDED]
+    assert _majors(world, 6.0) == [CtrlState.FLYING, CtrlState.LANDING, CtrlState.LANDED]
     touchdown = world.touchdown
     assert touchdown is not None and touchdown.cause == "land"
     assert 0.05 < touchdown.descent_speed_m_s < config.sim.flight.land_descent_speed_m_s
-    assert not world.navdata_report().state_word & FLYING_BIT
+    assert not world.navdata_report().state_word & DroneState.FLYING
     assert not world.truth.motors_on and world.truth.height_m == 0.0
 
 
@@ -228,14 +217,14 @@ def test_emergency_cuts_the_motors_and_the_drone_falls(config):
     assert touchdown.t_s == pytest.approx(6.0 + world.scenario.command_delay_s + fall_time, abs=0.02)
     assert np.hypot(*(touchdown.position_g_m - where)[:2]) < 0.05
     report = world.navdata_report()
-    assert report.state_word & EMERGENCY_BIT and report.ctrl_state_major == CTRL_DEFAULT
+    assert report.state_word & DroneState.EMERGENCY and report.ctrl_state_major == CtrlState.DEFAULT
     world.command(FlightAction.TAKEOFF)  # refused while in emergency
     run(world, 1.0)
     assert world.truth.height_m == 0.0 and world.truth.mode is Mode.EMERGENCY
     world.command(FlightAction.RESET_EMERGENCY)
     run(world, 0.5)
     report = world.navdata_report()
-    assert not report.state_word & EMERGENCY_BIT and report.ctrl_state_major == CTRL_LANDED
+    assert not report.state_word & DroneState.EMERGENCY and report.ctrl_state_major == CtrlState.LANDED
     world.command(FlightAction.TAKEOFF)
     run(world, 6.0)
     assert world.truth.mode is Mode.HOVERING
@@ -294,7 +283,7 @@ def test_navdata_reports_the_state_of_the_navdata_delay_ago_in_frame_d(config):
     v_body = then.ground_from_body.T @ then.velocity_g_m_s
     assert body_from_drone_vector(report.vx_m_s, report.vy_m_s, report.vz_m_s) == pytest.approx(tuple(v_body), abs=1e-9)
     assert report.altitude_m == pytest.approx(then.height_m, abs=1e-9)
-    assert report.ctrl_state == (CTRL_FLYING << 16)
+    assert report.ctrl_state == (CtrlState.FLYING << 16)
     with pytest.raises(ValueError):
         world.navdata_report(world.t_s + 1.0)
 
@@ -319,10 +308,10 @@ def test_sensor_noise_and_bias_are_there_and_scaled(config):
 def test_battery_drains_and_raises_the_low_flag(config):
     low = config.sim.sensors.battery_low_pct
     world = airborne_world(config, start_battery_pct=low + 1.5)
-    assert not world.navdata_report().state_word & BATTERY_LOW_BIT
+    assert not world.navdata_report().state_word & DroneState.BATTERY_LOW
     run(world, 1.0 / config.sim.sensors.battery_flying_drain_pct_s)
     report = world.navdata_report()
-    assert report.battery_pct < low and report.state_word & BATTERY_LOW_BIT
+    assert report.battery_pct < low and report.state_word & DroneState.BATTERY_LOW
     grounded = make_world(config, start_battery_pct=low - 1.0)
     grounded.command(FlightAction.TAKEOFF)
     run(grounded, 3.0)
@@ -449,14 +438,6 @@ def test_history_and_command_queue_stay_bounded(config):
     run(world, 3.0)
     span = world._history[-1].t - world._history[0].t
     assert span <= world._history_s + config.sim.dynamics.max_substep_s + 1e-9
-
-
-def test_state_bits_match_the_codec(config):
-    navdata = pytest.importorskip("autoland.ardrone.states")
-    state = navdata.DroneState
-    assert FLYING_BIT == state.FLYING and EMERGENCY_BIT == state.EMERGENCY
-    assert BATTERY_LOW_BIT == state.BATTERY_LOW and world_module.USER_EMERGENCY_BIT == state.USER_EMERGENCY
-    assert world_module.CAMERA_READY_BIT == state.CAMERA_READY and world_module.ALTITUDE_BIT == state.ALTITUDE
 
 
 # -- wire-fed inputs never take the world down -------------------------------------------------

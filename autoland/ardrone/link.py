@@ -30,7 +30,7 @@ import numpy as np
 from autoland.ardrone import at
 from autoland.ardrone.navdata import BadChecksum, Navdata, NavdataError, parse_navdata
 from autoland.ardrone.params import LinkParams
-from autoland.ardrone.states import DroneState
+from autoland.ardrone.states import CtrlState, DroneState, ctrl_state_of, is_airborne, is_emergency, is_landed
 from autoland.errors import AutolandError
 from autoland.types import PilotCommand
 
@@ -38,14 +38,6 @@ log = logging.getLogger(__name__)
 
 WAKE_UP = b"\x01\x00\x00\x00"
 
-# Demo ctrl_state major values (protocol sheet, section 2).
-CTRL_DEFAULT, CTRL_INIT, CTRL_LANDED, CTRL_FLYING, CTRL_HOVERING = 0, 1, 2, 3, 4
-CTRL_TEST, CTRL_TAKING_OFF, CTRL_GOTO_FIX, CTRL_LANDING, CTRL_LOOPING = 5, 6, 7, 8, 9
-_AIRBORNE = {CTRL_FLYING, CTRL_HOVERING, CTRL_GOTO_FIX, CTRL_LOOPING}
-_CTRL_NAMES = {
-    0: "default", 1: "init", 2: "landed", 3: "flying", 4: "hovering",
-    5: "test", 6: "taking off", 7: "go-to-fix", 8: "landing", 9: "looping",
-}
 CAMERA_CHANNELS = {"front": 0, "bottom": 1}  # video:video_channel on the 2.0 (sheet, section 3)
 
 RawTap = Callable[[str, float, bytes], None]
@@ -137,31 +129,31 @@ class _Counters:
         )
 
 
-def _ctrl_major(navdata: Navdata) -> int | None:
+def navdata_ctrl_state(navdata: Navdata) -> CtrlState | None:
+    """The demo option's control state, None for a packet without one (bootstrap)."""
     demo = navdata.demo
-    return None if demo is None else int(demo.ctrl_state_major)
+    return None if demo is None else ctrl_state_of(int(demo.ctrl_state_major))
+
+
+def navdata_airborne(navdata: Navdata) -> bool:
+    return is_airborne(int(navdata.state), navdata_ctrl_state(navdata))
+
+
+def navdata_landed(navdata: Navdata) -> bool:
+    return is_landed(int(navdata.state), navdata_ctrl_state(navdata))
+
+
+def navdata_emergency(navdata: Navdata) -> bool:
+    return is_emergency(int(navdata.state))
 
 
 def _describe(navdata: Navdata | None) -> str:
     if navdata is None:
         return "no navdata received"
-    major = _ctrl_major(navdata)
-    ctrl = "no demo option" if major is None else f"ctrl_state {major} ({_CTRL_NAMES.get(major, '?')})"
-    return f"last navdata: {ctrl}, state 0x{int(navdata.state):08x}"
-
-
-def _is_airborne(navdata: Navdata) -> bool:
-    major = _ctrl_major(navdata)
-    if major is None:
-        return bool(navdata.state & DroneState.FLYING)
-    return major in _AIRBORNE
-
-
-def _is_landed(navdata: Navdata) -> bool:
-    if navdata.state & DroneState.FLYING:
-        return False
-    major = _ctrl_major(navdata)
-    return major is None or major not in _AIRBORNE | {CTRL_TAKING_OFF, CTRL_LANDING}
+    ctrl = navdata_ctrl_state(navdata)
+    major = None if navdata.demo is None else int(navdata.demo.ctrl_state_major)
+    text = "no demo option" if ctrl is None else f"ctrl_state {major} ({ctrl.label})"
+    return f"last navdata: {text}, state 0x{int(navdata.state):08x}"
 
 
 def _config_value_text(value: object) -> str:
@@ -431,14 +423,14 @@ class ArDroneLink:
         self._refuse_in_callback("takeoff")
         timeout_s = self.params.takeoff_timeout_s if timeout_s is None else timeout_s
         navdata = self._require_navdata("takeoff")
-        if navdata.state & DroneState.EMERGENCY:
+        if navdata_emergency(navdata):
             raise LinkError("takeoff: the drone is in emergency (navdata state bit 31); call reset_emergency() first")
-        if _is_airborne(navdata):
+        if navdata_airborne(navdata):
             return
         self._set_control(takeoff=True, emergency=False, pilot=PilotCommand.hovering())
         try:
             self._wait_navdata(
-                lambda nav: _is_airborne(nav) or bool(nav.state & DroneState.EMERGENCY),
+                lambda nav: navdata_airborne(nav) or navdata_emergency(nav),
                 timeout_s,
                 f"takeoff: not flying within {timeout_s} s",
             )
@@ -446,7 +438,7 @@ class ArDroneLink:
             self._set_control(takeoff=False)
             raise
         navdata = self._require_navdata("takeoff")
-        if navdata.state & DroneState.EMERGENCY:
+        if navdata_emergency(navdata):
             self._set_control(takeoff=False)
             raise LinkError(f"takeoff: the drone went into emergency ({_describe(navdata)})")
 
@@ -455,7 +447,7 @@ class ArDroneLink:
         self._refuse_in_callback("land")
         timeout_s = self.params.land_timeout_s if timeout_s is None else timeout_s
         self._set_control(takeoff=False, pilot=PilotCommand.hovering())
-        self._wait_navdata(_is_landed, timeout_s, f"land: not landed within {timeout_s} s")
+        self._wait_navdata(navdata_landed, timeout_s, f"land: not landed within {timeout_s} s")
 
     def emergency(self, timeout_s: float | None = None) -> None:
         """Cut the motors: REF bit 8 until navdata shows emergency (bit 31), then release it."""
@@ -470,12 +462,12 @@ class ArDroneLink:
     def _toggle_emergency(self, want: bool, timeout_s: float, what: str) -> None:
         self._refuse_in_callback(what)
         navdata = self._require_navdata(what)
-        if bool(navdata.state & DroneState.EMERGENCY) == want:
+        if navdata_emergency(navdata) == want:
             return
         self._set_control(takeoff=False, emergency=True, pilot=PilotCommand.hovering())
         try:
             self._wait_navdata(
-                lambda nav: bool(nav.state & DroneState.EMERGENCY) == want,
+                lambda nav: navdata_emergency(nav) == want,
                 timeout_s,
                 f"{what}: navdata emergency bit not {'set' if want else 'cleared'} within {timeout_s} s",
             )
@@ -502,7 +494,7 @@ class ArDroneLink:
     def flat_trim(self) -> None:
         """FTRIM: only when landed (sheet, section 1)."""
         navdata = self._require_navdata("flat_trim")
-        if not _is_landed(navdata):
+        if not navdata_landed(navdata):
             raise LinkError(f"flat_trim: only when landed ({_describe(navdata)})")
         self._send_queued([at.ftrim()])
 

@@ -449,8 +449,7 @@ def expected_ref_edges(received: list[ReceivedCommand]) -> list[tuple[float, str
     """The REF bit edges ArDroneLink would have sent for these calls, by its own rules: takeoff
     raises bit 9 unless already airborne; land and emergency drop it; emergency pulses bit 8
     unless navdata already shows emergency, reset_emergency only if it does."""
-    from autoland.ardrone.link import _is_airborne
-    from autoland.ardrone.states import DroneState
+    from autoland.ardrone.link import navdata_airborne, navdata_emergency
 
     edges: list[tuple[float, str]] = []
     takeoff_bit = False
@@ -458,9 +457,9 @@ def expected_ref_edges(received: list[ReceivedCommand]) -> list[tuple[float, str
         if call.name not in ("takeoff", "land", "emergency", "reset_emergency"):
             continue
         navdata = call.value
-        in_emergency = navdata is not None and bool(navdata.state & DroneState.EMERGENCY)
+        in_emergency = navdata is not None and navdata_emergency(navdata)
         if call.name == "takeoff":
-            if in_emergency or (navdata is not None and _is_airborne(navdata)):
+            if in_emergency or (navdata is not None and navdata_airborne(navdata)):
                 continue
             if not takeoff_bit:
                 edges.append((call.t_s, "takeoff"))

@@ -32,16 +32,15 @@ from dataclasses import dataclass, replace
 from typing import Callable
 
 from autoland.ardrone import at
-from autoland.ardrone.states import DroneState
+from autoland.ardrone.states import AIRBORNE_CTRL_STATES, CtrlState, DroneState, ctrl_state_of
 from autoland.sim.server_params import ServerParams, SimFaults
 from autoland.sim.server_video import FrontView, macroblock_ceil
 from autoland.types import FlightAction, PilotCommand
 
 log = logging.getLogger(__name__)
 
-# Demo ctrl_state major values (protocol sheet, section 2).
-CTRL_LANDED, CTRL_FLYING, CTRL_HOVERING, CTRL_TAKING_OFF, CTRL_LANDING = 2, 3, 4, 6, 8
-_AIRBORNE = {CTRL_FLYING, CTRL_HOVERING, 7, 9}  # flying, hovering, go-to-fix, looping
+# Control states in which the firmware's motors hold it up: a REF without bit 9, or a lost link, lands it.
+_MOTORS_UP = AIRBORNE_CTRL_STATES | {CtrlState.TAKING_OFF}
 
 # Bits a healthy firmware always shows (real captures: 0x0f800000 plus camera ready).
 _HEALTHY_BITS = (
@@ -489,7 +488,7 @@ class SimDroneServer:
         (bits,) = self._int_args(command, 1)
         takeoff = bool(bits & at.REF_TAKEOFF_BIT)
         emergency = bool(bits & at.REF_EMERGENCY_BIT)
-        in_emergency, major = self._world_state()
+        in_emergency, ctrl = self._world_state()
         rising = emergency and not self._ref_emergency_level
         self._ref_emergency_level = emergency
         if rising:
@@ -499,9 +498,9 @@ class SimDroneServer:
             return
         if not takeoff:
             self._takeoff_armed = True
-            if major in _AIRBORNE or major == CTRL_TAKING_OFF:
+            if ctrl in _MOTORS_UP:
                 self._act(FlightAction.LAND)
-        elif self._takeoff_armed and not emergency and not in_emergency and major in (CTRL_LANDED, CTRL_LANDING):
+        elif self._takeoff_armed and not emergency and not in_emergency and ctrl in (CtrlState.LANDED, CtrlState.LANDING):
             self._act(FlightAction.TAKEOFF)  # while landing, the world climbs back to a hover
 
     def _act(self, action: FlightAction, force: bool = False) -> None:
@@ -561,10 +560,10 @@ class SimDroneServer:
 
     # ---------------------------------------------------------------- world and navdata
 
-    def _world_state(self) -> tuple[bool, int]:
-        """(in emergency, ctrl_state major) as the firmware knows them now (not as reported)."""
+    def _world_state(self) -> tuple[bool, CtrlState]:
+        """(in emergency, control state) as the firmware knows them now (not as reported)."""
         truth = self.world.truth
-        return bool(truth.emergency), int(truth.ctrl_state_major)
+        return bool(truth.emergency), ctrl_state_of(int(truth.ctrl_state_major))
 
     def _world_loop(self) -> None:
         params = self.params
@@ -617,9 +616,9 @@ class SimDroneServer:
             self._com_watchdog = True
         if last is None or silence <= self.params.com_watchdog_s:
             return
-        _, major = self._world_state()
+        _, ctrl = self._world_state()
         if self._lost_com_since is None:
-            if major in _AIRBORNE or major == CTRL_TAKING_OFF:
+            if ctrl in _MOTORS_UP:
                 # Link lost: the firmware hovers on its own, then lands.
                 self._lost_com_since = now
                 self._lost_com_landing = False
@@ -628,7 +627,7 @@ class SimDroneServer:
                 self._bump("com_watchdog_hovers")
         elif not self._lost_com_landing and now - self._lost_com_since >= self.params.lost_com_land_after_s:
             self._lost_com_landing = True
-            if major in _AIRBORNE or major == CTRL_TAKING_OFF:
+            if ctrl in _MOTORS_UP:
                 self._act(FlightAction.LAND, force=True)
                 self._bump("com_watchdog_landings")
 

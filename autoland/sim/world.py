@@ -18,6 +18,7 @@ from enum import Enum
 
 import numpy as np
 
+from autoland.ardrone.states import CtrlState, DroneState
 from autoland.frames import ground_from_body, wrap_angle
 from autoland.sim.params import ScenarioParams, SimParams
 from autoland.types import FlightAction, PilotCommand
@@ -25,28 +26,20 @@ from autoland.types import FlightAction, PilotCommand
 # The contract's name for one flight's starting conditions (config `sim.scenario`).
 Scenario = ScenarioParams
 
-# ctrl_state majors (sheet, section 2).
-CTRL_DEFAULT = 0
-CTRL_LANDED = 2
-CTRL_FLYING = 3
-CTRL_HOVERING = 4
-CTRL_TAKING_OFF = 6
-CTRL_LANDING = 8
-
-# State-word bits the firmware itself sets (sheet, section 2; the same values as
-# autoland.ardrone.states.DroneState). COMMAND_ACK, NAVDATA_DEMO, BOOTSTRAP, COM_LOST and
+# State-word bits the firmware itself sets; COMMAND_ACK, NAVDATA_DEMO, BOOTSTRAP, COM_LOST and
 # COM_WATCHDOG belong to the link layer: the server ORs them in.
-FLYING_BIT = 1 << 0
-VIDEO_BIT = 1 << 1
-VISION_BIT = 1 << 2
-ALTITUDE_BIT = 1 << 4
-CAMERA_READY_BIT = 1 << 7
-BATTERY_LOW_BIT = 1 << 15
-USER_EMERGENCY_BIT = 1 << 16
-PIC_VERSION_OK_BIT = 1 << 23
-THREAD_BITS = (1 << 24) | (1 << 25) | (1 << 26) | (1 << 27)  # ATcodec, navdata, video, acquisition
-EMERGENCY_BIT = 1 << 31
-_ALWAYS_BITS = VIDEO_BIT | VISION_BIT | CAMERA_READY_BIT | PIC_VERSION_OK_BIT | THREAD_BITS
+_ALWAYS_BITS = int(
+    DroneState.VIDEO
+    | DroneState.VISION
+    | DroneState.CAMERA_READY
+    | DroneState.PIC_VERSION_OK
+    | DroneState.ATCODEC_THREAD
+    | DroneState.NAVDATA_THREAD
+    | DroneState.VIDEO_THREAD
+    | DroneState.ACQUISITION_THREAD
+)
+_MOTORS_BITS = int(DroneState.FLYING | DroneState.ALTITUDE)
+_EMERGENCY_BITS = int(DroneState.EMERGENCY | DroneState.USER_EMERGENCY)
 
 _HISTORY_MARGIN_S = 0.5  # kept beyond the longest delay
 _HISTORY_MAX_SAMPLES = 8192  # hard bound whatever the caller's step
@@ -65,13 +58,14 @@ class Mode(Enum):
     EMERGENCY = "emergency"  # motors cut: falling, or on the floor until reset
 
 
+# The demo option's ctrl_state major each mode reports (plain ints, as on the wire).
 _MAJOR = {
-    Mode.LANDED: CTRL_LANDED,
-    Mode.TAKING_OFF: CTRL_TAKING_OFF,
-    Mode.FLYING: CTRL_FLYING,
-    Mode.HOVERING: CTRL_HOVERING,
-    Mode.LANDING: CTRL_LANDING,
-    Mode.EMERGENCY: CTRL_DEFAULT,
+    Mode.LANDED: int(CtrlState.LANDED),
+    Mode.TAKING_OFF: int(CtrlState.TAKING_OFF),
+    Mode.FLYING: int(CtrlState.FLYING),
+    Mode.HOVERING: int(CtrlState.HOVERING),
+    Mode.LANDING: int(CtrlState.LANDING),
+    Mode.EMERGENCY: int(CtrlState.DEFAULT),
 }
 
 
@@ -582,11 +576,11 @@ class SimWorld:
     def _state_word(self) -> int:
         word = _ALWAYS_BITS
         if self._motors and self._mode is not Mode.LANDED:
-            word |= FLYING_BIT | ALTITUDE_BIT
+            word |= _MOTORS_BITS
         if self._battery < self._sensors.battery_low_pct:
-            word |= BATTERY_LOW_BIT
+            word |= int(DroneState.BATTERY_LOW)
         if self._emergency:
-            word |= EMERGENCY_BIT | USER_EMERGENCY_BIT
+            word |= _EMERGENCY_BITS
         return word
 
     # -- outputs ----------------------------------------------------------------------------------

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from autoland.ardrone.states import CtrlState, DroneState, ctrl_state_of, is_emergency
+
 
 @dataclass
 class PreflightReport:
@@ -37,15 +39,13 @@ class PreflightReport:
         return out
 
 
-_CTRL_NAMES = {0: "default", 1: "init", 2: "landed", 3: "flying", 4: "hovering", 5: "test", 6: "taking off",
-               7: "go-to-fix", 8: "landing", 9: "looping"}
+# The control states a flight may start from: on the ground, or holding itself in the air.
+_STARTABLE = frozenset({CtrlState.LANDED, CtrlState.FLYING, CtrlState.HOVERING})
 
 
 def run_preflight(link, config, *, select_camera: bool = True) -> PreflightReport:
     """Navdata, video from the bottom camera, battery, emergency, ctrl state; never raises for a
     drone-side problem (those become `problems`)."""
-    from autoland.ardrone.states import DroneState
-
     report = PreflightReport()
     station = config.station
     latest = link.latest_navdata()
@@ -55,17 +55,18 @@ def run_preflight(link, config, *, select_camera: bool = True) -> PreflightRepor
     navdata, _ = latest
     demo = navdata.demo
     state = navdata.state
-    report.emergency = bool(state & DroneState.EMERGENCY)
+    report.emergency = is_emergency(int(state))
     if demo is None:
         report.problems.append("navdata carries no demo report (still in bootstrap)")
     else:
         report.battery_pct = float(demo.battery_pct)
-        report.ctrl_state = _CTRL_NAMES.get(demo.ctrl_state_major, f"major {demo.ctrl_state_major}")
+        ctrl = ctrl_state_of(demo.ctrl_state_major)
+        report.ctrl_state = ctrl.label if ctrl is not CtrlState.UNKNOWN else f"major {demo.ctrl_state_major}"
         if demo.battery_pct < station.preflight_min_battery_pct:
             report.problems.append(f"battery {demo.battery_pct} % below the {station.preflight_min_battery_pct:g} % preflight minimum")
-        if demo.ctrl_state_major not in (2, 3, 4):
+        if ctrl not in _STARTABLE:
             report.problems.append(f"drone is {report.ctrl_state}: neither landed nor hovering")
-        elif demo.ctrl_state_major in (3, 4):
+        elif ctrl is not CtrlState.LANDED:
             report.notes.append("the drone is already flying: the landing starts from where it is")
     if report.emergency:
         report.problems.append("drone in emergency (motors cut); reset it first (autoland check --reset-emergency)")
