@@ -26,7 +26,8 @@ from click.testing import CliRunner
 
 from autoland.cli import main
 from autoland.record.reader import read_recording
-from autoland.record.replay import ReplayDrone, replay_recording
+from autoland.record.replay_link import ReplayDrone
+from autoland.station.replay import replay_recording
 
 DATA = Path(__file__).resolve().parent / "data"
 FLIGHTS = ("clean", "marker_lost", "navdata_loss")

@@ -65,7 +65,7 @@ def replay_cmd(flight: str, fast: bool, config_path: str | None) -> None:
     """Re-run vision and estimation over FLIGHT.mcap's raw channels; report how the new
     estimates differ from the recorded ones."""
     from autoland.cli import UserFacingError
-    from autoland.record.replay import ReplayError, replay_recording
+    from autoland.station.replay import ReplayError, replay_recording
 
     recording = _open(flight)
     try:
