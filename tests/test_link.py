@@ -17,6 +17,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from autoland.ardrone import at
+from autoland.ardrone.acceptor import NavdataAcceptor, Verdict
 from autoland.ardrone.link import ArDroneLink, LinkError, LinkTimeout
 from autoland.ardrone.navdata import DemoOption, bootstrap_navdata_bytes, demo_navdata_bytes
 from autoland.ardrone.states import DroneState
@@ -317,7 +318,7 @@ LINK_PARAMS = load_config().link
 @given(st.binary(max_size=300))
 def test_navdata_handler_survives_any_bytes(data):
     link = ArDroneLink("127.0.0.1", 1, 1, 1, params=LINK_PARAMS, video=False)
-    link._handle_navdata(data, 0.0)  # no sockets needed: the parser path alone
+    link._navdata.handle(data, 0.0)  # no sockets needed: the parser path alone
     health = link.health
     assert health.navdata_packets + health.navdata_malformed + health.navdata_checksum_failures + health.navdata_stale == 1
 
@@ -339,3 +340,32 @@ def test_blocking_call_from_a_callback_is_refused_not_a_deadlock(drone, params):
         time.sleep(0.1)
         assert not any(c.args[0] & at.REF_TAKEOFF_BIT for c in list(drone.commands) if c.name == "REF"), "refused before any REF change"
     assert errors[0].startswith("takeoff: blocking link calls cannot be made from a navdata or frame callback")
+
+
+# -- the sequence rules alone (NavdataAcceptor, shared with ReplayDrone) ----------------------
+
+
+def test_acceptor_drops_an_equal_sequence_number_as_stale():
+    acceptor = NavdataAcceptor(stale_restart_count=5)
+    assert acceptor.accept(7, com_watchdog=False).accepted
+    assert not acceptor.accept(7, com_watchdog=False).accepted, "equal is not newer"
+    assert not acceptor.accept(6, com_watchdog=False).accepted
+    assert acceptor.accept(8, com_watchdog=False) == Verdict(accepted=True, lost=0)
+
+
+def test_acceptor_counts_losses_against_the_last_accepted_number_across_com_watchdog():
+    acceptor = NavdataAcceptor(stale_restart_count=5)
+    acceptor.accept(10, com_watchdog=False)
+    assert acceptor.accept(14, com_watchdog=False).lost == 3
+    restarted = acceptor.accept(1, com_watchdog=True)  # the drone restarted its numbering
+    assert restarted.accepted and restarted.lost == 0 and not restarted.restart
+    assert acceptor.accept(3, com_watchdog=False).lost == 1
+
+
+def test_acceptor_takes_a_silent_restart_after_enough_stale_packets():
+    acceptor = NavdataAcceptor(stale_restart_count=3)
+    acceptor.accept(500, com_watchdog=False)
+    assert [acceptor.accept(s, com_watchdog=False).accepted for s in (1, 2)] == [False, False]
+    third = acceptor.accept(3, com_watchdog=False)
+    assert third.accepted and third.restart and third.lost == 0
+    assert acceptor.accept(4, com_watchdog=False) == Verdict(accepted=True, lost=0)

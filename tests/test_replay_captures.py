@@ -55,7 +55,8 @@ def _record_capture(path, navdata_names, video_name, seed=0):
 def test_real_navdata_replays_as_the_link_would_decode_it(tmp_path):
     path = tmp_path / "nav.mcap"
     _record_capture(path, NAVDATA, None)
-    drone = ReplayDrone(read_recording(path), realtime=False)
+    recording = read_recording(path)
+    drone = ReplayDrone(recording, params=recording.config().link, realtime=False)
     samples = []
     drone.on_navdata(lambda navdata, t: samples.append(nav_sample_from_navdata(navdata, t, 0.04)))
     drone.start()
@@ -73,7 +74,7 @@ def test_real_video_replays_frame_for_frame(tmp_path, name, promised):
     _record_capture(path, [], name, seed=len(name))
     recording = read_recording(path)
     assert recording.complete
-    drone = ReplayDrone(recording, realtime=False)
+    drone = ReplayDrone(recording, params=recording.config().link, realtime=False)
     frames = []
     drone.on_frame(frames.append)
     drone.start()

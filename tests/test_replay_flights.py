@@ -198,7 +198,7 @@ def test_replay_of_a_file_that_is_not_a_flight_is_one_line(tmp_path):
 
 def test_replay_drone_at_recorded_speed_keeps_the_recorded_clock():
     recording = read_recording(_flight("clean"))
-    drone = ReplayDrone(recording, realtime=True, speed=40.0, video=False)
+    drone = ReplayDrone(recording, params=recording.config().link, realtime=True, speed=40.0, video=False)
     received = []
     drone.on_navdata(lambda navdata, t: received.append((t, drone.clock())))
     with drone:
@@ -222,7 +222,7 @@ def test_the_real_time_station_flies_unchanged_on_a_replay_drone():
     from autoland.station.realtime import RealtimeStation
 
     recording = read_recording(_flight("clean"))
-    drone = ReplayDrone(recording, realtime=True, speed=3.0, video=False)
+    drone = ReplayDrone(recording, params=recording.config().link, realtime=True, speed=3.0, video=False)
     station = RealtimeStation(recording.config(), drone)
     assert station.clock == drone.clock
     timer = threading.Timer(3.5, station.stop)  # 10.5 s of the flight: takeoff, climb, approach

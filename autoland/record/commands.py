@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass, field
 
 from autoland.ardrone.at import REF_EMERGENCY_BIT, REF_TAKEOFF_BIT, AtError, parse_at_datagram, parsed_pcmd
-from autoland.ardrone.link import navdata_airborne, navdata_emergency
+from autoland.ardrone.drone_link import navdata_airborne, navdata_emergency
 from autoland.record.reader import RecordedMessage
 from autoland.types import PilotCommand
 

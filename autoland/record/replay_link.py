@@ -15,13 +15,25 @@ the original station processed is in the /marker channel, and the replay runtime
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 from dataclasses import dataclass
-from typing import Callable
 
-import numpy as np
-
+from autoland.ardrone.acceptor import NavdataAcceptor
+from autoland.ardrone.drone_link import (
+    FrameCallback,
+    LinkCounters,
+    LinkHealth,
+    LinkTimeout,
+    NavdataCallback,
+    RawTap,
+    VideoFrame,
+)
+from autoland.ardrone.navdata import BadChecksum, Navdata, NavdataError, parse_navdata
+from autoland.ardrone.params import LinkParams
+from autoland.ardrone.states import DroneState
+from autoland.ardrone.video_stream import VideoStream
 from autoland.record.commands import CommandComparison, ReceivedCommand, compare_commands, recorded_at_timeline
 from autoland.record.reader import RecordedMessage, Recording
 from autoland.record.schemas import raw_topic
@@ -47,29 +59,11 @@ class ReplayCounters:
     callback_errors: int = 0
 
 
-@dataclass(frozen=True)
-class ReplayFrame:
-    """ArDroneLink.VideoFrame's fields, for subscribers that read them by name."""
-
-    gray: np.ndarray
-    t_recv_s: float
-    t_decoded_s: float
-    frame_number: int
-    timestamp_ms: int
-    is_idr: bool
-
-
 class ReplayDrone:
-    """ArDroneLink's interface over a recording (see the module docstring)."""
+    """A DroneLink over a recording (see the module docstring)."""
 
-    def __init__(self, recording: Recording, *, params=None, realtime: bool = False, speed: float = 1.0, video: bool = True):
-        from autoland.ardrone import navdata as _navdata_codec  # noqa: F401 - imported before playback:
-        from autoland.ardrone.pave import PaveSplitter  # a first-call import would lag the clock
-
-        if video:
-            from autoland.ardrone import h264 as _h264  # noqa: F401
-        if params is None:
-            params = recording.config().link
+    def __init__(self, recording: Recording, *, params: LinkParams, realtime: bool = False, speed: float = 1.0,
+                 video: bool = True) -> None:
         if speed <= 0:
             raise ValueError(f"speed must be > 0, got {speed}")
         self.params = params
@@ -86,15 +80,13 @@ class ReplayDrone:
         self.end_t_s = self._events[-1].t_s if self._events else 0.0
         self._index = 0
         self._now = self.start_t_s
-        self._splitter = PaveSplitter(max_payload_bytes=params.video_max_payload_bytes)
-        self._decoder = None
-        self._last_sequence = 0
-        self._stale_streak = 0
-        self._navdata_taps: tuple[Callable, ...] = ()
-        self._frame_taps: tuple[Callable, ...] = ()
-        self._raw_taps: tuple[Callable, ...] = ()
-        self._latest_navdata = None
-        self._latest_frame: ReplayFrame | None = None
+        self._acceptor = NavdataAcceptor(params.navdata_stale_restart_count)
+        self._video_stream = VideoStream(params.video_max_payload_bytes)  # one recorded connection
+        self._navdata_taps: tuple[NavdataCallback, ...] = ()
+        self._frame_taps: tuple[FrameCallback, ...] = ()
+        self._raw_taps: tuple[RawTap, ...] = ()
+        self._latest_navdata: tuple[Navdata, float] | None = None
+        self._latest_frame: VideoFrame | None = None
         self.counters = ReplayCounters()
         self.commands: list[ReceivedCommand] = []
         self._lock = threading.RLock()
@@ -103,15 +95,14 @@ class ReplayDrone:
         self._stop = threading.Event()
         self._wall_start: float | None = None
         self._started = False
-        self._clock = self.clock  # where ArDroneLink keeps its clock: RealtimeStation reads it there
 
     # -- lifecycle ------------------------------------------------------------------------
 
-    def __enter__(self) -> "ReplayDrone":
+    def __enter__(self) -> ReplayDrone:
         self.start()
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc_info: object) -> None:
         self.close()
 
     def start(self) -> None:
@@ -184,9 +175,6 @@ class ReplayDrone:
     # -- the link's receive path, synchronously -------------------------------------------
 
     def _navdata(self, data: bytes, t_s: float) -> None:
-        from autoland.ardrone.navdata import BadChecksum, NavdataError, parse_navdata
-        from autoland.ardrone.states import DroneState
-
         c = self.counters
         c.navdata_datagrams += 1
         try:
@@ -197,18 +185,11 @@ class ReplayDrone:
         except NavdataError:
             c.navdata_malformed += 1
             return
-        # The link's acceptance rules: newer sequence numbers only; COM_WATCHDOG restarts them.
-        if navdata.state & DroneState.COM_WATCHDOG:
-            self._last_sequence = 0
-        if navdata.sequence <= self._last_sequence:
-            self._stale_streak += 1
-            if self._stale_streak < self.params.navdata_stale_restart_count:
-                c.navdata_stale += 1
-                return
-        elif self._last_sequence > 0:
-            c.navdata_lost += min(navdata.sequence - self._last_sequence - 1, 1000)
-        self._stale_streak = 0
-        self._last_sequence = navdata.sequence
+        verdict = self._acceptor.accept(navdata.sequence, bool(navdata.state & DroneState.COM_WATCHDOG))
+        if not verdict.accepted:
+            c.navdata_stale += 1
+            return
+        c.navdata_lost += verdict.lost
         c.navdata_accepted += 1
         with self._cond:
             self._latest_navdata = (navdata, t_s)
@@ -220,27 +201,21 @@ class ReplayDrone:
                 c.callback_errors += 1
 
     def _video(self, chunk: bytes, t_s: float) -> None:
-        from autoland.ardrone.h264 import H264Decoder
-
         c = self.counters
+        stream = self._video_stream
         c.video_chunks += 1
         c.video_bytes += len(chunk)
-        frames = self._splitter.feed(chunk)
-        c.pave_resyncs = self._splitter.resyncs
-        c.pave_bytes_skipped = self._splitter.bytes_skipped
+        frames = stream.split(chunk)
+        c.pave_resyncs = stream.splitter.resyncs
+        c.pave_bytes_skipped = stream.splitter.bytes_skipped
         for frame in frames:
             c.pave_frames += 1
-            if not frame.payload:
-                continue
-            if self._decoder is None:
-                self._decoder = H264Decoder()
-            errors = self._decoder.errors
-            images = self._decoder.decode(frame.payload)
-            c.decode_errors += self._decoder.errors - errors
-            c.skipped_before_idr = self._decoder.skipped_before_idr
+            images, errors = stream.decode(frame, stream.generation)
+            c.decode_errors += errors
+            c.skipped_before_idr = stream.skipped_before_idr
             for gray in images:
                 c.frames_decoded += 1
-                video_frame = ReplayFrame(gray, t_s, t_s, int(frame.frame_number), int(frame.timestamp_ms), bool(frame.is_idr))
+                video_frame = VideoFrame(gray, t_s, t_s, int(frame.frame_number), int(frame.timestamp_ms), bool(frame.is_idr))
                 with self._cond:
                     self._latest_frame = video_frame
                     self._cond.notify_all()
@@ -250,31 +225,29 @@ class ReplayDrone:
                     except Exception:  # noqa: BLE001
                         c.callback_errors += 1
 
-    # -- ArDroneLink's interface ----------------------------------------------------------
+    # -- the DroneLink interface ----------------------------------------------------------
 
-    def on_navdata(self, callback) -> None:
+    def on_navdata(self, callback: NavdataCallback) -> None:
         self._navdata_taps = self._navdata_taps + (callback,)
         if self.realtime and self._started:
             self._begin_playing()
 
-    def on_frame(self, callback) -> None:
+    def on_frame(self, callback: FrameCallback) -> None:
         self._frame_taps = self._frame_taps + (callback,)
 
-    def add_raw_tap(self, callback) -> None:
+    def add_raw_tap(self, callback: RawTap) -> None:
         """Replayed "navdata_in" and "video_in" bytes; nothing is sent, so there is no "at_out"."""
         self._raw_taps = self._raw_taps + (callback,)
 
-    def latest_navdata(self):
+    def latest_navdata(self) -> tuple[Navdata, float] | None:
         with self._lock:
             return self._latest_navdata
 
-    def latest_frame(self):
+    def latest_frame(self) -> VideoFrame | None:
         with self._lock:
             return self._latest_frame
 
-    def wait_frame(self, timeout_s: float, after_t_recv_s: float | None = None):
-        from autoland.ardrone.link import LinkTimeout
-
+    def wait_frame(self, timeout_s: float, after_t_recv_s: float | None = None) -> VideoFrame:
         deadline = time.monotonic() + timeout_s
         with self._cond:
             while True:
@@ -287,41 +260,29 @@ class ReplayDrone:
                 self._cond.wait(min(remaining, 0.05))
 
     @property
-    def health(self):
-        from dataclasses import fields
-
-        from autoland.ardrone.link import LinkHealth
-
+    def health(self) -> LinkHealth:
         c = self.counters
-        known = {
-            "navdata_packets": c.navdata_accepted,
-            "navdata_lost": c.navdata_lost,
-            "navdata_stale": c.navdata_stale,
-            "navdata_checksum_failures": c.navdata_checksum_failures,
-            "navdata_malformed": c.navdata_malformed,
-            "video_bytes": c.video_bytes,
-            "video_frames_received": c.pave_frames,
-            "video_frames_decoded": c.frames_decoded,
-            "video_decode_errors": c.decode_errors,
-            "video_resyncs": c.pave_resyncs,
-            "callback_errors": c.callback_errors,
-            "video_connects": 1 if c.video_bytes else 0,
-        }
+        counted = LinkCounters(
+            navdata_packets=c.navdata_accepted,
+            navdata_lost=c.navdata_lost,
+            navdata_stale=c.navdata_stale,
+            navdata_checksum_failures=c.navdata_checksum_failures,
+            navdata_malformed=c.navdata_malformed,
+            video_connects=1 if c.video_bytes else 0,
+            video_bytes=c.video_bytes,
+            video_frames_received=c.pave_frames,
+            video_frames_decoded=c.frames_decoded,
+            video_decode_errors=c.decode_errors,
+            video_resyncs=c.pave_resyncs,
+            callback_errors=c.callback_errors,
+        )
         latest = self._latest_navdata
-        values = {}
-        for f in fields(LinkHealth):
-            if f.name in known:
-                values[f.name] = known[f.name]
-            elif f.name == "navdata_age_s":
-                values[f.name] = None if latest is None else self.clock() - latest[1]
-            else:
-                values[f.name] = None if "_s" in f.name or f.name.endswith("fps") else 0
-        return LinkHealth(**values)
+        return LinkHealth(**dataclasses.asdict(counted), navdata_age_s=None if latest is None else self.clock() - latest[1])
 
     def _log(self, name: str, value: object = None) -> None:
         self.commands.append(ReceivedCommand(self.clock(), name, value))
 
-    def _latest_nav(self):
+    def _latest_nav(self) -> Navdata | None:
         latest = self._latest_navdata
         return None if latest is None else latest[0]
 

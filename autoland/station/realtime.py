@@ -54,7 +54,7 @@ class RealtimeStation:
         self.recorder = recorder
         self.status = status
         self.dry_run = dry_run
-        self.clock = clock or getattr(link, "_clock", None) or time.monotonic
+        self.clock = clock or link.clock
         from autoland.vision.pipeline import VisionPipeline
 
         self.vision = VisionPipeline(config)
