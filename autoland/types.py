@@ -7,6 +7,7 @@ runtime (wall monotonic in real time, simulated time in lock-step): the core nev
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from enum import Enum
 
@@ -48,6 +49,7 @@ class NavSample:
     yaw_rad: float  # > 0 counter-clockwise from above; the drone's own (drifting) heading
     height_m: float  # ultrasound altitude above the floor
     velocity_body_m_s: tuple[float, float, float]  # FLU, from the drone's optical flow
+    t_recv_s: float = field(default=math.nan, kw_only=True)  # link clock
     ctrl_state: CtrlState = field(init=False)
     airborne: bool = field(init=False)
     landed: bool = field(init=False)
@@ -63,7 +65,11 @@ class NavSample:
 
 @dataclass(frozen=True)
 class MarkerFix:
-    """The drone's pose in the ground (marker) frame from one detected marker."""
+    """The drone's pose in the ground (marker) frame from one detected marker.
+
+    `t_capture_s` is when the camera took the frame (vision's time); `t_recv_s` when its last
+    byte reached the station (the link's clock), set by the station (station.core). A fix from
+    a picture that never crossed a link (offline, synthetic) has t_recv_s NaN."""
 
     t_capture_s: float
     position_g_m: np.ndarray  # (3,) body origin in G, mounting offset removed
@@ -75,6 +81,7 @@ class MarkerFix:
     reprojection_error_px: float
     center_px: tuple[float, float]  # the marker centre's image (Figure 7's reference point)
     flip_avoided: bool = False  # IMU disambiguation chose the other planar solution
+    t_recv_s: float = field(default=math.nan, kw_only=True)  # the last field: positional builders give it last
 
 
 @dataclass(frozen=True)

@@ -238,9 +238,19 @@ def test_front_view_moves_with_attitude():
 def test_at_handler_survives_any_datagram(pieces):
     world = SimWorld(CONFIG, seed=0)
     server = SimDroneServer(world, params=CONFIG.server)  # not started: the parser path alone
-    server._handle_at_datagram(b"".join(pieces))
+    datagram = b"".join(pieces)
+    server._handle_at_datagram(datagram)
     stats = server.stats
-    assert stats.at_commands + stats.at_stale + stats.at_malformed + stats.at_unknown >= 0
+    # Every piece is accounted for once: a command (unknown ones included), stale, or malformed;
+    # an unterminated tail is malformed; an oversize datagram is dropped whole, as one malformed.
+    if len(datagram) > at.MAX_DATAGRAM_BYTES:
+        expected = 1
+    else:
+        *terminated, tail = datagram.split(b"\r")
+        expected = sum(1 for piece in terminated if piece) + (1 if tail else 0)
+    handled_then_failed = stats.at_commands + stats.at_stale + stats.at_malformed - expected
+    assert 0 <= handled_then_failed <= stats.at_commands, "a handler's failure adds one malformed to its command"
+    assert stats.at_unknown <= stats.at_commands
     assert world.truth.ctrl_state_major in (0, 2, 3, 4, 6, 8)
 
 

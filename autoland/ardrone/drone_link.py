@@ -8,8 +8,9 @@ applies to what it receives are shared code: `NavdataAcceptor` (autoland.ardrone
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable, Protocol
+from typing import Protocol
 
 import numpy as np
 

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 from autoland.ardrone.at import REF_EMERGENCY_BIT, REF_TAKEOFF_BIT, AtError, parse_at_datagram, parsed_pcmd
 from autoland.ardrone.drone_link import navdata_airborne, navdata_emergency
+from autoland.ardrone.navdata import Navdata
 from autoland.record.reader import RecordedMessage
 from autoland.types import PilotCommand
 
@@ -100,7 +101,7 @@ def expected_ref_edges(received: list[ReceivedCommand]) -> list[tuple[float, str
     for call in received:
         if call.name not in ("takeoff", "land", "emergency", "reset_emergency"):
             continue
-        navdata = call.value
+        navdata = call.value if isinstance(call.value, Navdata) else None
         in_emergency = navdata is not None and navdata_emergency(navdata)
         if call.name == "takeoff":
             if in_emergency or (navdata is not None and navdata_airborne(navdata)):
@@ -148,12 +149,16 @@ def compare_commands(received: list[ReceivedCommand], recorded: tuple[list[AtSta
             result.pilot_unmatched += 1  # nothing sent in between (AT loss, or the end)
             continue
         sent, got = with_pilot[last].pilot, command.value
+        if sent is None or not isinstance(got, PilotCommand):
+            continue  # not reached: with_pilot has a PCMD each, and "pilot" calls log a PilotCommand
         result.pilot_compared += 1
         if sent.hover != got.hover:
             result.hover_mismatches += 1
             result.value_diffs.append(math.inf)
         elif not got.hover:
-            diff = max(abs(a - b) for a, b in zip((sent.roll, sent.pitch, sent.gaz, sent.yaw), (got.roll, got.pitch, got.gaz, got.yaw)))
+            sent_values = (sent.roll, sent.pitch, sent.gaz, sent.yaw)
+            got_values = (got.roll, got.pitch, got.gaz, got.yaw)
+            diff = max(abs(a - b) for a, b in zip(sent_values, got_values, strict=True))
             result.max_value_diff = max(result.max_value_diff, diff)
             result.value_diffs.append(diff)
         else:

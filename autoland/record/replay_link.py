@@ -215,7 +215,8 @@ class ReplayDrone:
             c.skipped_before_idr = stream.skipped_before_idr
             for gray in images:
                 c.frames_decoded += 1
-                video_frame = VideoFrame(gray, t_s, t_s, int(frame.frame_number), int(frame.timestamp_ms), bool(frame.is_idr))
+                video_frame = VideoFrame(gray, t_s, t_s, int(frame.frame_number), int(frame.timestamp_ms),
+                                         bool(frame.is_idr))
                 with self._cond:
                     self._latest_frame = video_frame
                     self._cond.notify_all()
@@ -277,7 +278,8 @@ class ReplayDrone:
             callback_errors=c.callback_errors,
         )
         latest = self._latest_navdata
-        return LinkHealth(**dataclasses.asdict(counted), navdata_age_s=None if latest is None else self.clock() - latest[1])
+        age_s = None if latest is None else self.clock() - latest[1]
+        return LinkHealth(**dataclasses.asdict(counted), navdata_age_s=age_s)
 
     def _log(self, name: str, value: object = None) -> None:
         self.commands.append(ReceivedCommand(self.clock(), name, value))

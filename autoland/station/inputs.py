@@ -12,8 +12,9 @@ from autoland.types import NavSample
 
 
 def nav_sample_from_navdata(navdata, t_recv_s: float, navdata_delay_s: float) -> NavSample | None:
-    """A NavSample (capture time = receive time - delay) from a parsed `Navdata`, or None when it
-    carries no demo option (bootstrap packets) or its values are not finite."""
+    """A NavSample (received at `t_recv_s`, captured `navdata_delay_s` before) from a parsed
+    `Navdata`, or None when it carries no demo option (bootstrap packets) or its values are not
+    finite."""
     demo = navdata.demo
     if demo is None:
         return None
@@ -32,4 +33,5 @@ def nav_sample_from_navdata(navdata, t_recv_s: float, navdata_delay_s: float) ->
         yaw_rad=yaw,
         height_m=demo.altitude_m,
         velocity_body_m_s=velocity,
+        t_recv_s=t_recv_s,
     )

@@ -18,16 +18,29 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from autoland.ardrone.h264 import H264Decoder, H264Encoder
 from autoland.ardrone.navdata import DemoOption, demo_navdata_bytes, parse_navdata
 from autoland.ardrone.states import DroneState
-from autoland.station.inputs import nav_sample_from_navdata
+from autoland.record.messages import (
+    control_message,
+    marker_message,
+    navdata_message,
+    summary_message,
+    transition_message,
+)
+from autoland.station.core import StationCore, VisionResult
 from autoland.station.summary import flight_summary
 from autoland.types import FlightAction
+from autoland.vision.pipeline import VisionPipeline
+
+if TYPE_CHECKING:
+    from autoland.sim.world import Touchdown
 
 
 @dataclass
@@ -43,7 +56,7 @@ class TracePoint:
 class LockstepResult:
     summary: dict  # the same fields as `autoland fly --summary-json`
     outcome: object  # the autopilot's Outcome (None if the run hit the time limit first)
-    touchdown: object | None  # the world's own scoring of where it touched down
+    touchdown: Touchdown | None  # the world's own scoring of where it touched down
     sim_time_s: float
     trace: list[TracePoint] = field(default_factory=list)
 
@@ -86,31 +99,26 @@ class LockstepRuntime:
         demo = config.link.navdata_demo
         self.navdata_period_s = 1.0 / (config.server.navdata_demo_hz if demo else config.server.navdata_full_hz)
         self.frame_period_s = 1.0 / config.server.video_fps
-        self.navdata_delay_s = config.estimator.navdata_delay_s
-        self.video_delay_s = config.estimator.video_delay_s
         if vision is None:
-            from autoland.vision.pipeline import VisionPipeline
-
             vision = VisionPipeline(config)
         self.vision = vision
+        self.core = StationCore(config, autopilot, vision)
         self.frame_transform = frame_transform  # tests: hide the marker in the picture
         self.navdata_gate = navdata_gate  # tests: stop navdata
         self._codec = None
         if station.lockstep_h264:
-            from autoland.ardrone.h264 import H264Decoder, H264Encoder
-
             width, height = config.camera.width_px, config.camera.height_px
-            self._codec = (H264Encoder(width, height, fps=int(round(config.server.video_fps)), gop=config.server.video_gop), H264Decoder())
+            encoder = H264Encoder(width, height, fps=int(round(config.server.video_fps)), gop=config.server.video_gop)
+            self._codec = (encoder, H264Decoder())
         self._trace_enabled = trace
         self.flat_trim = flat_trim
         self.trace: list[TracePoint] = []
         self._sequence = 0
         self._frames_seen = 0
         self._frame_times: deque[float] = deque(maxlen=64)
-        self._vision_queue: deque[tuple[float, float, object, float]] = deque()  # (due, t_capture, fix, t_arrival)
+        self._vision_queue: deque[tuple[float, VisionResult]] = deque()  # (due, result)
         self._latencies: list[float] = []
         self._pending_arrivals: list[float] = []
-        self._last_sample = None
 
     # ------------------------------------------------------------------ inputs
 
@@ -125,14 +133,11 @@ class LockstepRuntime:
         data = demo_navdata_bytes(state, self._sequence, demo)
         if self.recorder is not None:
             self.recorder.raw("navdata_in", t_s, data)
-        sample = nav_sample_from_navdata(parse_navdata(data), t_s, self.navdata_delay_s)
+        sample = self.core.navdata_in(parse_navdata(data), t_s)
         if sample is None:
             return
-        self._last_sample = sample
-        self.autopilot.on_navdata(sample)
+        self.core.hand_over(samples=(sample,))
         if self.recorder is not None:
-            from autoland.record.messages import navdata_message
-
             self.recorder.derived("navdata", t_s, navdata_message(sample, t_recv_s=t_s, sequence=self._sequence))
 
     def _capture_frame(self, t_s: float) -> None:
@@ -150,24 +155,20 @@ class LockstepRuntime:
             gray = decoded[-1]
         if self.frame_transform is not None:
             gray = self.frame_transform(t_s, gray)
-        t_capture = t_s - self.video_delay_s
-        hint = None if self._last_sample is None else (self._last_sample.roll_rad, self._last_sample.pitch_rad)
-        fix = self.vision.process(gray, t_capture, hint)
-        self._vision_queue.append((t_s + self.vision_latency_s, t_capture, fix, t_s))
+        result = self.core.process_frame(gray, t_s)  # the frame "arrives" as it is rendered
+        self._vision_queue.append((t_s + self.vision_latency_s, result))
 
     def _deliver_vision(self, t_s: float) -> bool:
-        delivered = False
+        due = []
         while self._vision_queue and self._vision_queue[0][0] <= t_s + 1e-9:
-            _, t_capture, fix, t_arrival = self._vision_queue.popleft()
-            self.autopilot.on_frame(t_capture, fix)
-            self._frame_times.append(t_arrival)
-            self._pending_arrivals.append(t_arrival)
-            delivered = True
+            due.append(self._vision_queue.popleft()[1])
+        self.core.hand_over(results=due)
+        for result in due:
+            self._frame_times.append(result.t_recv_s)
+            self._pending_arrivals.append(result.t_recv_s)
             if self.recorder is not None:
-                from autoland.record.messages import marker_message
-
-                self.recorder.derived("marker", t_s, marker_message(t_capture, fix))
-        return delivered
+                self.recorder.derived("marker", t_s, marker_message(result.t_capture_s, result.fix))
+        return bool(due)
 
     # ------------------------------------------------------------------ loop
 
@@ -179,8 +180,6 @@ class LockstepRuntime:
         self._latencies.extend(t_s - arrival for arrival in self._pending_arrivals)
         self._pending_arrivals.clear()
         if self.recorder is not None:
-            from autoland.record.messages import control_message
-
             self.recorder.derived("control", t_s, control_message(t_s, out, height_m=out.height_m, error_m=out.error_m,
                                                                   marker_seen=out.marker_seen))
 
@@ -192,7 +191,9 @@ class LockstepRuntime:
 
     def run(self, max_time_s: float | None = None) -> LockstepResult:
         phases = self.config.control.phases
-        limit = max_time_s if max_time_s is not None else phases.mission_timeout_s + self.config.station.run_margin_s + 20.0
+        limit = max_time_s
+        if limit is None:
+            limit = phases.mission_timeout_s + self.config.station.run_margin_s + 20.0
         t0 = self.world.t_s
         if self.flat_trim and not self.world.truth.airborne:
             self.world.flat_trim()  # the preflight's AT*FTRIM, as the real-time station sends it
@@ -210,17 +211,16 @@ class LockstepRuntime:
                 next_frame += self.frame_period_s
             vision_arrived = self._deliver_vision(t)
             if t + 1e-9 >= next_control or (vision_arrived and self.step_on_frame):
-                out = self.autopilot.step(t)
+                out = self.core.step(t)
                 self._apply(t, out)
                 next_control = t + self.control_period_s if self.step_on_frame else next_control + self.control_period_s
                 if self._trace_enabled:
                     truth = self.world.truth
                     c = out.command
-                    self.trace.append(TracePoint(t, out.state, tuple(map(float, truth.position_g_m)), float(truth.yaw_rad),
+                    x, y, z = map(float, truth.position_g_m)
+                    self.trace.append(TracePoint(t, out.state, (x, y, z), float(truth.yaw_rad),
                                                  (c.hover, c.roll, c.pitch, c.gaz, c.yaw)))
                 if self.recorder is not None:
-                    from autoland.record.messages import transition_message
-
                     for tr in self.autopilot.transitions[transitions_seen:]:
                         self.recorder.derived("transition", tr.t_s, transition_message(tr.t_s, tr.state, tr.reason))
                     transitions_seen = len(self.autopilot.transitions)
@@ -234,10 +234,9 @@ class LockstepRuntime:
             self.world.step(self.world_step_s)
         summary = flight_summary(self.autopilot, t0_s=t0, vision_hz=self.vision_hz(), latencies_s=self._latencies)
         if self.recorder is not None:
-            from autoland.record.messages import summary_message
-
             outcome = self.autopilot.outcome
-            self.recorder.derived("summary", self.world.t_s, summary_message(self.world.t_s, outcome.result if outcome else None, **summary))
+            result = outcome.result if outcome else None
+            self.recorder.derived("summary", self.world.t_s, summary_message(self.world.t_s, result, **summary))
         return LockstepResult(
             summary=summary,
             outcome=self.autopilot.outcome,

@@ -31,7 +31,8 @@ class PreflightReport:
             f"battery     {num(self.battery_pct, '.0f')} %",
             f"state       {self.ctrl_state or '--'}{' (EMERGENCY)' if self.emergency else ''}",
             f"navdata     {num(self.navdata_hz, '.1f')} Hz",
-            f"video       {num(self.video_fps, '.1f')} fps" + (f", {self.frame_size[0]}x{self.frame_size[1]}" if self.frame_size else ""),
+            f"video       {num(self.video_fps, '.1f')} fps"
+            + (f", {self.frame_size[0]}x{self.frame_size[1]}" if self.frame_size else ""),
         ]
         out += [f"note: {n}" for n in self.notes]
         out += [f"PROBLEM: {p}" for p in self.problems]
@@ -63,7 +64,8 @@ def run_preflight(link, config, *, select_camera: bool = True) -> PreflightRepor
         ctrl = ctrl_state_of(demo.ctrl_state_major)
         report.ctrl_state = ctrl.label if ctrl is not CtrlState.UNKNOWN else f"major {demo.ctrl_state_major}"
         if demo.battery_pct < station.preflight_min_battery_pct:
-            report.problems.append(f"battery {demo.battery_pct} % below the {station.preflight_min_battery_pct:g} % preflight minimum")
+            report.problems.append(f"battery {demo.battery_pct} % below the "
+                                   f"{station.preflight_min_battery_pct:g} % preflight minimum")
         if ctrl not in _STARTABLE:
             report.problems.append(f"drone is {report.ctrl_state}: neither landed nor hovering")
         elif ctrl is not CtrlState.LANDED:

@@ -25,11 +25,27 @@ import threading
 import time
 from dataclasses import dataclass, field
 
-from autoland.station.inputs import nav_sample_from_navdata
+from autoland.ardrone.drone_link import DroneLink, VideoFrame
+from autoland.ardrone.navdata import Navdata
+from autoland.control.autopilot import Autopilot
+from autoland.record.messages import (
+    control_message,
+    estimate_message,
+    marker_message,
+    navdata_message,
+    summary_message,
+    transition_message,
+)
+from autoland.station.core import StationCore, VisionResult, perform
+from autoland.station.status import format_status
 from autoland.station.summary import flight_summary
-from autoland.types import FlightAction, PilotCommand
+from autoland.types import FlightAction, NavSample, PilotCommand
+from autoland.vision.pipeline import VisionPipeline
 
 log = logging.getLogger(__name__)
+
+# A received sample waiting for its hand-over: (sample, t_recv_s, sequence, ctrl_state_minor).
+_NavEntry = tuple[NavSample, float, int, "int | None"]
 
 
 @dataclass
@@ -42,33 +58,27 @@ class RealtimeResult:
 
 
 class RealtimeStation:
-    def __init__(self, config, link, *, autopilot=None, strategy: str | None = None, recorder=None, status=None,
-                 clock=None, dry_run: bool = False):
+    def __init__(self, config, link: DroneLink, *, autopilot=None, strategy: str | None = None, recorder=None,
+                 status=None, clock=None, dry_run: bool = False):
         self.config = config
         self.link = link
         if autopilot is None:
-            from autoland.control.autopilot import Autopilot
-
             autopilot = Autopilot(config, strategy, dry_run=dry_run)
         self.autopilot = autopilot
         self.recorder = recorder
         self.status = status
         self.dry_run = dry_run
         self.clock = clock or link.clock
-        from autoland.vision.pipeline import VisionPipeline
-
         self.vision = VisionPipeline(config)
-        self._navdata_delay_s = config.estimator.navdata_delay_s
-        self._video_delay_s = config.estimator.video_delay_s
-        self._nav_in: collections.deque = collections.deque(maxlen=512)  # bounded: ~2.5 s at 200 Hz
+        self.core = StationCore(config, autopilot, self.vision)
+        self._nav_in: collections.deque[_NavEntry] = collections.deque(maxlen=512)  # bounded: ~2.5 s at 200 Hz
         self._nav_lock = threading.Lock()  # the hand-over vs the loop's end: every sample is logged once
         self._handing_over = True  # False once the loop has ended: samples are then logged on arrival
-        self._vision_out: collections.deque = collections.deque(maxlen=64)
+        self._vision_out: collections.deque[VisionResult] = collections.deque(maxlen=64)
         self._vision_ready = threading.Event()  # set by vision: wakes an event-driven control loop
         self._frame_cond = threading.Condition()
-        self._latest_frame = None
+        self._latest_frame: VideoFrame | None = None
         self._frames_dropped = 0
-        self._recent_samples: collections.deque = collections.deque(maxlen=64)  # (t_recv_s, sample): vision's hints
         self._vision_times: collections.deque = collections.deque(maxlen=61)
         self._actions: collections.deque = collections.deque(maxlen=8)
         self._action_cond = threading.Condition()
@@ -91,11 +101,10 @@ class RealtimeStation:
 
     # ------------------------------------------------------------------ link callbacks
 
-    def _on_navdata(self, navdata, t_recv_s: float) -> None:
-        sample = nav_sample_from_navdata(navdata, t_recv_s, self._navdata_delay_s)
+    def _on_navdata(self, navdata: Navdata, t_recv_s: float) -> None:
+        sample = self.core.navdata_in(navdata, t_recv_s)
         if sample is None:
             return
-        self._recent_samples.append((t_recv_s, sample))
         demo = navdata.demo
         entry = (sample, t_recv_s, navdata.sequence, demo.ctrl_state_minor if demo is not None else None)
         with self._nav_lock:
@@ -104,7 +113,7 @@ class RealtimeStation:
                 return
         self._log_navdata(t_recv_s, entry)  # after the flight: no autopilot to hand it to
 
-    def _on_frame(self, frame) -> None:
+    def _on_frame(self, frame: VideoFrame) -> None:
         with self._frame_cond:
             if self._latest_frame is not None:
                 self._frames_dropped += 1  # vision was busy: the newer frame wins
@@ -121,33 +130,16 @@ class RealtimeStation:
                 frame, self._latest_frame = self._latest_frame, None
             if frame is None:
                 continue
-            t_capture = frame.t_recv_s - self._video_delay_s
-            sample = self._hint_sample(frame.t_recv_s)
-            hint = None if sample is None else (sample.roll_rad, sample.pitch_rad)
             try:
-                fix = self.vision.process(frame.gray, t_capture, hint)
+                result = self.core.process_frame(frame.gray, frame.t_recv_s, frame.frame_number)
             except Exception:  # noqa: BLE001 - one bad frame must not end the flight
-                log.exception("vision failed on frame %s", getattr(frame, "frame_number", "?"))
-                fix = None
-            self._vision_out.append((t_capture, fix, frame.t_recv_s, frame.frame_number))
+                log.exception("vision failed on frame %s", frame.frame_number)
+                result = VisionResult(self.core.capture_time(frame.t_recv_s), None, frame.t_recv_s, frame.frame_number)
+            self._vision_out.append(result)
             self._vision_times.append(self.clock())
             self._vision_ready.set()
 
-    def _hint_sample(self, t_frame_recv_s: float):
-        """The newest navdata received before the frame itself: what a replay of the recording
-        hands vision too, whichever thread got to run first."""
-        for t_recv_s, sample in reversed(list(self._recent_samples)):  # list(): one atomic copy
-            if t_recv_s <= t_frame_recv_s:
-                return sample
-        return None
-
     def _action_loop(self) -> None:
-        calls = {
-            FlightAction.TAKEOFF: "takeoff",
-            FlightAction.LAND: "land",
-            FlightAction.EMERGENCY: "emergency",
-            FlightAction.RESET_EMERGENCY: "reset_emergency",
-        }
         while not self._stop.is_set():
             with self._action_cond:
                 while not self._actions and not self._stop.is_set():
@@ -159,7 +151,7 @@ class RealtimeStation:
                 self._action_errors.append("takeoff refused: dry run")
                 continue
             try:
-                getattr(self.link, calls[action])()
+                perform(self.link, action)
             except Exception as exc:  # noqa: BLE001 - the autopilot sees the drone's state anyway
                 self._action_errors.append(f"{action.value}: {exc}")
                 log.warning("%s failed: %s", action.value, exc)
@@ -175,7 +167,7 @@ class RealtimeStation:
 
     def _emergency_now(self) -> None:
         try:
-            self.link.emergency()
+            perform(self.link, FlightAction.EMERGENCY)
         except Exception as exc:  # noqa: BLE001
             self._action_errors.append(f"emergency: {exc}")
 
@@ -227,14 +219,14 @@ class RealtimeStation:
                     for _ in range(self._aborts - self._aborts_seen):
                         self.autopilot.request_abort(now)
                     self._aborts_seen = self._aborts
-                if self.dry_run and now - t0 >= dry_run_s and not self.autopilot.finished and self._aborts_seen == 0:
+                dry_run_over = self.dry_run and dry_run_s is not None and now - t0 >= dry_run_s
+                if dry_run_over and not self.autopilot.finished and self._aborts_seen == 0:
                     self.autopilot.request_abort(now)  # a dry run ends like an abort before takeoff
                     self._aborts_seen = self._aborts = 1
-                self._hand_over_navdata(now)
-                arrivals = self._hand_over_vision(now)
+                arrivals = self._hand_over(now)
                 next_tick = now + period if on_frame else next_tick + period
                 try:
-                    out = self.autopilot.step(now)
+                    out = self.core.step(now)
                     self._failures = 0
                 except Exception as exc:  # noqa: BLE001 - a bug must not leave a stale command flying
                     self._failures += 1
@@ -286,10 +278,9 @@ class RealtimeStation:
                 self.status.close()
         summary = flight_summary(self.autopilot, t0_s=t0, vision_hz=self.vision_hz(), latencies_s=self._latencies)
         if self.recorder is not None:
-            from autoland.record.messages import summary_message
-
             outcome = self.autopilot.outcome
-            self.recorder.derived("summary", self.clock(), summary_message(self.clock(), outcome.result if outcome else None, **summary))
+            result = outcome.result if outcome else None
+            self.recorder.derived("summary", self.clock(), summary_message(self.clock(), result, **summary))
         return RealtimeResult(summary=summary, outcome=self.autopilot.outcome, latencies_s=list(self._latencies),
                               action_errors=list(self._action_errors), frames_dropped=self._frames_dropped)
 
@@ -302,34 +293,30 @@ class RealtimeStation:
         if delay > 0:
             time.sleep(delay)
 
-    def _hand_over_navdata(self, now: float) -> None:
-        """Navdata to the autopilot, logged at the hand-over instant (what a replay re-delivers)."""
+    def _hand_over(self, now: float) -> list[float]:
+        """What arrived since the last tick to the autopilot (navdata, then vision results),
+        logged at the hand-over instant (what a replay re-delivers); the frames' arrival times."""
+        entries = []
         while self._nav_in:
-            entry = self._nav_in.popleft()
-            self.autopilot.on_navdata(entry[0])
+            entries.append(self._nav_in.popleft())
+        results = []
+        while self._vision_out:
+            results.append(self._vision_out.popleft())
+        self.core.hand_over((entry[0] for entry in entries), results)
+        for entry in entries:
             self._log_navdata(now, entry)
+        if self.recorder is not None:
+            for result in results:
+                self.recorder.derived("marker", now, marker_message(result.t_capture_s, result.fix,
+                                                                    frame_number=result.frame_number))
+        return [result.t_recv_s for result in results]
 
-    def _log_navdata(self, t_s: float, entry) -> None:
+    def _log_navdata(self, t_s: float, entry: _NavEntry) -> None:
         if self.recorder is None:
             return
-        from autoland.record.messages import navdata_message
-
         sample, t_recv_s, sequence, ctrl_state_minor = entry
         self.recorder.derived("navdata", t_s, navdata_message(sample, t_recv_s=t_recv_s, sequence=sequence,
                                                               ctrl_state_minor=ctrl_state_minor))
-
-    def _hand_over_vision(self, now: float) -> list[float]:
-        """Vision results to the autopilot, logged at the hand-over; their frames' arrival times."""
-        arrivals = []
-        while self._vision_out:
-            t_capture, fix, t_recv, frame_number = self._vision_out.popleft()
-            self.autopilot.on_frame(t_capture, fix)
-            arrivals.append(t_recv)
-            if self.recorder is not None:
-                from autoland.record.messages import marker_message
-
-                self.recorder.derived("marker", now, marker_message(t_capture, fix, frame_number=frame_number))
-        return arrivals
 
     def _record(self, now: float, out, seen_transitions: int) -> None:
         new = self.autopilot.transitions[seen_transitions:]
@@ -338,8 +325,6 @@ class RealtimeStation:
                 self.status.message(f"{tr.state}: {tr.reason}")
         if self.recorder is None:
             return
-        from autoland.record.messages import control_message, estimate_message, transition_message
-
         estimate = self.autopilot.estimate
         if estimate is not None:
             self.recorder.derived("estimate", now, estimate_message(now, estimate))
@@ -351,9 +336,7 @@ class RealtimeStation:
     def _show(self, now: float, out) -> None:
         if self.status is None:
             return
-        from autoland.station.status import format_status
-
-        sample = self._recent_samples[-1][1] if self._recent_samples else None
+        sample = self.core.latest_received()
         recent = self._latencies[-30:]
         latency_ms = 1000.0 * sum(recent) / len(recent) if recent else None
         text = format_status(out.state, out.height_m, out.marker_seen, out.error_m,

@@ -11,19 +11,21 @@ from __future__ import annotations
 import bisect
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
+from autoland.ardrone.drone_link import VideoFrame
+from autoland.ardrone.navdata import Navdata
 from autoland.control.autopilot import Autopilot
 from autoland.errors import AutolandError
 from autoland.frames import wrap_angle
 from autoland.record.commands import CommandComparison
 from autoland.record.reader import Recording
 from autoland.record.replay_link import ReplayCounters, ReplayDrone
-from autoland.station.inputs import nav_sample_from_navdata
-from autoland.types import FlightAction
+from autoland.station.core import StationCore, VisionResult, perform
+from autoland.types import NavSample
 from autoland.vision.pipeline import VisionPipeline
 
 
@@ -68,7 +70,8 @@ class ReplayReport:
     control_steps: int = 0
     recorded_states: list[str] = field(default_factory=list)
     replayed_states: list[str] = field(default_factory=list)
-    control_state_mismatches: int = 0  # steps whose state differs from the recorded step's (a transition a step early or late)
+    # Steps whose state differs from the recorded step's (a transition a step early or late).
+    control_state_mismatches: int = 0
     commands: CommandComparison = field(default_factory=CommandComparison)
     replayed_estimates: list[tuple[float, np.ndarray]] = field(default_factory=list)
     replayed_fixes: list[tuple[float, np.ndarray]] = field(default_factory=list)  # (t_capture, position)
@@ -85,23 +88,27 @@ class ReplayReport:
         out = [f"{self.path}: {state}, {self.duration_s:.2f} s replayed in {self.wall_s:.2f} s"]
         out += [f"  problem: {p}" for p in self.problems]
         out.append(
-            f"navdata: {c.navdata_datagrams} datagrams, {c.navdata_accepted} accepted, {c.navdata_checksum_failures} bad checksum, "
+            f"navdata: {c.navdata_datagrams} datagrams, {c.navdata_accepted} accepted, "
+            f"{c.navdata_checksum_failures} bad checksum, "
             f"{c.navdata_malformed} malformed, {c.navdata_stale} stale, {c.navdata_lost} lost in sequence; "
             f"{self.nav_samples} demo reports"
         )
         out.append(
-            f"video: {c.video_bytes} bytes in {c.video_chunks} reads, {c.pave_frames} PaVE frames, {c.frames_decoded} decoded, "
-            f"{c.decode_errors} decode errors, {c.skipped_before_idr} skipped before the first IDR, {c.pave_resyncs} resyncs"
+            f"video: {c.video_bytes} bytes in {c.video_chunks} reads, {c.pave_frames} PaVE frames, "
+            f"{c.frames_decoded} decoded, {c.decode_errors} decode errors, "
+            f"{c.skipped_before_idr} skipped before the first IDR, {c.pave_resyncs} resyncs"
         )
         out.append(
             f"vision: {self.frames_processed} frames processed (recorded {self.recorded_frames}), marker seen in "
             f"{self.fixes} (recorded {self.recorded_fixes})"
-            + (f"; fixes differ by max {self.fix_diff.max_m * 100:.2f} cm, rms {self.fix_diff.rms_m * 100:.2f} cm over {self.fix_diff.compared}"
+            + (f"; fixes differ by max {self.fix_diff.max_m * 100:.2f} cm, "
+               f"rms {self.fix_diff.rms_m * 100:.2f} cm over {self.fix_diff.compared}"
                if self.fix_diff.compared else "")
         )
         if self.estimate_diff.compared:
             d = self.estimate_diff
-            out.append(f"estimate: {d.compared} compared, position differs by max {d.max_m * 100:.2f} cm, rms {d.rms_m * 100:.2f} cm; "
+            out.append(f"estimate: {d.compared} compared, position differs by max {d.max_m * 100:.2f} cm, "
+                       f"rms {d.rms_m * 100:.2f} cm; "
                        f"yaw by max {math.degrees(d.max_yaw_rad):.2f} deg")
         elif self.height_diff.compared:
             d = self.height_diff
@@ -111,7 +118,9 @@ class ReplayReport:
             out.append("estimate: nothing recorded to compare with")
         if self.recorded_states or self.replayed_states:
             verdict = "same state sequence" if self.same_states else "state sequence DIFFERS"
-            steps = f" ({self.control_state_mismatches} of {self.control_steps} steps in another state)" if self.control_steps else ""
+            steps = ""
+            if self.control_steps:
+                steps = f" ({self.control_state_mismatches} of {self.control_steps} steps in another state)"
             out.append(f"states: {verdict}{steps}: recorded {' > '.join(self.recorded_states) or '-'}")
             if not self.same_states:
                 out.append(f"        replayed {' > '.join(self.replayed_states) or '-'}")
@@ -143,14 +152,13 @@ def replay_recording(recording: Recording, config=None, *, realtime: bool = Fals
         config = recording.config()
     recorded_config = recording.config()
     if not recording.topic("navdata_in") and not recording.topic("video_in"):
-        raise ReplayError(f"{recording.path}: no raw navdata or video to replay ({len(recording.messages)} messages in other channels)")
+        raise ReplayError(f"{recording.path}: no raw navdata or video to replay "
+                          f"({len(recording.messages)} messages in other channels)")
 
     drone = (drone_factory or ReplayDrone)(recording, params=config.link, realtime=False, speed=speed)
     autopilot = Autopilot(config)
     estimator = autopilot.estimator
-    vision = VisionPipeline(config)
-    navdata_delay_s = config.estimator.navdata_delay_s
-    video_delay_s = config.estimator.video_delay_s
+    core = StationCore(config, autopilot, VisionPipeline(config))
 
     # What the original station did, and when.
     recorded_markers = recording.values("marker")
@@ -171,7 +179,8 @@ def replay_recording(recording: Recording, config=None, *, realtime: bool = Fals
                   if isinstance(v.get("t_capture_s"), (int, float))}
     controls = [(float(v.get("t_s", t)), v) for t, v in recording.values("control")]
     controls.sort(key=lambda p: p[0])
-    recorded_estimates = sorted(((float(v.get("t_s", t)), v) for t, v in recording.values("estimate")), key=lambda p: p[0])
+    recorded_estimates = sorted(((float(v.get("t_s", t)), v) for t, v in recording.values("estimate")),
+                                key=lambda p: p[0])
 
     report = ReplayReport(
         path=str(recording.path),
@@ -181,56 +190,54 @@ def replay_recording(recording: Recording, config=None, *, realtime: bool = Fals
         counters=drone.counters,
         recorded_frames=len(recorded_markers),
         recorded_fixes=sum(1 for _, v in recorded_markers if v.get("seen")),
-        recorded_states=[str(v.get("state")) for _, v in sorted(recording.values("transition"), key=lambda p: p[1].get("t_s", p[0]))],
+        recorded_states=[str(v.get("state"))
+                         for _, v in sorted(recording.values("transition"), key=lambda p: p[1].get("t_s", p[0]))],
     )
 
-    latest_sample = [None]  # the newest sample delivered to the autopilot
-    latest_received = [None]  # the newest sample received: the station's attitude hint for vision
-    # Inputs wait here until the time the original station delivered them: (due, order, kind, value).
-    pending: list[tuple[float, int, str, object]] = []
+    delivered_navdata = False  # an estimate is compared only once the autopilot has had navdata
+    # Inputs wait here until the time the original station delivered them: (due, order, input).
+    pending: list[tuple[float, int, NavSample | VisionResult]] = []
     order = iter(range(1 << 62))
     fix_diffs: list[float] = []
 
     def deliver_inputs(until_s: float) -> None:
+        nonlocal delivered_navdata
         while pending and pending[0][0] <= until_s:
-            _, _, kind, value = pending.pop(0)
-            if kind == "nav":
-                latest_sample[0] = value
-                autopilot.on_navdata(value)
+            _, _, item = pending.pop(0)
+            if isinstance(item, NavSample):
+                delivered_navdata = True
+                core.hand_over(samples=(item,))
             else:
-                autopilot.on_frame(*value)
+                core.hand_over(results=(item,))
 
-    def on_navdata(navdata, t_recv_s):
-        sample = nav_sample_from_navdata(navdata, t_recv_s, navdata_delay_s)
+    def on_navdata(navdata: Navdata, t_recv_s: float) -> None:
+        sample = core.navdata_in(navdata, t_recv_s)
         if sample is not None:
             report.nav_samples += 1
-            latest_received[0] = sample
             due = navdata_at.get(round(t_recv_s - recorded_navdata_delay_s, 6), t_recv_s)
-            bisect.insort(pending, (max(due, t_recv_s), next(order), "nav", sample))
+            bisect.insort(pending, (max(due, t_recv_s), next(order), sample))
 
-    def on_frame(frame):
+    def on_frame(frame: VideoFrame) -> None:
         key = round(frame.t_recv_s - recorded_video_delay_s, 6)
         if not process_all_frames and key not in marker_at:
             return  # the original station never processed this frame (it was behind)
-        t_capture = frame.t_recv_s - video_delay_s
         deliver_inputs(frame.t_recv_s)
-        sample = latest_received[0]  # the station hints vision with the newest navdata received
-        hint = None if sample is None else (sample.roll_rad, sample.pitch_rad)
-        fix = vision.process(frame.gray, t_capture, hint)
+        result = core.process_frame(frame.gray, frame.t_recv_s)
         report.frames_processed += 1
-        if fix is not None:
+        if result.fix is not None:
             report.fixes += 1
-            position = np.asarray(fix.position_g_m, dtype=float)
-            report.replayed_fixes.append((t_capture, position))
+            position = np.asarray(result.fix.position_g_m, dtype=float)
+            report.replayed_fixes.append((result.t_capture_s, position))
             if key in recorded_fix:
                 fix_diffs.append(float(np.linalg.norm(position - recorded_fix[key])))
         due = marker_at.get(key, frame.t_recv_s)
-        bisect.insort(pending, (max(due, frame.t_recv_s), next(order), "fix", (t_capture, fix)))
+        bisect.insort(pending, (max(due, frame.t_recv_s), next(order), result))
 
     drone.on_navdata(on_navdata)
     drone.on_frame(on_frame)
 
     # The instants at which the original stepped its autopilot and recorded its estimate.
+    ticks: list[tuple[str, float, dict | None]]
     if controls:
         ticks = [("control", t, v) for t, v in controls]
     else:
@@ -253,7 +260,7 @@ def replay_recording(recording: Recording, config=None, *, realtime: bool = Fals
         drone.advance_to(t)
         deliver_inputs(t)
         if kind == "estimate":
-            if latest_sample[0] is None:
+            if not delivered_navdata or recorded is None:
                 continue
             estimate = estimator.estimate(t)
             position = _position(recorded.get("position_g_m"))
@@ -265,9 +272,10 @@ def replay_recording(recording: Recording, config=None, *, realtime: bool = Fals
             continue
         if autopilot.finished:
             continue
-        out = autopilot.step(t)
+        out = core.step(t)
         report.control_steps += 1
-        _apply(drone, out)
+        perform(drone, out.action)
+        drone.set_pilot(out.command)
         if recorded is not None:
             if str(recorded.get("state")) != out.state:
                 report.control_state_mismatches += 1
@@ -284,17 +292,3 @@ def replay_recording(recording: Recording, config=None, *, realtime: bool = Fals
     report.wall_s = time.monotonic() - wall0
     report.outcome = autopilot.outcome.result if autopilot.outcome else None
     return report
-
-
-def _apply(drone: ReplayDrone, out) -> None:
-    """What the station does with an autopilot output, sent to the ReplayDrone instead of a drone."""
-    action = out.action
-    if action is FlightAction.TAKEOFF:
-        drone.takeoff()
-    elif action is FlightAction.LAND:
-        drone.land()
-    elif action is FlightAction.EMERGENCY:
-        drone.emergency()
-    elif action is FlightAction.RESET_EMERGENCY:
-        drone.reset_emergency()
-    drone.set_pilot(out.command)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from typing import Iterable
+from collections.abc import Iterable
 
 EXIT_LANDED = 0  # landed on the marker (or a dry run that saw navdata and video)
 EXIT_ERROR = 1  # a one-line error (bad config, cannot connect, ...)

@@ -349,6 +349,7 @@ class PoseEstimator:
             errors[chosen],
             self._project_centre(t),
             flipped,
+            math.nan,  # t_recv_s: the station sets when the frame arrived
         ))
 
     def _project_centre(self, t: list) -> tuple[float, float]:

@@ -22,7 +22,7 @@ import math
 import socket
 import threading
 import time
-from typing import Callable
+from collections.abc import Callable
 
 from autoland.ardrone import at
 from autoland.ardrone.drone_link import (
@@ -140,10 +140,12 @@ class ArDroneLink:
 
     def _connect(self) -> None:
         timeout = self.params.connect_timeout_s
-        navdata = self._expect(lambda nav: True, timeout, f"no navdata from {self.host}:{self.navdata_port} within {timeout} s")
+        navdata = self._expect(lambda nav: True, timeout,
+                               f"no navdata from {self.host}:{self.navdata_port} within {timeout} s")
         if not self._in_configured_mode(navdata):
             self.set_config("general:navdata_demo", self.params.navdata_demo)
-            self._expect(self._in_configured_mode, timeout, f"navdata still in bootstrap {timeout} s after general:navdata_demo")
+            self._expect(self._in_configured_mode, timeout,
+                         f"navdata still in bootstrap {timeout} s after general:navdata_demo")
         self._navdata.connected = True
 
     def _in_configured_mode(self, navdata: Navdata) -> bool:

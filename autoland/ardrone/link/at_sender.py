@@ -8,7 +8,7 @@ import collections
 import logging
 import socket
 import threading
-from typing import Callable
+from collections.abc import Callable
 
 from autoland.ardrone import at
 from autoland.ardrone.drone_link import LinkError

@@ -6,8 +6,8 @@ from __future__ import annotations
 import collections
 import logging
 import threading
+from collections.abc import Callable
 from dataclasses import replace
-from typing import Callable
 
 from autoland.ardrone.drone_link import LinkCounters, RawTap
 

@@ -8,7 +8,7 @@ import logging
 import socket
 import threading
 import time
-from typing import Callable
+from collections.abc import Callable
 
 from autoland.ardrone.acceptor import NavdataAcceptor
 from autoland.ardrone.drone_link import LinkTimeout, NavdataCallback, describe_navdata
@@ -106,7 +106,7 @@ class NavdataReceiver:
         while not self._stop.is_set():
             try:
                 data, address = sock.recvfrom(65536)
-            except socket.timeout:
+            except TimeoutError:
                 data = None
             except OSError:
                 if self._stop.is_set():

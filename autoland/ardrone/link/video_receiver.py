@@ -8,7 +8,7 @@ import collections
 import logging
 import socket
 import threading
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -105,7 +105,7 @@ class VideoReceiver:
         while not self._stop.is_set():
             try:
                 chunk = sock.recv(65536)
-            except socket.timeout:
+            except TimeoutError:
                 if self._clock() - last_data > silence_s:
                     log.info("video silent for %.1f s: reconnecting", silence_s)
                     return
