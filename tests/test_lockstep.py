@@ -16,7 +16,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
-
 from autoland.config import load_config
 from autoland.control.autopilot import Autopilot
 from autoland.sim.world import SimWorld

@@ -5,16 +5,15 @@ from __future__ import annotations
 import random
 
 import pytest
-
-from conftest import fixture_file
-
 from autoland.ardrone.h264 import H264Decoder
 from autoland.ardrone.pave import PaveSplitter
 from autoland.record.reader import read_recording
 from autoland.record.recorder import FlightRecorder
 from autoland.record.replay_link import ReplayDrone
-from autoland.station.replay import replay_recording
 from autoland.station.inputs import nav_sample_from_navdata
+from autoland.station.replay import replay_recording
+
+from conftest import fixture_file
 
 # In increasing sequence order, as the link would accept them.
 NAVDATA = [

@@ -5,9 +5,6 @@ from __future__ import annotations
 import math
 
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
-
 from autoland.ardrone.navdata import (
     DemoOption,
     DroneState,
@@ -16,6 +13,9 @@ from autoland.ardrone.navdata import (
     parse_navdata,
 )
 from autoland.station.inputs import nav_sample_from_navdata
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from conftest import fixture_file
 
 

@@ -99,10 +99,7 @@ class LockstepRuntime:
         demo = config.link.navdata_demo
         self.navdata_period_s = 1.0 / (config.server.navdata_demo_hz if demo else config.server.navdata_full_hz)
         self.frame_period_s = 1.0 / config.server.video_fps
-        if vision is None:
-            vision = VisionPipeline(config)
-        self.vision = vision
-        self.core = StationCore(config, autopilot, vision)
+        self.core = StationCore(config, autopilot, vision if vision is not None else VisionPipeline(config))
         self.frame_transform = frame_transform  # tests: hide the marker in the picture
         self.navdata_gate = navdata_gate  # tests: stop navdata
         self._codec = None
@@ -119,6 +116,15 @@ class LockstepRuntime:
         self._vision_queue: deque[tuple[float, VisionResult]] = deque()  # (due, result)
         self._latencies: list[float] = []
         self._pending_arrivals: list[float] = []
+
+    @property
+    def vision(self) -> VisionPipeline:
+        """The vision pipeline the core runs."""
+        return self.core.vision
+
+    @vision.setter
+    def vision(self, vision: VisionPipeline) -> None:
+        self.core.vision = vision
 
     # ------------------------------------------------------------------ inputs
 

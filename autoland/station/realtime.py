@@ -69,8 +69,7 @@ class RealtimeStation:
         self.status = status
         self.dry_run = dry_run
         self.clock = clock or link.clock
-        self.vision = VisionPipeline(config)
-        self.core = StationCore(config, autopilot, self.vision)
+        self.core = StationCore(config, autopilot, VisionPipeline(config))
         self._nav_in: collections.deque[_NavEntry] = collections.deque(maxlen=512)  # bounded: ~2.5 s at 200 Hz
         self._nav_lock = threading.Lock()  # the hand-over vs the loop's end: every sample is logged once
         self._handing_over = True  # False once the loop has ended: samples are then logged on arrival
@@ -89,6 +88,15 @@ class RealtimeStation:
         self._latencies: list[float] = []
         self._subscribed = False
         self._failures = 0
+
+    @property
+    def vision(self) -> VisionPipeline:
+        """The vision pipeline the core runs (replaceable before run(), e.g. by a timing wrapper)."""
+        return self.core.vision
+
+    @vision.setter
+    def vision(self, vision: VisionPipeline) -> None:
+        self.core.vision = vision
 
     # ------------------------------------------------------------------ thread-safe controls
 
