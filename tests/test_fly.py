@@ -9,8 +9,13 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
+from autoland.cli import UserFacingError
+from autoland.cli.fly import open_link
+from autoland.config import load_config
+from autoland.record.replay_link import ReplayDrone
 
 SUMMARY_FIELDS = {"landed", "on_marker", "final_error_m", "yaw_error_deg", "duration_s", "states", "frames_processed",
                   "vision_hz", "latency_ms_p50", "latency_ms_p95"}
@@ -119,3 +124,27 @@ def test_config_mistakes_stop_fly_with_one_line(tmp_path, text, expected):
     assert run.returncode == 1
     assert run.stderr.strip().count("\n") == 0 and "Traceback" not in run.stderr
     assert expected in run.stderr and str(path) in run.stderr
+
+
+def test_a_drone_uri_names_the_link():
+    config = load_config()
+    with pytest.raises(UserFacingError, match="scheme must be one of udp, sim, replay"):
+        with open_link("tcp://192.168.1.1", config):
+            pass
+    with pytest.raises(UserFacingError, match="seed must be an integer"):
+        with open_link("sim://?seed=x", config):
+            pass
+    flight = Path(__file__).parent / "data" / "clean.mcap"
+    with open_link(f"replay://{flight}", config) as (drone, server):
+        assert isinstance(drone, ReplayDrone) and server is None
+        assert drone.start_t_s <= drone.clock() < drone.end_t_s
+    with pytest.raises(UserFacingError, match="cannot read"):
+        with open_link("replay:///nonexistent/flight.mcap", config):
+            pass
+
+
+@pytest.mark.timeout(60)
+def test_a_sim_uri_starts_a_simulated_drone_on_loopback():
+    with open_link("sim://?seed=4", load_config()) as (link, server):
+        assert server is not None and server.world.truth.ctrl_state_major == 2  # landed
+        assert link.latest_navdata() is not None

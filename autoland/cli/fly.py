@@ -41,27 +41,55 @@ def _load(config_path, strategy=None, marker_id=None, marker_size=None):
         raise UserFacingError(str(exc)) from None
 
 
+LINK_SCHEMES = ("udp", "sim", "replay")
+
+
 @contextlib.contextmanager
-def _drone(config, sim: bool, host: str | None, sim_seed: int):
-    """(link, server or None): a link to the real drone, or to a simulated one started here on
-    loopback ephemeral ports and flown over real sockets in real time."""
+def open_link(uri: str, config, *, sim_seed: int = 0):
+    """(link, server or None) for a drone named by a URI, started; closed on exit.
+
+      udp://HOST            the drone at HOST on its standard ports (udp:// alone: link.host)
+      sim://[?seed=N]       a simulated drone started here on loopback ephemeral ports, flown over
+                            real sockets in real time (the seed defaults to `sim_seed`)
+      replay://FLIGHT.mcap  a recorded flight played at its recorded speed (commands are logged)
+    """
+    from urllib.parse import parse_qs, urlsplit
+
     from autoland.ardrone.link import ArDroneLink, LinkError
     from autoland.cli import UserFacingError
 
+    parts = urlsplit(uri)
+    if parts.scheme not in LINK_SCHEMES:
+        raise UserFacingError(f"drone URI {uri!r}: the scheme must be one of {', '.join(LINK_SCHEMES)}")
+    if parts.scheme == "replay":
+        from autoland.record.reader import RecordingError, read_recording
+        from autoland.record.replay_link import ReplayDrone
+
+        try:
+            recording = read_recording(parts.netloc + parts.path)
+        except RecordingError as exc:
+            raise UserFacingError(str(exc)) from None
+        with ReplayDrone(recording, params=config.link, realtime=True) as drone:
+            yield drone, None
+        return
     server = None
-    if sim:
+    if parts.scheme == "sim":
         from autoland.sim.server import SimDroneServer
         from autoland.sim.world import SimWorld
 
-        world = SimWorld(config, sim_seed)
-        server = SimDroneServer(world, host="127.0.0.1", params=config.server)
+        seeds = parse_qs(parts.query).get("seed")
+        try:
+            seed = int(seeds[-1]) if seeds else sim_seed
+        except ValueError:
+            raise UserFacingError(f"drone URI {uri!r}: the seed must be an integer") from None
+        server = SimDroneServer(SimWorld(config, seed), host="127.0.0.1", params=config.server)
         server.start()
     try:
         if server is not None:
             ports = server.ports
             link = ArDroneLink("127.0.0.1", ports["at"], ports["navdata"], ports["video"], params=config.link)
         else:
-            link = ArDroneLink(host or config.link.host, params=config.link)
+            link = ArDroneLink(parts.hostname or config.link.host, params=config.link)
         try:
             link.start()
         except (LinkError, OSError) as exc:
@@ -73,6 +101,11 @@ def _drone(config, sim: bool, host: str | None, sim_seed: int):
     finally:
         if server is not None:
             server.stop()
+
+
+def _drone(config, sim: bool, host: str | None, sim_seed: int):
+    """(link, server or None): the real drone at `host`, or a simulated one started here."""
+    return open_link("sim://" if sim else f"udp://{host or config.link.host}", config, sim_seed=sim_seed)
 
 
 def _open_recorder(config, options: dict):
