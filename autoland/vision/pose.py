@@ -349,6 +349,7 @@ class PoseEstimator:
             reprojection_error_px=errors[chosen],
             center_px=self._project_centre(t),
             flip_avoided=flipped,
+            t_recv_s=math.nan,  # the station sets when the frame arrived
         )
 
     def _project_centre(self, t: list) -> tuple[float, float]:
