@@ -6,22 +6,21 @@ from pathlib import Path
 
 import pytest
 
-# ../shared/ beside the checkout (CI lays a copy there too); never copied into the project.
-SHARED_DIR = Path(__file__).resolve().parents[2] / "shared"
-FIXTURES_DIR = SHARED_DIR / "fixtures" / "ardrone"
+# Real AR.Drone captures, part of the repository (tests/data/captures/README.md: origin and licences).
+CAPTURES_DIR = Path(__file__).resolve().parent / "data" / "captures"
 
 
 @pytest.fixture
 def ardrone_fixtures() -> Path:
-    """The real AR.Drone captures; the test is skipped, saying why, when they are absent."""
-    if not FIXTURES_DIR.is_dir():
-        pytest.skip(f"real AR.Drone captures not found at {FIXTURES_DIR} (../shared/ is absent)")
-    return FIXTURES_DIR
+    """The folder of real AR.Drone captures."""
+    if not CAPTURES_DIR.is_dir():
+        pytest.fail(f"the real AR.Drone captures are missing: {CAPTURES_DIR} is not a folder")
+    return CAPTURES_DIR
 
 
 def fixture_file(name: str) -> Path:
-    """One capture by file name, or a skip with the reason."""
-    path = FIXTURES_DIR / name
+    """One capture by file name; a missing capture fails the test, it is never skipped."""
+    path = CAPTURES_DIR / name
     if not path.is_file():
-        pytest.skip(f"real AR.Drone capture {name} not found under {FIXTURES_DIR}")
+        pytest.fail(f"real AR.Drone capture {name} is missing from {CAPTURES_DIR}")
     return path
