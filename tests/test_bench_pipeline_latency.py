@@ -12,6 +12,7 @@ from autoland.cli import main
 from autoland.config import load_config
 
 
+@pytest.mark.slow
 def test_dry_run_latency_splits_into_its_parts(tmp_path):
     out = tmp_path / "latency.json"
     result = CliRunner().invoke(main, ["bench", "latency", "--flights", "1", "--dry-run-s", "1.2", "--json", str(out)])

@@ -50,6 +50,7 @@ class FrameCounter:
         return (len(times) - 1) / (times[-1] - times[0])
 
 
+@pytest.mark.slow
 def test_flight_over_loopback_matches_the_world():
     detector = MarkerDetector(CONFIG.marker, CONFIG.vision)
     frames = FrameCounter()
@@ -110,6 +111,7 @@ def brisk_world(seed: int) -> SimWorld:
     return SimWorld(dataclasses.replace(CONFIG, sim=dataclasses.replace(CONFIG.sim, flight=flight)), seed=seed)
 
 
+@pytest.mark.slow
 def test_twenty_percent_navdata_loss_and_ten_percent_at_loss_still_flies():
     faults = dataclasses.replace(CONFIG.server.faults, seed=9, navdata_loss=0.2, at_loss=0.1)
     with SimDroneServer(brisk_world(seed=22), params=CONFIG.server, faults=faults, video=False) as server:
@@ -141,6 +143,7 @@ def test_dropped_video_connection_is_back_within_2_s():
             assert health.video_connects == 2 and health.video_disconnects == 1
 
 
+@pytest.mark.slow
 def test_a_slow_subscriber_makes_the_decoder_jump_to_the_newest_idr():
     """Behind (frames queued while the decoder thread was busy), the link skips to the newest
     IDR rather than decode stale frames, and counts what it dropped."""

@@ -21,6 +21,7 @@ def _autoland(*args):
     return [sys.executable, "-m", "autoland", *args]
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(180)
 def test_fly_sim_lands_on_the_marker_from_the_papers_start(tmp_path):
     summary_path = tmp_path / "summary.json"
@@ -46,6 +47,7 @@ def test_fly_sim_lands_on_the_marker_from_the_papers_start(tmp_path):
     assert float(truth.group(1)) <= 5.0 and float(truth.group(2)) <= 5.0
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(120)
 def test_ctrl_c_lands_where_it_is_and_the_exit_code_says_aborted(tmp_path):
     summary_path = tmp_path / "summary.json"
@@ -78,6 +80,7 @@ def test_ctrl_c_lands_where_it_is_and_the_exit_code_says_aborted(tmp_path):
     assert status and len(status) <= elapsed / 2.0 + len(states) + 2
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(90)
 def test_dry_run_does_everything_but_take_off(tmp_path):
     config = tmp_path / "short.yaml"
@@ -93,6 +96,7 @@ def test_dry_run_does_everything_but_take_off(tmp_path):
     assert "sim truth: no touchdown" in run.stderr
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(60)
 def test_check_reports_a_ready_simulated_drone():
     run = subprocess.run(_autoland("check", "--sim"), capture_output=True, text=True, timeout=50)

@@ -96,6 +96,7 @@ def _on_marker(trial: Trial) -> bool:
     )
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(400)
 @pytest.mark.parametrize("strategy", ["slicing", "predictive"])
 def test_slicing_and_predictive_land_on_the_marker_every_time(trials, strategy):
@@ -108,6 +109,7 @@ def test_slicing_and_predictive_land_on_the_marker_every_time(trials, strategy):
     assert np.mean([t.true_error_m for t in trials[strategy]]) <= 0.03
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(400)
 def test_pid_shows_the_papers_oscillation_and_slicing_does_not(trials):
     pid, slicing = trials["pid"], trials["slicing"]
@@ -119,6 +121,7 @@ def test_pid_shows_the_papers_oscillation_and_slicing_does_not(trials):
     assert np.median([t.overshoot_m for t in slicing]) < 0.6 * np.median([t.overshoot_m for t in pid])
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(400)
 def test_predictive_is_faster_than_slicing_at_equal_accuracy(trials):
     slicing = [t.summary["duration_s"] for t in trials["slicing"]]

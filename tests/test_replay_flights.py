@@ -151,6 +151,7 @@ _RERECORD = textwrap.dedent(
 )
 
 
+@pytest.mark.slow
 def test_a_flight_killed_mid_recording_still_replays(tmp_path):
     killed = tmp_path / "killed.mcap"
     child = subprocess.Popen([sys.executable, "-c", _RERECORD, str(_flight("clean")), str(killed)], stdout=subprocess.PIPE, text=True)
@@ -212,6 +213,7 @@ def test_replay_drone_at_recorded_speed_keeps_the_recorded_clock():
     assert span > 20.0
 
 
+@pytest.mark.slow
 def test_the_real_time_station_flies_unchanged_on_a_replay_drone():
     """RealtimeStation (autoland fly's own) on a ReplayDrone at 3x the recorded speed: its threads,
     clock and blocking calls run as over the link; the commands it gives are logged, not sent.

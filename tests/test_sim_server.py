@@ -108,6 +108,7 @@ def test_garbage_to_every_port_never_stops_the_server():
         assert images[0].shape == (360, 640)
 
 
+@pytest.mark.slow
 def test_no_at_for_2_s_hovers_then_lands():
     world = SimWorld(CONFIG, seed=5)
     world = SimWorld(CONFIG, seed=5, scenario=world.with_scenario(start_position_g_m=(0.0, 0.0, 0.4)))
@@ -150,6 +151,7 @@ def test_no_at_for_2_s_hovers_then_lands():
             client.close()
 
 
+@pytest.mark.slow
 def test_navdata_and_at_loss_are_seeded_and_counted():
     faults = dataclasses.replace(CONFIG.server.faults, seed=42, navdata_loss=0.5, at_loss=0.5)
 
@@ -255,6 +257,7 @@ def test_ports_ephemeral_and_refused_when_taken():
             taken.stop()
 
 
+@pytest.mark.slow
 def test_video_latency_and_scheduled_drops():
     faults = dataclasses.replace(CONFIG.server.faults, video_latency_s=0.4, video_drop_every_s=1.5)
     with serve(faults=faults) as server:

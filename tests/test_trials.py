@@ -169,6 +169,7 @@ def test_jittered_world_delays_messages_within_the_bound_and_in_order(config):
 # ---------------------------------------------------------------------------------- runs
 
 
+@pytest.mark.slow
 def test_per_trial_results_are_identical_with_one_and_two_workers(config):
     # 2 simulated seconds per trial (the takeoff, every camera frame through the vision):
     # enough for the noise, jitter and vision to shape the record, short enough for a test.

@@ -101,6 +101,7 @@ def test_ardupilot_descends_at_once_slowing_with_the_error_in_the_precision_band
     assert not ap.descend(situation(30.0 + 2 * p.retry_timeout_s, (0.2, 0.0), height=0.5, fix_times=[0.0])).lost
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("strategy", ["px4", "ardupilot"])
 def test_baseline_lands_near_the_marker_without_aligning(config, strategy):
     from autoland.station.lockstep import LockstepRuntime
