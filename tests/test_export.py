@@ -11,7 +11,7 @@ from click.testing import CliRunner
 
 from autoland.cli import main
 from autoland.record.export import export_recording, flatten
-from autoland.record.loadtest import synthetic_flight
+from autoland.bench.recorder_load import synthetic_flight
 from autoland.record.reader import read_recording
 from autoland.record.recorder import FlightRecorder
 

@@ -402,7 +402,7 @@ import pytest  # noqa: E402
 
 from autoland.config import load_config  # noqa: E402
 from autoland.estimation import kalman  # noqa: E402
-from autoland.estimation.flight_script import fly, landing_flight  # noqa: E402
+from autoland.bench.flight_script import fly, landing_flight  # noqa: E402
 
 CONFIG = load_config()
 TOLERANCE = 1e-9

@@ -7,7 +7,7 @@ import pytest
 from click.testing import CliRunner
 
 from autoland.cli import main
-from autoland.record.loadtest import synthetic_flight
+from autoland.bench.recorder_load import synthetic_flight
 from autoland.record.metadata import flight_metadata
 from autoland.record.plot import TIME_PANELS, plot_flight
 from autoland.record.reader import read_recording

@@ -11,7 +11,7 @@ import pytest
 
 from autoland.config import load_config
 from autoland.frames import ground_from_body
-from autoland.vision.benchmark import BANDS_M, BenchSettings, sample_poses
+from autoland.bench.vision import BANDS_M, BenchSettings, sample_poses
 from autoland.vision.camera import CameraModel
 from autoland.vision.detector import Detection, MarkerDetector
 from autoland.vision.pose import PoseError, PoseEstimator, marker_object_points

@@ -48,7 +48,7 @@ def bench_vision(config_path, frames_per_band, seed, marker_free_frames, solvers
                  markdown_path) -> None:
     """Detection and pose accuracy per height band, rendered by the simulator's camera."""
     from autoland.cli import UserFacingError
-    from autoland.vision import benchmark
+    from autoland.bench import vision as benchmark
 
     config = _config(config_path)
     solver_list = tuple(s for s in solvers.split(",") if s)
@@ -96,7 +96,7 @@ def bench_vision(config_path, frames_per_band, seed, marker_free_frames, solvers
 def bench_estimator(config_path, seeds, fixes, json_path, markdown_path) -> None:
     """Estimator RMSE on a scripted flight: delay-aware vs on arrival, both height modes; drift."""
     from autoland.cli import UserFacingError
-    from autoland.estimation import benchmark
+    from autoland.bench import estimator as benchmark
 
     config = _config(config_path)
     try:
@@ -106,7 +106,7 @@ def bench_estimator(config_path, seeds, fixes, json_path, markdown_path) -> None
     if not seed_list:
         raise UserFacingError("--seeds: at least one seed")
     if fixes == "rendered":
-        from autoland.vision.benchmark import rendered_fix_source
+        from autoland.bench.vision import rendered_fix_source
 
         factory = lambda seed: rendered_fix_source(config, seed)  # noqa: E731
     else:

@@ -1,4 +1,4 @@
-"""Measure the link against the simulated drone over loopback: `python -m autoland.sim.server_bench`.
+"""Measure the link against the simulated drone over loopback: `python -m autoland.bench.sim_server`.
 
 Prints the figures docs/simulator.md quotes (handshake times, video rate and latency, navdata
 spacing, CPU load). Wall-clock numbers of this machine, not properties of the code: run it again

@@ -1,6 +1,6 @@
 """Measure the simulator: renderer time per frame and the lock-step speed of a flight.
 
-    taskset -c 0 python -m autoland.sim.bench [--seconds 60] [--config FILE]
+    taskset -c 0 python -m autoland.bench.sim [--seconds 60] [--config FILE]
 
 Prints the figures docs/simulator.md quotes. Single-threaded OpenCV, one core (taskset), so
 the numbers are what one lock-step trial costs on one core.
@@ -9,6 +9,7 @@ the numbers are what one lock-step trial costs on one core.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import statistics
 import time
@@ -25,8 +26,6 @@ from autoland.vision.camera import CameraModel
 
 
 def render_times_ms(config, detail: str, frames: int = 300) -> dict[str, float]:
-    import dataclasses
-
     camera = CameraModel.from_params(config.camera)
     renderer = FloorRenderer(camera, config.marker, dataclasses.replace(config.sim.render, detail=detail))
     rng = np.random.default_rng(0)

@@ -1,6 +1,6 @@
 """`autoland bench estimator`: the filter on scripted lock-step flights, against the truth.
 
-Measures, for the paper's trial flight (autoland.estimation.flight_script.landing_flight) with the
+Measures, for the paper's trial flight (autoland.bench.flight_script.landing_flight) with the
 configured video and navdata delays: position RMSE while the marker is seen, delay-aware vs
 fusing on arrival, for both height modes; the error of the prediction the controller gets (now +
 command delay); yaw error; and the dead-reckoning drift over 10 s without the marker. Marker
@@ -16,9 +16,10 @@ from typing import Callable
 
 import numpy as np
 
-from autoland.estimation.flight_script import FixSource, NavdataModel, dead_reckoning_flight, fly, landing_flight
+from autoland.bench.flight_script import FixSource, NavdataModel, dead_reckoning_flight, fly, landing_flight
 from autoland.estimation.kalman import LandingEstimator
 from autoland.frames import wrap_angle
+from autoland.types import MarkerFix
 
 
 def _summary(record, command_delay_s: float) -> dict:
@@ -117,8 +118,6 @@ def markdown_report(result: dict) -> str:
 
 def synthetic_fix_source(seed: int, lateral_std_per_m: float = 0.005, height_std_per_m: float = 0.008):
     """Fixes = truth + noise growing with height, when the marker is roughly under the drone."""
-    from autoland.types import MarkerFix
-
     rng = np.random.default_rng(seed + 100)
 
     def source(truth, nav):

@@ -21,9 +21,12 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from autoland.ardrone.h264 import H264Decoder, H264Encoder
 from autoland.frames import ground_from_body
+from autoland.sim.render import FloorRenderer
 from autoland.vision.camera import CameraModel
 from autoland.vision.detector import MarkerDetector
+from autoland.vision.pipeline import VisionPipeline
 from autoland.vision.pose import PoseError, PoseEstimator, _mirrored, ground_pose, marker_object_points
 
 BANDS_M: tuple[tuple[float, float], ...] = ((0.2, 0.5), (0.5, 1.0), (1.0, 1.5), (1.5, 2.0))
@@ -113,8 +116,6 @@ def sample_poses(renderer, band_m: tuple[float, float], count: int, settings: Be
 
 def _through_h264(frames: list[np.ndarray], fps: float) -> tuple[list[np.ndarray], list[float]]:
     """Encode as the simulator streams (gop 15) and decode as the station does; decode times."""
-    from autoland.ardrone.h264 import H264Decoder, H264Encoder
-
     height, width = frames[0].shape
     encoder, decoder = H264Encoder(width, height, fps=int(round(fps)), gop=15), H264Decoder()
     decoded, times = [], []
@@ -189,8 +190,6 @@ def _score(cell: _Cell, truth: TruePose, position: np.ndarray, chosen, other) ->
 
 def run_vision_bench(config, settings: BenchSettings = BenchSettings(), progress=None) -> dict:
     """The whole benchmark; returns a JSON-ready dict (see `markdown_report`)."""
-    from autoland.sim.render import FloorRenderer
-
     camera = CameraModel.from_params(config.camera)
     renderer = FloorRenderer(camera, config.marker, config.sim.render)
     rng = np.random.default_rng(settings.seed)
@@ -429,20 +428,15 @@ def sweep_markdown(result: dict) -> str:
 
 
 def rendered_fix_source(config, seed: int, h264: bool = True):
-    """A fix source for autoland.estimation.flight_script.fly: each frame rendered at the truth
+    """A fix source for autoland.bench.flight_script.fly: each frame rendered at the truth
     of its capture time, streamed through H.264, processed by the vision pipeline with the latest
     navdata roll/pitch as the hint (as the station does)."""
-    from autoland.sim.render import FloorRenderer
-    from autoland.vision.pipeline import VisionPipeline
-
     camera = CameraModel.from_params(config.camera)
     renderer = FloorRenderer(camera, config.marker, config.sim.render)
     pipeline = VisionPipeline(config, camera)
     rng = np.random.default_rng(seed + 200)
     codec = None
     if h264:
-        from autoland.ardrone.h264 import H264Decoder, H264Encoder
-
         codec = (H264Encoder(camera.width_px, camera.height_px, fps=int(round(config.sim.camera_fps)), gop=15), H264Decoder())
 
     def source(truth, nav):

@@ -1,6 +1,6 @@
 """Recorder load measurement: the traffic of a real flight, at real rates, from real threads.
 
-    python -m autoland.record.loadtest [--seconds 20] [--out /tmp/load.mcap]
+    python -m autoland.bench.recorder_load [--seconds 20] [--out FILE.mcap]
 
 Three producer threads play the link and the station: navdata at 200 Hz (a 500-byte datagram
 on /raw/navdata_in plus its /navdata message), video at 30 fps (a PaVE+H.264 frame of ~6 KB,
@@ -19,6 +19,7 @@ import argparse
 import math
 import os
 import random
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -185,7 +186,7 @@ def synthetic_flight(recorder: FlightRecorder, duration_s: float = 20.0, t0_s: f
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=20.0)
-    parser.add_argument("--out", default="/tmp/autoland-recorder-load.mcap")
+    parser.add_argument("--out", default=str(Path(tempfile.gettempdir()) / "autoland-recorder-load.mcap"))
     parser.add_argument("--compression", default="zstd", choices=("zstd", "lz4", "none"))
     args = parser.parse_args()
     result = measure_load(args.out, args.seconds, compression=args.compression)
