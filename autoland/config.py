@@ -8,7 +8,9 @@ a dataclass, so a mistake is one line naming the file, the key and the value:
     config/mine.yaml: control.approach.kp: expected a number, got 'fast'
 
 Range checks come from field metadata: `field(metadata={"min": 0, "max": 1})`, plus
-`"min_exclusive": True` for strict bounds and `"choices": (...)` for enumerations.
+`"min_exclusive": True` for strict bounds (`POSITIVE`, `NON_NEGATIVE` and `FRACTION` are the common
+ones); an enumeration is a `Literal[...]` annotation. `load_config` and the whole `AutolandConfig`
+live in autoland/params.py, which imports every package's section.
 """
 
 from __future__ import annotations
@@ -16,8 +18,10 @@ from __future__ import annotations
 import dataclasses
 import types
 import typing
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from types import MappingProxyType
+from typing import Any
 
 import yaml
 
@@ -26,6 +30,12 @@ from autoland.errors import AutolandError
 
 class ConfigError(AutolandError, ValueError):
     """A config mistake; str(error) is the whole one-line message."""
+
+
+# Field metadata shared by the sections: `field(metadata=POSITIVE)`.
+POSITIVE: Mapping[str, Any] = MappingProxyType({"min": 0, "min_exclusive": True})
+NON_NEGATIVE: Mapping[str, Any] = MappingProxyType({"min": 0})
+FRACTION: Mapping[str, Any] = MappingProxyType({"min": 0, "max": 1})
 
 
 def _default_config_path() -> Path:
@@ -96,7 +106,7 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
         raise ConfigError(errors[0] if errors else f"{where}: unexpected value {value!r}")
     if origin is typing.Literal:
         choices = typing.get_args(tp)
-        if value not in choices:
+        if not any(value == choice and type(value) is type(choice) for choice in choices):  # true is not 1
             raise ConfigError(f"{where}: expected one of {', '.join(map(repr, choices))}, got {value!r}")
         return value
     if origin is tuple:
@@ -196,20 +206,3 @@ def section_to_dict(section: Any) -> Any:
     if isinstance(section, dict):
         return {k: section_to_dict(v) for k, v in section.items()}
     return section
-
-
-def load_config(path: str | Path | None = None, overrides: Mapping | None = None):
-    """The effective config: default.yaml, then the user file, then `overrides` (CLI flags)."""
-    from autoland.params import AutolandConfig  # sections import their packages; keep this lazy
-
-    merged = read_yaml_mapping(DEFAULT_CONFIG_PATH)
-    source = str(DEFAULT_CONFIG_PATH)
-    if path is not None:
-        merged = deep_merge(merged, read_yaml_mapping(path))
-        source = str(path)
-    if overrides:
-        merged = deep_merge(merged, overrides)
-    try:
-        return build_section(AutolandConfig, merged, "")
-    except ConfigError as exc:
-        raise ConfigError(f"{source}: {exc}") from None

@@ -28,7 +28,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from autoland.ardrone.link import ArDroneLink  # noqa: E402
-from autoland.config import load_config  # noqa: E402
+from autoland.params import load_config  # noqa: E402
 from autoland.record.metadata import flight_metadata  # noqa: E402
 from autoland.record.reader import read_recording  # noqa: E402
 from autoland.record.recorder import FlightRecorder  # noqa: E402

@@ -9,7 +9,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from autoland.config import load_config
+from autoland.params import load_config
 from autoland.control.autopilot import Autopilot
 from autoland.frames import rot_z
 from autoland.types import FlightAction, MarkerFix, NavSample

@@ -12,7 +12,7 @@ from autoland.ardrone.h264 import H264Decoder
 from autoland.ardrone.pave import PaveSplitter
 from autoland.bench import pipeline
 from autoland.cli import main
-from autoland.config import load_config
+from autoland.params import load_config
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,7 @@ from click.testing import CliRunner
 
 from autoland.bench import latency
 from autoland.cli import main
-from autoland.config import load_config
+from autoland.params import load_config
 
 
 @pytest.mark.slow

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from autoland.bench import pipeline
-from autoland.config import load_config
+from autoland.params import load_config
 
 
 @pytest.fixture(scope="module")

@@ -12,7 +12,7 @@ import pytest
 from click.testing import CliRunner
 
 from autoland.cli import main
-from autoland.config import load_config
+from autoland.params import load_config
 
 CONFIG = load_config()
 ROS_CALIBRATION = """\

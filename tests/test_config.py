@@ -5,7 +5,8 @@ import sys
 
 import pytest
 
-from autoland.config import ConfigError, load_config
+from autoland.config import ConfigError
+from autoland.params import load_config
 
 
 def _write(tmp_path, text):

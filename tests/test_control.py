@@ -10,7 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autoland.config import ConfigError, load_config
+from autoland.config import ConfigError
+from autoland.params import load_config
 from autoland.control.commands import pilot_command
 from autoland.control.params import PidGains
 from autoland.control.pid import Pid

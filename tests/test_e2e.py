@@ -11,7 +11,7 @@ import pytest
 
 from autoland.ardrone.link import ArDroneLink, LinkError
 from autoland.ardrone.states import DroneState
-from autoland.config import load_config
+from autoland.params import load_config
 from autoland.frames import body_from_drone_vector
 from autoland.sim.server import SimDroneServer
 from autoland.sim.world import SimWorld

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autoland.config import load_config
+from autoland.params import load_config
 from autoland.bench.flight_script import dead_reckoning_flight, fly, landing_flight
 from autoland.estimation.kalman import LandingEstimator
 from autoland.frames import ground_from_body, wrap_angle

@@ -400,7 +400,7 @@ import dataclasses  # noqa: E402
 
 import pytest  # noqa: E402
 
-from autoland.config import load_config  # noqa: E402
+from autoland.params import load_config  # noqa: E402
 from autoland.estimation import kalman  # noqa: E402
 from autoland.bench.flight_script import fly, landing_flight  # noqa: E402
 

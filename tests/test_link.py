@@ -20,7 +20,7 @@ from autoland.ardrone import at
 from autoland.ardrone.link import ArDroneLink, LinkError, LinkTimeout
 from autoland.ardrone.navdata import DemoOption, bootstrap_navdata_bytes, demo_navdata_bytes
 from autoland.ardrone.states import DroneState
-from autoland.config import load_config
+from autoland.params import load_config
 from autoland.types import PilotCommand
 
 HEALTHY = DroneState.NAVDATA_DEMO | DroneState.CAMERA_READY

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from autoland.config import load_config
+from autoland.params import load_config
 from autoland.control.autopilot import Autopilot
 from autoland.sim.world import SimWorld
 from autoland.station.lockstep import LockstepRuntime

@@ -12,7 +12,7 @@ from autoland.record.metadata import flight_metadata
 from autoland.record.plot import TIME_PANELS, plot_flight
 from autoland.record.reader import read_recording
 from autoland.record.recorder import FlightRecorder
-from autoland.config import load_config
+from autoland.params import load_config
 
 
 @pytest.fixture(scope="module")

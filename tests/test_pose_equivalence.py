@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from autoland.config import load_config
+from autoland.params import load_config
 from autoland.frames import ground_from_body
 from autoland.bench.vision import BANDS_M, BenchSettings, sample_poses
 from autoland.vision.camera import CameraModel

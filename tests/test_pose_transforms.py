@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from autoland.config import load_config
+from autoland.params import load_config
 from autoland.frames import ground_from_body, wrap_angle
 from autoland.vision.camera import CameraModel
 from autoland.vision.detector import Detection

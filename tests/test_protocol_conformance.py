@@ -14,7 +14,7 @@ import time
 import av
 import pytest
 
-from autoland.config import load_config
+from autoland.params import load_config
 from autoland.sim.server import SimDroneServer
 from autoland.sim.world import SimWorld
 

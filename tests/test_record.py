@@ -18,7 +18,8 @@ from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
-from autoland.config import load_config
+from autoland.config import section_to_dict
+from autoland.params import load_config
 from autoland.record.metadata import flight_metadata
 from autoland.record.reader import MAGIC, RecordingError, read_recording
 from autoland.record.recorder import FlightRecorder
@@ -54,7 +55,8 @@ def test_round_trip_keeps_bytes_times_and_metadata(tmp_path):
     assert rec.metadata_json("autoland", "config")["marker"]["id"] == load_config().marker.id
     assert rec.metadata["autoland"]["opencv_version"] and rec.metadata["autoland"]["pyav_version"]
     assert rec.metadata_json("autoland", "drone") == {"firmware": "2.4.8"}
-    assert rec.config() == load_config()
+    assert rec.config() == section_to_dict(load_config())  # the mapping, as recorded
+    assert load_config(base=rec.config()) == load_config()
     recorder_stats = rec.metadata["recorder"]
     assert json.loads(recorder_stats["dropped"]) == 0 and json.loads(recorder_stats["written"]) == 2 * len(sent)
     assert rec.channels["/raw/video_in"].message_encoding == "application/octet-stream"

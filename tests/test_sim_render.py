@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from autoland.config import load_config
+from autoland.params import load_config
 from autoland.frames import ground_from_body
 from autoland.sim.render import FloorRenderer, marker_corners_g
 from autoland.vision.camera import CameraModel

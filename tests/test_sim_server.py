@@ -17,7 +17,7 @@ from autoland.ardrone.h264 import H264Decoder
 from autoland.ardrone.navdata import parse_navdata
 from autoland.ardrone.states import DroneState
 from autoland.ardrone.pave import PaveSplitter
-from autoland.config import load_config
+from autoland.params import load_config
 from autoland.sim.server import SimDroneServer
 from autoland.sim.server_video import FrontView
 from autoland.sim.world import SimWorld

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from autoland.config import load_config
+from autoland.params import load_config
 from autoland.frames import body_from_drone_attitude, body_from_drone_vector, wrap_angle
 from autoland.sim import world as world_module
 from autoland.sim.world import (

@@ -14,7 +14,8 @@ import pytest
 from click.testing import CliRunner
 
 from autoland.cli import main
-from autoland.config import ConfigError, load_config
+from autoland.config import ConfigError
+from autoland.params import load_config
 from autoland.sim.world import SimWorld
 from autoland.trials import report
 from autoland.trials.params import TrialProfile

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from autoland.config import load_config
+from autoland.params import load_config
 from autoland.control.autopilot import Autopilot
 from autoland.control.baseline_px4 import position_control, tilt_demand
 from autoland.control.strategies import Situation, make_strategy, strategy_names

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autoland.config import load_config
+from autoland.params import load_config
 from autoland.vision.camera import CalibrationError, CameraModel, load_calibration
 
 K = np.array([[412.5, 0.0, 161.2], [0.0, 410.75, 118.9], [0.0, 0.0, 1.0]])

@@ -8,7 +8,8 @@ import cv2
 import numpy as np
 import pytest
 
-from autoland.config import ConfigError, load_config
+from autoland.config import ConfigError
+from autoland.params import load_config
 from autoland.vision.detector import MarkerDetector
 from autoland.vision.pipeline import VisionPipeline
 

@@ -17,7 +17,7 @@ import time
 import cv2
 import numpy as np
 
-from autoland.config import load_config
+from autoland.params import load_config
 from autoland.frames import ground_from_body
 from autoland.sim.render import FloorRenderer
 from autoland.sim.world import SimWorld

@@ -14,7 +14,7 @@ import threading
 import time
 
 from autoland.ardrone.link import ArDroneLink
-from autoland.config import load_config
+from autoland.params import load_config
 from autoland.sim.server import SimDroneServer
 from autoland.sim.world import SimWorld
 

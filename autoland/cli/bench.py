@@ -8,7 +8,8 @@ import click
 
 from autoland.cli import write_output
 
-from autoland.config import ConfigError, load_config
+from autoland.config import ConfigError
+from autoland.params import load_config
 
 
 def _config(path: str | None):

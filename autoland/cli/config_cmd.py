@@ -5,7 +5,8 @@ from __future__ import annotations
 import click
 import yaml
 
-from autoland.config import ConfigError, load_config, section_to_dict
+from autoland.config import ConfigError, section_to_dict
+from autoland.params import load_config
 
 
 @click.group("config")

@@ -85,7 +85,8 @@ def detect_markers(image, camera, marker, vision) -> list[dict]:
 def detect_command(images, camera_file, marker_size, dictionary, as_json) -> None:
     """Find ArUco markers in IMAGE... and print each one's pose: the camera in the marker's frame."""
     from autoland.cli import UserFacingError
-    from autoland.config import ConfigError, load_config
+    from autoland.config import ConfigError
+    from autoland.params import load_config
     from autoland.vision.camera import CalibrationError, CameraModel
 
     try:

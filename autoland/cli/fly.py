@@ -26,7 +26,8 @@ _EPILOG = "\b\nExit codes: " + "; ".join(f"{k} {v}" for k, v in codes.EXIT_CODE_
 
 def _load(config_path, strategy=None, marker_id=None, marker_size=None):
     from autoland.cli import UserFacingError
-    from autoland.config import ConfigError, load_config
+    from autoland.config import ConfigError
+    from autoland.params import load_config
 
     overrides: dict = {}
     if strategy is not None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import click
 
 from autoland.config import ConfigError
+from autoland.params import load_config
 
 
 def _open(path: str):
@@ -69,7 +70,7 @@ def replay_cmd(flight: str, fast: bool, config_path: str | None) -> None:
 
     recording = _open(flight)
     try:
-        config = recording.config(config_path)
+        config = load_config(config_path, base=recording.config(), base_name=f"{recording.path} (recorded config)")
     except ConfigError as exc:
         raise UserFacingError(str(exc)) from None
     try:

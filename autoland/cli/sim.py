@@ -6,7 +6,8 @@ import time
 
 import click
 
-from autoland.config import ConfigError, load_config
+from autoland.config import ConfigError
+from autoland.params import load_config
 
 
 @click.command("sim")

@@ -58,7 +58,8 @@ def _command_line() -> str | None:
 def trials_command(trials, strategy, seed, config_path, profile, workers, json_path, markdown_path, plot_path) -> None:
     """Fly N seeded landings per strategy in simulated time; print the paper's Table 1 beside ours."""
     from autoland.cli import UserFacingError
-    from autoland.config import ConfigError, load_config
+    from autoland.config import ConfigError
+    from autoland.params import load_config
     from autoland.trials import report as trials_report
     from autoland.trials.progress import Progress
     from autoland.trials.runner import default_workers, known_strategies, run_trials

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
+
+from autoland.config import POSITIVE
 
 
 @dataclass(frozen=True)
@@ -17,5 +20,5 @@ class RecordParams:
     # An MCAP chunk is compressed and written once it holds this many bytes ...
     chunk_size_bytes: int = field(metadata={"min": 1024})
     # ... or once its oldest message is this old: a killed process loses at most this much.
-    flush_interval_s: float = field(metadata={"min": 0, "min_exclusive": True})
-    compression: str = field(metadata={"choices": ("zstd", "lz4", "none")})
+    flush_interval_s: float = field(metadata=POSITIVE)
+    compression: Literal["zstd", "lz4", "none"]

@@ -96,25 +96,11 @@ class Recording:
         except ValueError:
             return text
 
-    def config(self, path: str | Path | None = None):
-        """The AutolandConfig the flight ran with, with the user file `path` merged on (offline
-        tuning). Keys this version no longer knows are left out; a recording without a config
-        gets the defaults."""
-        from autoland.config import DEFAULT_CONFIG_PATH, ConfigError, build_section, deep_merge, read_yaml_mapping
-        from autoland.params import AutolandConfig
-
-        merged = read_yaml_mapping(DEFAULT_CONFIG_PATH)
+    def config(self) -> dict[str, Any]:
+        """The config mapping the flight ran with, as recorded ({} when the recording has none).
+        `load_config(path, base=recording.config())` builds an AutolandConfig from it."""
         recorded = self.metadata_json("autoland", "config")
-        if isinstance(recorded, dict):
-            merged = deep_merge(merged, _known_only(merged, recorded))
-        source = f"{self.path} (recorded config)"
-        if path is not None:
-            merged = deep_merge(merged, read_yaml_mapping(path))
-            source = str(path)
-        try:
-            return build_section(AutolandConfig, merged, "")
-        except ConfigError as exc:
-            raise ConfigError(f"{source}: {exc}") from None
+        return recorded if isinstance(recorded, dict) else {}
 
     def duration_s(self) -> float:
         if not self.messages:
@@ -130,17 +116,6 @@ class Recording:
             lines.append(f"  {topic}: {count}")
         lines.extend(self.problems)
         return lines
-
-
-def _known_only(defaults: dict, recorded: dict) -> dict:
-    out = {}
-    for key, value in recorded.items():
-        if key in defaults:
-            if isinstance(value, dict) and isinstance(defaults[key], dict):
-                out[key] = _known_only(defaults[key], value)
-            else:
-                out[key] = value
-    return out
 
 
 def _topics_for(name: str) -> set[str]:

@@ -28,6 +28,7 @@ from typing import Callable
 import numpy as np
 
 from autoland.errors import AutolandError
+from autoland.params import load_config
 from autoland.record.reader import RecordedMessage, Recording
 from autoland.record.schemas import raw_topic
 from autoland.types import FlightAction, PilotCommand
@@ -87,7 +88,7 @@ class ReplayDrone:
         if video:
             from autoland.ardrone import h264 as _h264  # noqa: F401
         if params is None:
-            params = recording.config().link
+            params = load_config(base=recording.config(), base_name=f"{recording.path} (recorded config)").link
         if speed <= 0:
             raise ValueError(f"speed must be > 0, got {speed}")
         self.params = params
@@ -631,9 +632,9 @@ def replay_recording(recording: Recording, config=None, *, realtime: bool = Fals
     from autoland.station.inputs import nav_sample_from_navdata
     from autoland.vision.pipeline import VisionPipeline
 
+    recorded_config = load_config(base=recording.config(), base_name=f"{recording.path} (recorded config)")
     if config is None:
-        config = recording.config()
-    recorded_config = recording.config()
+        config = recorded_config
     if not recording.topic("navdata_in") and not recording.topic("video_in"):
         raise ReplayError(f"{recording.path}: no raw navdata or video to replay ({len(recording.messages)} messages in other channels)")
 

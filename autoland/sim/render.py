@@ -114,11 +114,7 @@ def marker_corners_g(marker: MarkerParams) -> np.ndarray:
 class FloorRenderer:
     """Bottom-camera frames of the floor and the landing marker (whose centre is G's origin)."""
 
-    def __init__(self, camera: CameraModel, marker: MarkerParams, params: RenderParams | None = None):
-        if params is None:
-            from autoland.config import load_config
-
-            params = load_config().sim.render
+    def __init__(self, camera: CameraModel, marker: MarkerParams, params: RenderParams):
         self.camera = camera
         self.marker = marker
         self.params = params

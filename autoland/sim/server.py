@@ -189,7 +189,7 @@ class _VideoClient:
 class SimDroneServer:
     """Serve `world` as an AR.Drone 2.0 on `host` (ports 0 = ephemeral; `.ports` tells the real ones).
 
-    Context-managed (`with SimDroneServer(world) as server:`) or `start()` / `stop()`.
+    Context-managed (`with SimDroneServer(world, params=config.server) as server:`) or `start()` / `stop()`.
     """
 
     def __init__(
@@ -199,18 +199,13 @@ class SimDroneServer:
         at_port: int = 0,
         navdata_port: int = 0,
         video_port: int = 0,
+        *,
+        params: ServerParams,
         faults: SimFaults | None = None,
-        params: ServerParams | None = None,
         clock: Callable[[], float] = time.monotonic,
         video: bool = True,
     ) -> None:
         config = getattr(world, "config", None)
-        if params is None:
-            if config is None or not hasattr(config, "server"):
-                from autoland.config import load_config
-
-                config = load_config()
-            params = config.server
         self.world = world
         self.params = params
         self.host = host

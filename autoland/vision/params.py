@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 import cv2
+
+from autoland.config import FRACTION, NON_NEGATIVE, POSITIVE
 
 
 @dataclass(frozen=True)
@@ -13,8 +16,8 @@ class CameraParams:
 
     width_px: int = field(metadata={"min": 1})
     height_px: int = field(metadata={"min": 1})
-    fx_px: float = field(metadata={"min": 0, "min_exclusive": True})
-    fy_px: float = field(metadata={"min": 0, "min_exclusive": True})
+    fx_px: float = field(metadata=POSITIVE)
+    fy_px: float = field(metadata=POSITIVE)
     cx_px: float
     cy_px: float
     # OpenCV order (k1, k2, p1, p2, k3).
@@ -38,8 +41,8 @@ class MarkerParams:
     """The landing marker; its centre is the origin of the ground frame."""
 
     dictionary: str
-    id: int = field(metadata={"min": 0})
-    size_m: float = field(metadata={"min": 0, "min_exclusive": True})
+    id: int = field(metadata=NON_NEGATIVE)
+    size_m: float = field(metadata=POSITIVE)
 
     def validate(self) -> str | None:
         if self.dictionary not in aruco_dictionary_names():
@@ -54,29 +57,29 @@ class MarkerParams:
 class VisionParams:
     """Detector and pose solver choices (see docs/vision.md for the measurements behind them)."""
 
-    pose_solver: str = field(metadata={"choices": ("epnp", "ippe_square")})
-    corner_refinement: str = field(metadata={"choices": ("none", "subpix", "contour", "apriltag")})
-    min_marker_distance_rate: float = field(metadata={"min": 0})
+    pose_solver: Literal["epnp", "ippe_square"]
+    corner_refinement: Literal["none", "subpix", "contour", "apriltag"]
+    min_marker_distance_rate: float = field(metadata=NON_NEGATIVE)
     # cv2.aruco.DetectorParameters, same names in snake case (docs/vision.md: how each was chosen).
     adaptive_thresh_win_size_min: int = field(metadata={"min": 3})
     adaptive_thresh_win_size_max: int = field(metadata={"min": 3})
     adaptive_thresh_win_size_step: int = field(metadata={"min": 1})
     adaptive_thresh_constant: float
-    min_marker_perimeter_rate: float = field(metadata={"min": 0, "min_exclusive": True})
-    polygonal_approx_accuracy_rate: float = field(metadata={"min": 0, "min_exclusive": True})
-    error_correction_rate: float = field(metadata={"min": 0, "max": 1})
+    min_marker_perimeter_rate: float = field(metadata=POSITIVE)
+    polygonal_approx_accuracy_rate: float = field(metadata=POSITIVE)
+    error_correction_rate: float = field(metadata=FRACTION)
     corner_refinement_win_size: int = field(metadata={"min": 1})
     corner_refinement_max_iterations: int = field(metadata={"min": 1})
-    corner_refinement_min_accuracy: float = field(metadata={"min": 0, "min_exclusive": True})
+    corner_refinement_min_accuracy: float = field(metadata=POSITIVE)
     # Pick the planar pose solution whose tilt agrees with navdata roll/pitch.
     use_attitude_hint: bool
     # ...but only when the other solution agrees better by this much (below it both are the same pose).
-    attitude_hint_margin_rad: float = field(metadata={"min": 0})
+    attitude_hint_margin_rad: float = field(metadata=NON_NEGATIVE)
     # Where the rotation behind the position comes from: "pnp" the solver's (the paper's eqs.
     # 13-16), "imu" navdata roll/pitch with the solver's yaw (when a hint is given).
-    position_tilt: str = field(metadata={"choices": ("pnp", "imu")})
+    position_tilt: Literal["pnp", "imu"]
     # A fix whose corners reproject worse than this is discarded (a bad detection, not a pose).
-    max_reprojection_error_px: float = field(metadata={"min": 0, "min_exclusive": True})
+    max_reprojection_error_px: float = field(metadata=POSITIVE)
 
     def validate(self) -> str | None:
         if self.adaptive_thresh_win_size_max < self.adaptive_thresh_win_size_min:
