@@ -64,8 +64,15 @@ class _Events:
         pass
 
 
-def fly(name: str, out_dir: Path, *, seed: int, faults: dict | None = None, stall_in_state: tuple[str, float, float] | None = None,
-        max_s: float = 90.0) -> Path:
+def fly(
+    name: str,
+    out_dir: Path,
+    *,
+    seed: int,
+    faults: dict | None = None,
+    stall_in_state: tuple[str, float, float] | None = None,
+    max_s: float = 90.0,
+) -> Path:
     config = load_config(overrides=OVERRIDES)
     world = SimWorld(config, seed=seed)
     fault_params = dataclasses.replace(config.server.faults, seed=seed, **(faults or {}))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+from itertools import pairwise
 
 import pytest
 from hypothesis import given, settings
@@ -144,7 +145,7 @@ def test_pack_datagrams_respects_the_1024_byte_limit_and_order():
     assert all(len(d) <= 1024 for d in datagrams)
     assert b"".join(datagrams) == b"".join(commands)
     # Greedy: a datagram is closed only when the next command would not fit.
-    for datagram, following in zip(datagrams, datagrams[1:]):
+    for datagram, following in pairwise(datagrams):
         assert len(datagram) + following.index(b"\r") + 1 > 1024
     # No command straddles two datagrams: each datagram parses on its own.
     parsed = [c for d in datagrams for c in at.parse_at_datagram(d)]

@@ -9,9 +9,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from autoland.params import load_config
 from autoland.control.autopilot import Autopilot
 from autoland.frames import rot_z
+from autoland.params import load_config
 from autoland.types import FlightAction, MarkerFix, NavSample
 
 DT = 0.041
@@ -81,7 +81,9 @@ class KinematicDrone:
     def nav(self) -> NavSample:
         body = rot_z(self.yaw).T @ self.velocity
         flags = self.flags | (FLYING_BIT if self.major in (3, 4, 6, 8) else 0)
-        return NavSample(self.t, flags, self.major, self.battery, 0.0, 0.0, self.yaw, float(self.position[2]), tuple(body))
+        return NavSample(
+            self.t, flags, self.major, self.battery, 0.0, 0.0, self.yaw, float(self.position[2]), tuple(body)
+        )
 
     def fix(self, width=640, height=360, fx=700.0, cx=320.0, cy=180.0) -> MarkerFix | None:
         h = self.position[2]
@@ -169,6 +171,7 @@ def test_lands_on_the_marker_through_every_phase(config, strategy):
     for earlier, later in zip(
         ["IDLE", "TAKEOFF", "CLIMB", "APPROACH", "ACQUIRE", "CENTRE", "DESCEND", "TOUCHDOWN", "LANDED"],
         ["TAKEOFF", "CLIMB", "APPROACH", "ACQUIRE", "CENTRE", "DESCEND", "TOUCHDOWN", "LANDED", "DONE"],
+        strict=True,
     ):
         assert seq.index(earlier) < seq.index(later), seq
     assert all(tr.reason for tr in pilot.transitions)

@@ -71,4 +71,8 @@ def test_cli_writes_json_and_refuses_bad_sizes(tmp_path):
     assert document["sizes"][0]["width"] == 320 and document["machine"]["nproc"] >= 1
     assert set(document["sizes"][0]["stage_ms_median"]) == set(pipeline.STAGES)
     result = CliRunner().invoke(main, ["bench", "pipeline", "--sizes", "320x241"])
-    assert result.exit_code == 1 and result.output.startswith("autoland: error: --sizes") and result.output.count("\n") == 1
+    assert (
+        result.exit_code == 1
+        and result.output.startswith("autoland: error: --sizes")
+        and result.output.count("\n") == 1
+    )

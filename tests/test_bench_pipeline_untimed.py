@@ -39,6 +39,8 @@ def test_untimed_pass_flies_the_same_pipeline_as_the_timed_one(config, monkeypat
 def test_report_keeps_the_timed_totals_beside(config):
     result = pipeline.run_pipeline_bench(config, ((320, 240),), frames=10, rounds=2, seed=4)
     (size,) = result["sizes"]
-    assert size["timed_ratio_median"] == pytest.approx(size["timed_whole_ms_median"] / size["floor_ms_median"], rel=1e-2)
+    assert size["timed_ratio_median"] == pytest.approx(
+        size["timed_whole_ms_median"] / size["floor_ms_median"], rel=1e-2
+    )
     assert size["floor_ms_median"] < size["whole_ms_median"]
     assert "stages come from a pass with a timer around each" in pipeline.markdown_report(result)

@@ -8,9 +8,9 @@ import sys
 
 import pytest
 from click.testing import CliRunner
-from conftest import fixture_file
 
 from autoland.cli import main
+from conftest import fixture_file
 
 FULL = "felixge_node-ar-drone__navdata.bin"
 INFLIGHT_DEMO = "frezik_UAV-Pilot__nav_data_dump_js_inflight_demo_500B.bin"

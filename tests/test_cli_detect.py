@@ -107,7 +107,11 @@ def test_bad_calibration_names_the_missing_field(tmp_path):
 def test_unreadable_image_is_a_one_line_error_without_traceback(tmp_path):
     bad = tmp_path / "bad.png"
     bad.write_bytes(b"not an image")
-    result = subprocess.run([sys.executable, "-m", "autoland", "detect", str(_image(tmp_path)), str(bad), str(tmp_path / "absent.png")],
-                            capture_output=True, text=True, timeout=60)
+    result = subprocess.run(
+        [sys.executable, "-m", "autoland", "detect", str(_image(tmp_path)), str(bad), str(tmp_path / "absent.png")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert result.returncode != 0 and result.stdout == ""  # nothing printed before the error
     assert result.stderr.strip() == f"autoland: error: {bad}: not a readable image"

@@ -11,11 +11,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from autoland.config import ConfigError
-from autoland.params import load_config
 from autoland.control.commands import pilot_command
 from autoland.control.params import PidGains
 from autoland.control.pid import Pid
 from autoland.control.strategies import MovementSlicer, Situation, make_strategy
+from autoland.params import load_config
 
 
 @pytest.fixture(scope="module")
@@ -295,10 +295,11 @@ def _predictive_loop(control, seed=3, duration_s=10.0, noise_m_s=0.04, wind=(0.0
     for i in range(int(duration_s / dt)):
         t = i * dt
         measured = v + rng.normal(0.0, noise_m_s, 2)
+        x_now = x.copy()
         s = Situation(
             now_s=t, camera_xy_g_m=x.copy(), velocity_xy_g_m_s=measured, height_m=0.5, yaw_rad=0.0,
             marker_seen=True, radius_m=0.02, hold_radius_m=0.03,
-            predict=lambda t_s, x=x.copy(), m=measured, t=t: (x + m * (t_s - t), m),
+            predict=lambda t_s, x=x_now, m=measured, t=t: (x + m * (t_s - t), m),
         )
         demand = strategy.hold(s)
         if strategy._velocity_f is not None:
@@ -344,6 +345,8 @@ def test_predictive_observer_learns_the_draught_and_its_feed_forward_cancels_it(
     strategy_positions = _predictive_loop(no_integral, duration_s=40.0, noise_m_s=0.0, wind=wind)[2]
     assert float(np.hypot(*strategy_positions[-1])) < 0.004
     without = dataclasses.replace(no_integral.predictive, disturbance_feed_forward=False)
-    parked = _predictive_loop(dataclasses.replace(no_integral, predictive=without), duration_s=40.0, noise_m_s=0.0, wind=wind)[2]
+    parked = _predictive_loop(
+        dataclasses.replace(no_integral, predictive=without), duration_s=40.0, noise_m_s=0.0, wind=wind
+    )[2]
     # P-D alone parks it wind / (3.73 kp) downwind.
     assert float(np.hypot(*parked[-1])) == pytest.approx(np.hypot(*wind) / (3.73 * p.kp), rel=0.15)

@@ -11,8 +11,8 @@ import pytest
 
 from autoland.ardrone.link import ArDroneLink, LinkError
 from autoland.ardrone.states import DroneState
-from autoland.params import load_config
 from autoland.frames import body_from_drone_vector
+from autoland.params import load_config
 from autoland.sim.server import SimDroneServer
 from autoland.sim.world import SimWorld
 from autoland.vision.detector import MarkerDetector
@@ -82,7 +82,9 @@ def test_flight_over_loopback_matches_the_world():
                 truth = server.truth
                 navdata, _ = link.latest_navdata()
                 reported, _, _ = body_from_drone_vector(navdata.demo.vx_m_s, navdata.demo.vy_m_s, navdata.demo.vz_m_s)
-                true = truth.velocity_g_m_s[0] * math.cos(truth.yaw_rad) + truth.velocity_g_m_s[1] * math.sin(truth.yaw_rad)
+                true = truth.velocity_g_m_s[0] * math.cos(truth.yaw_rad) + truth.velocity_g_m_s[1] * math.sin(
+                    truth.yaw_rad
+                )
                 distance = math.hypot(*truth.position_g_m[:2])
                 samples.append((distance, bool(detector.detect(frame.gray)), reported, true))
             link.hover()

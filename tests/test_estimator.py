@@ -10,10 +10,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autoland.params import load_config
 from autoland.bench.flight_script import dead_reckoning_flight, fly, landing_flight
 from autoland.estimation.kalman import LandingEstimator
 from autoland.frames import ground_from_body, wrap_angle
+from autoland.params import load_config
 from autoland.types import MarkerFix, NavSample
 
 CONFIG = load_config()
@@ -97,7 +97,9 @@ def test_first_fix_snaps_position_and_turns_velocity_without_a_jolt():
     estimator.add_marker_fix(_fix(29 / 15.0, (0.1, -0.4, 1.0), yaw=math.pi / 2))
     after = estimator.estimate(29 / 15.0)
     np.testing.assert_allclose(after.position_g_m[:2], (0.1, -0.4), atol=1e-9)
-    assert np.linalg.norm(after.velocity_g_m_s[:2]) == pytest.approx(np.linalg.norm(before.velocity_g_m_s[:2]), rel=1e-9)
+    assert np.linalg.norm(after.velocity_g_m_s[:2]) == pytest.approx(
+        np.linalg.norm(before.velocity_g_m_s[:2]), rel=1e-9
+    )
     np.testing.assert_allclose(after.velocity_g_m_s[:2], (0.0, np.linalg.norm(before.velocity_g_m_s[:2])), atol=1e-9)
     assert after.yaw_rad == pytest.approx(math.pi / 2)
     assert after.vision_locked and after.frame_resets == 1 and estimator.counters.snaps == 1
@@ -133,7 +135,7 @@ def test_outlying_fixes_are_gated_then_a_persistent_disagreement_resnaps():
         estimator.add_navdata(_nav(t))
         estimator.add_marker_fix(_fix(t, (0.0, 0.0, 1.0)))
     limit = CONFIG.estimator.resnap_after_rejections
-    for k in range(limit):
+    for _ in range(limit):
         t += 1 / 30.0
         estimator.add_navdata(_nav(t))
         estimator.add_marker_fix(_fix(t, (4.0, 0.0, 1.0)))  # eq. 7's Q is wide: 4 sigma ~ 1.1 m
@@ -180,7 +182,7 @@ def test_late_measurements_give_the_same_state_as_in_order(seed, lateness_slots)
     _feed(in_order, measurements)
     rng = np.random.default_rng(seed + 1)
     keys = [i + rng.integers(0, lateness_slots + 1) for i in range(len(measurements))]
-    shuffled = [m for _, m in sorted(zip(keys, measurements), key=lambda pair: pair[0])]
+    shuffled = [m for _, m in sorted(zip(keys, measurements, strict=True), key=lambda pair: pair[0])]
     late = _estimator()
     _feed(late, shuffled)
     t = measurements[-1][1].t_capture_s

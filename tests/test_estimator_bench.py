@@ -11,7 +11,9 @@ from autoland.cli import main
 
 def test_estimator_bench_reports_both_delay_handlings_and_the_drift(tmp_path):
     out = tmp_path / "e.json"
-    result = CliRunner().invoke(main, ["bench", "estimator", "--fixes", "synthetic", "--seeds", "3", "--json", str(out)])
+    result = CliRunner().invoke(
+        main, ["bench", "estimator", "--fixes", "synthetic", "--seeds", "3", "--json", str(out)]
+    )
     assert result.exit_code == 0, result.output
     data = json.loads(out.read_text())
     rows = {(r["height_mode"], r["delay_compensation"]): r["mean"] for r in data["rows"]}

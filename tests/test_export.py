@@ -9,9 +9,9 @@ import json
 import pytest
 from click.testing import CliRunner
 
+from autoland.bench.recorder_load import synthetic_flight
 from autoland.cli import main
 from autoland.record.export import export_recording, flatten
-from autoland.bench.recorder_load import synthetic_flight
 from autoland.record.reader import read_recording
 from autoland.record.recorder import FlightRecorder
 
@@ -55,7 +55,9 @@ def test_jsonl_round_trips_raw_bytes_and_json(flight, tmp_path):
     assert [base64.b64decode(r["data_base64"]) for r in lines] == [m.data for m in recording.topic("video_in")]
     markers = [json.loads(line) for line in files["/marker"].read_text().splitlines()]
     assert len(markers) == written["marker"]
-    assert [{k: v for k, v in m.items() if k != "log_t_s"} for m in markers] == [v for _, v in recording.values("marker")]
+    assert [{k: v for k, v in m.items() if k != "log_t_s"} for m in markers] == [
+        v for _, v in recording.values("marker")
+    ]
 
 
 def test_cli_export_and_its_errors(flight, tmp_path):

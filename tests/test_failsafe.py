@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from autoland.params import load_config
 from autoland.control.autopilot import Autopilot
+from autoland.params import load_config
 from autoland.sim.world import SimWorld
 from autoland.station.lockstep import LockstepRuntime
 

@@ -51,8 +51,12 @@ def test_fly_sim_lands_on_the_marker_from_the_papers_start(tmp_path):
 @pytest.mark.timeout(120)
 def test_ctrl_c_lands_where_it_is_and_the_exit_code_says_aborted(tmp_path):
     summary_path = tmp_path / "summary.json"
-    process = subprocess.Popen(_autoland("fly", "--sim", "--summary-json", str(summary_path), "--record-dir", str(tmp_path)),
-                               stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
+    process = subprocess.Popen(
+        _autoland("fly", "--sim", "--summary-json", str(summary_path), "--record-dir", str(tmp_path)),
+        stderr=subprocess.PIPE,
+        stdout=subprocess.DEVNULL,
+        text=True,
+    )
     lines = []
     started = time.monotonic()
     try:
@@ -116,8 +120,9 @@ def test_check_reports_a_ready_simulated_drone():
 def test_config_mistakes_stop_fly_with_one_line(tmp_path, text, expected):
     path = tmp_path / "mine.yaml"
     path.write_text(text)
-    run = subprocess.run(_autoland("fly", "--sim", "--no-record", "--config", str(path)), capture_output=True, text=True,
-                         timeout=60)
+    run = subprocess.run(
+        _autoland("fly", "--sim", "--no-record", "--config", str(path)), capture_output=True, text=True, timeout=60
+    )
     assert run.returncode == 1
     assert run.stderr.strip().count("\n") == 0 and "Traceback" not in run.stderr
     assert expected in run.stderr and str(path) in run.stderr

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import fixture_file
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from autoland.ardrone._annexb import NAL_IDR, NAL_PPS, NAL_SPS, nal_units
 from autoland.ardrone.h264 import H264Decoder, H264Encoder
 from autoland.ardrone.pave import PaveSplitter
+from conftest import fixture_file
 
 PAVE_64 = "felixge_node-ar-drone__pave.bin"
 PAVE_68 = "felixge_node-ar-drone__pave-68.bin"
@@ -72,7 +72,7 @@ def test_corrupted_header_capture_decodes_the_intact_frames_identically():
     next_idr = next(i for i, f in enumerate(clean_frames) if f.is_idr and i > 0)
     assert decoder.skipped_before_idr == next_idr - 1
     assert len(bad_images) == len(clean_images) - next_idr
-    for bad, clean in zip(bad_images, clean_images[next_idr:]):
+    for bad, clean in zip(bad_images, clean_images[next_idr:], strict=True):
         assert np.array_equal(bad, clean)
 
 
@@ -118,7 +118,7 @@ def test_encoder_makes_annex_b_baseline_with_an_idr_every_gop_frames():
     assert encoder.flush() == []
     idr_at = [t for t, ((_, is_idr),) in enumerate(outputs) if is_idr]
     assert idr_at == [0, 15, 30, 45]
-    for t, ((unit, is_idr),) in enumerate(outputs):
+    for ((unit, is_idr),) in outputs:
         assert unit.startswith(b"\x00\x00\x00\x01") or unit.startswith(b"\x00\x00\x01")
         types = [nal_type for _, _, nal_type in nal_units(unit)]
         assert (NAL_IDR in types) == is_idr

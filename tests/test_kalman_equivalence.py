@@ -11,7 +11,6 @@ from __future__ import annotations
 # ---------------------------------------------------------------------------------------------
 # Reference: LandingEstimator at 6a848da, unchanged but for its name.
 # ---------------------------------------------------------------------------------------------
-
 import bisect
 import math
 from dataclasses import dataclass, field, replace
@@ -219,7 +218,9 @@ class ReferenceEstimator:
     def _trim(self) -> None:
         newest = self._entries[-1].t_s
         limit = self.params.history_max_entries
-        while len(self._entries) > limit or (len(self._entries) > 1 and self._entries[0].t_s < newest - self.params.history_s):
+        while len(self._entries) > limit or (
+            len(self._entries) > 1 and self._entries[0].t_s < newest - self.params.history_s
+        ):
             dropped = self._entries.pop(0)
             self._base = dropped.snapshot
 
@@ -316,7 +317,9 @@ class ReferenceEstimator:
     def _vision_noise(self, height_m: float) -> tuple[float, float]:
         p = self.params
         h = max(height_m, 0.0)
-        return max(p.vision_min_std_m, p.vision_lateral_std_per_m * h), max(p.vision_min_std_m, p.vision_height_std_per_m * h)
+        return max(p.vision_min_std_m, p.vision_lateral_std_per_m * h), max(
+            p.vision_min_std_m, p.vision_height_std_per_m * h
+        )
 
     def _turn_velocity(self, angle_rad: float) -> None:
         """Re-express the velocity after the assumed G turned by `angle_rad` about z."""
@@ -353,7 +356,10 @@ class ReferenceEstimator:
         self._aux = aux
         if self._gate_and_update(kf, z, h, r, p.gate_chi2_vision):
             self._aux = replace(
-                aux, last_fix_t_s=fix.t_capture_s, vision_height=(fix.t_capture_s, float(position[2])), rejections_in_row=0
+                aux,
+                last_fix_t_s=fix.t_capture_s,
+                vision_height=(fix.t_capture_s, float(position[2])),
+                rejections_in_row=0,
             )
             outcome.append("fix_fused")
         else:
@@ -361,7 +367,9 @@ class ReferenceEstimator:
             outcome.append("fix_rejected")
         return "+".join(outcome)
 
-    def _snap(self, fix: MarkerFix, position: np.ndarray, yaw_nav: float, sigma_lateral: float, sigma_height: float) -> str:
+    def _snap(
+        self, fix: MarkerFix, position: np.ndarray, yaw_nav: float, sigma_lateral: float, sigma_height: float
+    ) -> str:
         """Adopt the fix as the truth about G: position reset, velocity turned, no transient."""
         aux = self._aux
         offset = wrap_angle(fix.yaw_rad - yaw_nav)
@@ -400,9 +408,9 @@ import dataclasses  # noqa: E402
 
 import pytest  # noqa: E402
 
-from autoland.params import load_config  # noqa: E402
-from autoland.estimation import kalman  # noqa: E402
 from autoland.bench.flight_script import fly, landing_flight  # noqa: E402
+from autoland.estimation import kalman  # noqa: E402
+from autoland.params import load_config  # noqa: E402
 
 CONFIG = load_config()
 TOLERANCE = 1e-9
@@ -552,7 +560,7 @@ def test_closed_forms_equal_filterpys_generic_predict_and_update(seed):
     f[:3, 3:] = dt * np.eye(3)
     kf.predict(F=f, Q=np.diag([qp] * 3 + [qv] * 3))
     state = kalman.predict_state(state, dt, qp, qv)
-    for a, b in zip(kalman.filter_from_state(state), (kf.x, kf.P)):
+    for a, b in zip(kalman.filter_from_state(state), (kf.x, kf.P), strict=True):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
     # the yaw correction's rotation of (vx, vy)
     angle = rng.uniform(-0.5, 0.5)
@@ -578,5 +586,5 @@ def test_closed_forms_equal_filterpys_generic_predict_and_update(seed):
         vision.x, vision.P = kf.x, kf.P
         vision.update(position, R=np.diag(variances), H=h)
         kf.x, kf.P = vision.x, vision.P
-    for a, b in zip(kalman.filter_from_state(state), (kf.x, kf.P)):
+    for a, b in zip(kalman.filter_from_state(state), (kf.x, kf.P), strict=True):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)

@@ -11,6 +11,7 @@ import random
 import socket
 import threading
 import time
+from itertools import pairwise
 
 import pytest
 from hypothesis import given, settings
@@ -50,7 +51,10 @@ class ScriptedDrone:
         self.commands: list[at.ParsedAtCommand] = []
         self.lock = threading.Lock()
         self._stop = threading.Event()
-        self._threads = [threading.Thread(target=self._at_loop, daemon=True), threading.Thread(target=self._nav_loop, daemon=True)]
+        self._threads = [
+            threading.Thread(target=self._at_loop, daemon=True),
+            threading.Thread(target=self._nav_loop, daemon=True),
+        ]
         for thread in self._threads:
             thread.start()
 
@@ -80,7 +84,7 @@ class ScriptedDrone:
         while not self._stop.is_set():
             try:
                 data, _ = self.at_sock.recvfrom(65536)
-            except (socket.timeout, OSError):
+            except (TimeoutError, OSError):
                 continue
             with self.lock:
                 self.at_datagrams.append((time.monotonic(), data))
@@ -90,7 +94,7 @@ class ScriptedDrone:
         while not self._stop.is_set():
             try:
                 data, address = self.nav_sock.recvfrom(65536)
-            except (socket.timeout, OSError):
+            except (TimeoutError, OSError):
                 continue
             if data == b"\x01\x00\x00\x00":
                 self.client = address
@@ -143,7 +147,7 @@ def test_at_sender_repeats_ref_and_pcmd_every_30_ms_in_sequence(drone, params):
     assert seqs[0] == 1 and seqs == list(range(1, len(seqs) + 1)), "one counter, from 1, no gaps"
     assert all(len(d) <= 1024 for _, d in datagrams)
     refs = [t for (t, d) in datagrams if b"AT*REF" in d]
-    gaps = [b - a for a, b in zip(refs, refs[1:])]
+    gaps = [b - a for a, b in pairwise(refs)]
     assert len(refs) >= 20
     assert sorted(gaps)[len(gaps) // 2] == pytest.approx(params.at_interval_s, abs=0.01)
     assert max(gaps) < 0.1
@@ -180,7 +184,9 @@ def test_foreign_address_ignored_and_counted(drone, params):
         intruder.bind(("127.0.0.2", 0))  # the whole 127/8 is loopback on Linux
         try:
             for seq in range(1000, 1005):
-                intruder.sendto(demo_packet(int(HEALTHY | DroneState.FLYING), seq, major=3), ("127.0.0.1", link.navdata_local_port))
+                intruder.sendto(
+                    demo_packet(int(HEALTHY | DroneState.FLYING), seq, major=3), ("127.0.0.1", link.navdata_local_port)
+                )
             assert wait_until(lambda: link.health.navdata_foreign == 5)
         finally:
             intruder.close()
@@ -196,7 +202,7 @@ def test_rewakes_after_100_ms_of_silence(params):
             times = list(drone.wakeups)
     finally:
         drone.close()
-    gaps = [b - a for a, b in zip(times, times[1:])]
+    gaps = [b - a for a, b in pairwise(times)]
     assert len(times) >= 4
     assert min(gaps) >= params.navdata_wake_after_s * 0.9
     assert max(gaps) < params.navdata_wake_after_s + 0.08
@@ -270,7 +276,9 @@ def test_blocking_calls_time_out_with_clear_errors(drone, params):
         with pytest.raises(LinkTimeout, match="takeoff: not flying within 0.2 s"):
             link.takeoff(timeout_s=0.2)
         # After a failed takeoff the link releases bit 9 (no late takeoff).
-        assert wait_until(lambda: drone.commands[-2].args == (at.REF_BASE,) if drone.commands[-2].name == "REF" else False)
+        assert wait_until(
+            lambda: drone.commands[-2].args == (at.REF_BASE,) if drone.commands[-2].name == "REF" else False
+        )
         with pytest.raises(ValueError, match="roll"):
             link.move(1.5, 0, 0, 0)
         with pytest.raises(ValueError, match="camera"):
@@ -319,7 +327,9 @@ def test_navdata_handler_survives_any_bytes(data):
     link = ArDroneLink("127.0.0.1", 1, 1, 1, params=LINK_PARAMS, video=False)
     link._handle_navdata(data, 0.0)  # no sockets needed: the parser path alone
     health = link.health
-    assert health.navdata_packets + health.navdata_malformed + health.navdata_checksum_failures + health.navdata_stale == 1
+    assert (
+        health.navdata_packets + health.navdata_malformed + health.navdata_checksum_failures + health.navdata_stale == 1
+    )
 
 
 def test_blocking_call_from_a_callback_is_refused_not_a_deadlock(drone, params):
@@ -337,5 +347,7 @@ def test_blocking_call_from_a_callback_is_refused_not_a_deadlock(drone, params):
         drone.send_demo()
         assert wait_until(lambda: errors)
         time.sleep(0.1)
-        assert not any(c.args[0] & at.REF_TAKEOFF_BIT for c in list(drone.commands) if c.name == "REF"), "refused before any REF change"
+        assert not any(c.args[0] & at.REF_TAKEOFF_BIT for c in list(drone.commands) if c.name == "REF"), (
+            "refused before any REF change"
+        )
     assert errors[0].startswith("takeoff: blocking link calls cannot be made from a navdata or frame callback")

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from autoland.params import load_config
 from autoland.control.autopilot import Autopilot
+from autoland.params import load_config
 from autoland.sim.world import SimWorld
 from autoland.station.lockstep import LockstepRuntime
 

@@ -304,7 +304,13 @@ def test_layout_table_matches_the_sheet_sizes():
 
 # Round trips over generated values --------------------------------------------------------------
 
-_INT_RANGES = {"B": (0, 255), "H": (0, 0xFFFF), "h": (-0x8000, 0x7FFF), "I": (0, 0xFFFFFFFF), "i": (-(2**31), 2**31 - 1)}
+_INT_RANGES = {
+    "B": (0, 255),
+    "H": (0, 0xFFFF),
+    "h": (-0x8000, 0x7FFF),
+    "I": (0, 0xFFFFFFFF),
+    "i": (-(2**31), 2**31 - 1),
+}
 
 
 def _value_strategy(code: str, count: int):

@@ -6,12 +6,12 @@ import dataclasses
 import struct
 
 import pytest
-from conftest import fixture_file
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from autoland.ardrone import pave
 from autoland.ardrone.pave import PaveError, PaveFrame, PaveSplitter, encode_pave
+from conftest import fixture_file
 
 # Deterministic (house rule): the same 200 examples every run, nothing stored between runs.
 FAST = settings(max_examples=200, deadline=None, derandomize=True, database=None)

@@ -2,17 +2,19 @@
 
 from __future__ import annotations
 
+from itertools import pairwise
+
 import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from autoland.cli import main
 from autoland.bench.recorder_load import synthetic_flight
+from autoland.cli import main
+from autoland.params import load_config
 from autoland.record.metadata import flight_metadata
 from autoland.record.plot import TIME_PANELS, plot_flight
 from autoland.record.reader import read_recording
 from autoland.record.recorder import FlightRecorder
-from autoland.params import load_config
 
 
 @pytest.fixture(scope="module")
@@ -98,7 +100,7 @@ def test_plot_of_a_recorded_sim_flight_shows_its_data_and_the_video_stall():
     assert np.allclose(lines["vision_x"].get_ydata(), [v["position_g_m"][0] for v in fixes])
     assert np.allclose(lines["estimate_z"].get_ydata(), [v["position_g_m"][2] for _, v in recording.values("estimate")])
     times = sorted(v["t_capture_s"] for _, v in recording.values("marker"))
-    stalls = [(a, b) for a, b in zip(times, times[1:]) if b - a > VIDEO_GAP_S]
+    stalls = [(a, b) for a, b in pairwise(times) if b - a > VIDEO_GAP_S]
     assert len(series.video_gaps) == len(stalls) >= 1 and max(b - a for a, b in series.video_gaps) > 1.0
     assert [state for _, _, state in series.states] == [v["state"] for _, v in recording.values("transition")]
     assert series.touchdown_t is not None and series.outcome == "landed"

@@ -9,9 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from autoland.params import load_config
-from autoland.frames import ground_from_body
 from autoland.bench.vision import BANDS_M, BenchSettings, sample_poses
+from autoland.frames import ground_from_body
+from autoland.params import load_config
 from autoland.vision.camera import CameraModel
 from autoland.vision.detector import Detection, MarkerDetector
 from autoland.vision.pose import PoseError, PoseEstimator, marker_object_points
@@ -56,7 +56,10 @@ def bench_frames():
     for band in BANDS_M:
         for pose in sample_poses(renderer, band, 12, BenchSettings(), rng):
             found = detector.detect(renderer.render(pose.ground_from_body, pose.position_g_m, noise_rng))
-            hint = (pose.roll_rad + hint_rng.normal(0.0, math.radians(0.5)), pose.pitch_rad + hint_rng.normal(0.0, math.radians(0.5)))
+            hint = (
+                pose.roll_rad + hint_rng.normal(0.0, math.radians(0.5)),
+                pose.pitch_rad + hint_rng.normal(0.0, math.radians(0.5)),
+            )
             if found:
                 out.append((found[0], hint))
     assert len(out) >= 40
@@ -72,7 +75,11 @@ def test_fast_path_equals_the_generic_one_on_the_vision_bench_frames(bench_frame
     for i, (detection, hint) in enumerate(frames):
         hint = hint if use_hint else None
         _same_fix(fast.estimate(detection, i / 30.0, hint), generic.estimate_generic(detection, i / 30.0, hint))
-    assert (fast.solved, fast.flips_avoided, fast.without_hint) == (generic.solved, generic.flips_avoided, generic.without_hint)
+    assert (fast.solved, fast.flips_avoided, fast.without_hint) == (
+        generic.solved,
+        generic.flips_avoided,
+        generic.without_hint,
+    )
 
 
 def _corners(camera, roll, pitch, yaw, x, y, z):

@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from autoland.params import load_config
 from autoland.frames import ground_from_body, wrap_angle
+from autoland.params import load_config
 from autoland.vision.camera import CameraModel
 from autoland.vision.detector import Detection
 from autoland.vision.pose import PoseError, PoseEstimator, ground_pose, marker_object_points
@@ -131,8 +131,9 @@ def test_epnp_offers_its_solution_and_the_mirrored_one():
 
 
 def test_the_mirror_of_one_ippe_solution_is_the_other():
-    from autoland.vision.pose import _mirrored
     import cv2
+
+    from autoland.vision.pose import _mirrored
 
     camera = CAMERAS["nominal"]
     estimator = PoseEstimator(camera, CONFIG.marker, CONFIG.vision)
@@ -141,7 +142,9 @@ def test_the_mirror_of_one_ippe_solution_is_the_other():
     mirrored, _ = cv2.Rodrigues(_mirrored(first.rvec, first.tvec))
     other, _ = cv2.Rodrigues(second.rvec)
     angle = math.degrees(math.acos(np.clip((np.trace(mirrored.T @ other) - 1) / 2, -1, 1)))
-    separation = math.degrees(math.acos(np.clip(first.pose.ground_from_body[2] @ second.pose.ground_from_body[2], -1, 1)))
+    separation = math.degrees(
+        math.acos(np.clip(first.pose.ground_from_body[2] @ second.pose.ground_from_body[2], -1, 1))
+    )
     assert separation > 5.0 and angle < 0.1 * separation  # first-order exact
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import socket
 import struct
 import time
+from itertools import pairwise
 
 import av
 import pytest
@@ -79,13 +80,17 @@ class RawClient:
                 self.send_at(keep_alive)
             try:
                 data = self.packet()
-            except socket.timeout:
+            except TimeoutError:
                 self.wake()
                 continue
             received.append(data)
             if predicate(header(data)[1]):
                 return received
-        raise AssertionError(f"no packet matching within {timeout_s} s; last state {header(received[-1])[1]:#x}" if received else "no navdata")
+        raise AssertionError(
+            f"no packet matching within {timeout_s} s; last state {header(received[-1])[1]:#x}"
+            if received
+            else "no navdata"
+        )
 
 
 def header(data: bytes) -> tuple[int, int, int, int]:
@@ -180,7 +185,7 @@ def test_stale_at_sequence_ignored_and_seq_1_resets(client, server):
 
 def test_full_navdata_at_about_200_hz_with_the_selected_options(client):
     options_mask = (1 << 0) | (1 << 1) | (1 << 10)  # demo, time, altitude
-    client.send_at('CONFIG,"general:navdata_options","%d"' % options_mask)
+    client.send_at(f'CONFIG,"general:navdata_options","{options_mask}"')
     client.packets_until(lambda state: state & BIT_ACK)
     client.send_at("CTRL,5,0")
     client.packets_until(lambda state: not state & BIT_ACK, keep_alive="CTRL,5,0")
@@ -206,7 +211,7 @@ def read_pave_stream(port: int, seconds: float) -> bytes:
         while time.monotonic() < deadline:
             try:
                 chunk = sock.recv(65536)
-            except socket.timeout:
+            except TimeoutError:
                 continue
             if not chunk:
                 break
@@ -235,7 +240,7 @@ def test_pave_frames_that_pyav_decodes(server):
     assert frame_types[0] == 1, "a viewer starts on an IDR"
     assert set(frame_types) <= {1, 3}
     idrs = [i for i, t in enumerate(frame_types) if t == 1]
-    assert len(idrs) >= 2 and all(b - a == 15 for a, b in zip(idrs, idrs[1:])), f"an IDR every 15 frames: {frame_types}"
+    assert len(idrs) >= 2 and all(b - a == 15 for a, b in pairwise(idrs)), f"an IDR every 15 frames: {frame_types}"
     assert numbers == list(range(numbers[0], numbers[0] + len(numbers)))
     assert len(pictures) >= len(headers) - 1, "every access unit decodes (zero latency: one out per one in)"
     assert (pictures[0].width, pictures[0].height) == (640, 360)

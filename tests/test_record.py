@@ -29,13 +29,17 @@ def _small_flight(path, n=300, seed=3, **kwargs):
     """Raw messages with known bytes and times on all three raw channels, plus derived ones."""
     rng = random.Random(seed)
     sent = []
-    with FlightRecorder(path, flight_metadata(load_config(), drone={"firmware": "2.4.8"}, mode="test"), **kwargs) as rec:
+    with FlightRecorder(
+        path, flight_metadata(load_config(), drone={"firmware": "2.4.8"}, mode="test"), **kwargs
+    ) as rec:
         for i in range(n):
             t = 50.0 + i * 0.005
             channel = ("navdata_in", "video_in", "at_out")[i % 3]
             data = rng.randbytes(rng.randint(1, 900))
             rec.raw(channel, t, data)
-            rec.derived("estimate", t, {"t_s": t, "i": i, "position_g_m": np.array([i, -i, 0.5]), "velocity_g_m_s": [0, 0, 0]})
+            rec.derived(
+                "estimate", t, {"t_s": t, "i": i, "position_g_m": np.array([i, -i, 0.5]), "velocity_g_m_s": [0, 0, 0]}
+            )
             sent.append((channel, t, data))
     return sent
 
@@ -47,7 +51,7 @@ def test_round_trip_keeps_bytes_times_and_metadata(tmp_path):
     assert rec.complete and rec.problems == []
     raw = [m for m in rec.messages if m.topic.startswith("/raw/")]
     assert [(m.name, m.data) for m in raw] == [(c, d) for c, _, d in sent]
-    assert all(abs(m.t_s - t) < 1e-9 for m, (_, t, _) in zip(raw, sent))
+    assert all(abs(m.t_s - t) < 1e-9 for m, (_, t, _) in zip(raw, sent, strict=True))
     estimates = rec.values("estimate")
     assert [v["i"] for _, v in estimates] == list(range(len(sent)))
     assert estimates[7][1]["position_g_m"] == [7.0, -7.0, 0.5]
@@ -322,7 +326,12 @@ def test_commands_report_corrupted_files_in_one_line_each(tmp_path):
             demo = DemoOption.from_si(2, 0, 90.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
             t = 10_000_000_000 + i * 66_000_000
             writer.add_message(raw, log_time=t, data=demo_navdata_bytes(1 << 10, i + 1, demo), publish_time=t)
-            writer.add_message(nav, log_time=t, data=b'{"t_capture_s": 1.0, "height_m": 0.0, "yaw_rad": 0.0}' if i else b"{oops", publish_time=t)
+            writer.add_message(
+                nav,
+                log_time=t,
+                data=b'{"t_capture_s": 1.0, "height_m": 0.0, "yaw_rad": 0.0}' if i else b"{oops",
+                publish_time=t,
+            )
         writer.add_message(foreign, log_time=11_000_000_000, data=b"\x01", publish_time=0)
         writer.add_message(99, log_time=11_000_000_000, data=b"?", publish_time=0)
         writer.finish()

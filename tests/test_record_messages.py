@@ -62,7 +62,9 @@ def test_navdata_marker_estimate_control_transition_summary():
     assert est["position_g_m"] == [0.1, 0.2, None] and est["last_fix_t_s"] == T - 0.2
     assert est["covariance"][0][0] == 1.23457e-4 and len(est["covariance"]) == 6
 
-    out = ControlOutput(FlightAction.TAKEOFF, PilotCommand(False, 0.1, -0.123456789012, 0.0, 0.0), "TAKEOFF", height_m=0.3333333333)
+    out = ControlOutput(
+        FlightAction.TAKEOFF, PilotCommand(False, 0.1, -0.123456789012, 0.0, 0.0), "TAKEOFF", height_m=0.3333333333
+    )
     control = _check("control", control_message(T, out, height_m=out.height_m, error_m=None))
     assert control["action"] == "takeoff" and control["state"] == "TAKEOFF"
     assert control["command"]["pitch"] == -0.123456789012  # exact: replay compares it with the AT datagram

@@ -6,14 +6,13 @@ import random
 
 import pytest
 
-from conftest import fixture_file
-
 from autoland.ardrone.h264 import H264Decoder
 from autoland.ardrone.pave import PaveSplitter
 from autoland.record.reader import read_recording
 from autoland.record.recorder import FlightRecorder
 from autoland.record.replay import ReplayDrone, replay_recording
 from autoland.station.inputs import nav_sample_from_navdata
+from conftest import fixture_file
 
 # In increasing sequence order, as the link would accept them.
 NAVDATA = [

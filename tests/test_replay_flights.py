@@ -19,6 +19,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from itertools import pairwise
 from pathlib import Path
 
 import pytest
@@ -98,7 +99,7 @@ def test_the_marker_lost_flight_loses_and_regains_the_marker(replays):
     recording, report = replays("marker_lost")
     assert {"HOLD", "REACQUIRE"} & set(report.recorded_states)
     times = [m.t_s for m in recording.topic("/marker")]
-    assert max(b - a for a, b in zip(times, times[1:])) > 1.0  # the video stalled
+    assert max(b - a for a, b in pairwise(times)) > 1.0  # the video stalled
     states = report.recorded_states
     assert states.index("ACQUIRE") < max(i for i, s in enumerate(states) if s in ("HOLD", "REACQUIRE"))
     assert report.replayed_states[-1] == "DONE"
@@ -135,7 +136,7 @@ _RERECORD = textwrap.dedent(
     from autoland.record.reader import read_recording
     from autoland.record.recorder import FlightRecorder
     source = read_recording(sys.argv[1])
-    with FlightRecorder(sys.argv[2], {k: v for k, v in source.metadata["autoland"].items()}, flush_interval_s=0.2) as rec:
+    with FlightRecorder(sys.argv[2], dict(source.metadata["autoland"]), flush_interval_s=0.2) as rec:
         start, wall = source.messages[0].t_s, time.monotonic()
         for i, m in enumerate(sorted(source.messages, key=lambda m: m.t_s)):
             delay = (m.t_s - start) / 8 - (time.monotonic() - wall)  # the flight at 8x speed
@@ -154,7 +155,9 @@ _RERECORD = textwrap.dedent(
 @pytest.mark.slow
 def test_a_flight_killed_mid_recording_still_replays(tmp_path):
     killed = tmp_path / "killed.mcap"
-    child = subprocess.Popen([sys.executable, "-c", _RERECORD, str(_flight("clean")), str(killed)], stdout=subprocess.PIPE, text=True)
+    child = subprocess.Popen(
+        [sys.executable, "-c", _RERECORD, str(_flight("clean")), str(killed)], stdout=subprocess.PIPE, text=True
+    )
     assert child.stdout.readline().strip() == "flying"
     time.sleep(1.0)
     child.send_signal(signal.SIGKILL)
@@ -172,7 +175,7 @@ def test_replay_with_another_config_reports_the_difference(tmp_path):
     tuned.write_text("camera:\n  fx_px: 770.0\n  fy_px: 770.0\n")  # another calibration: fixes scale by 10 %
     result = CliRunner().invoke(main, ["replay", str(cut), "--fast", "--config", str(tuned)])
     assert result.exit_code == 0, result.output
-    line = next(l for l in result.output.splitlines() if l.startswith("estimate:"))
+    line = next(text for text in result.output.splitlines() if text.startswith("estimate:"))
     max_cm = float(line.split("max ")[1].split(" cm")[0])
     assert max_cm > 0.5  # the new estimates differ, and it says by how much
     bad = tmp_path / "bad.yaml"

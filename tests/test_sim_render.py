@@ -9,8 +9,8 @@ import cv2
 import numpy as np
 import pytest
 
-from autoland.params import load_config
 from autoland.frames import ground_from_body
+from autoland.params import load_config
 from autoland.sim.render import FloorRenderer, marker_corners_g
 from autoland.vision.camera import CameraModel
 
@@ -92,10 +92,14 @@ def test_marker_is_detected_where_camera_model_projects_it(config, camera, detai
 
 
 def test_camera_mounting_offset_and_correction_are_honoured(config):
-    params = dataclasses.replace(config.camera, mount_offset_body_m=(0.06, -0.03, -0.04), mount_correction_rpy_rad=(0.03, -0.02, 0.05))
+    params = dataclasses.replace(
+        config.camera, mount_offset_body_m=(0.06, -0.03, -0.04), mount_correction_rpy_rad=(0.03, -0.02, 0.05)
+    )
     camera = CameraModel.from_params(params)
     renderer = renderer_for(config, camera, detail="stream")
-    detector = aruco_detector(cv2.aruco.CORNER_REFINE_SUBPIX, minMarkerDistanceRate=config.vision.min_marker_distance_rate)
+    detector = aruco_detector(
+        cv2.aruco.CORNER_REFINE_SUBPIX, minMarkerDistanceRate=config.vision.min_marker_distance_rate
+    )
     used = 0
     for r_gb, position in random_poses(3, 8, heights=(1.0, 1.4), spread=(0.1, 0.1)):
         truth = true_pixels(camera, marker_corners_g(config.marker), r_gb, position)
@@ -160,7 +164,9 @@ def test_sensor_detail_is_softer_than_the_stream(config, camera):
 
 def test_tilt_and_yaw_move_the_marker_in_the_image(config, camera):
     renderer = renderer_for(config, camera)
-    detector = aruco_detector(cv2.aruco.CORNER_REFINE_CONTOUR, minMarkerDistanceRate=config.vision.min_marker_distance_rate)
+    detector = aruco_detector(
+        cv2.aruco.CORNER_REFINE_CONTOUR, minMarkerDistanceRate=config.vision.min_marker_distance_rate
+    )
     above = np.array([0.0, 0.0, 1.2])
 
     def centre(r_gb):

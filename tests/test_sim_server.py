@@ -15,8 +15,8 @@ from hypothesis import strategies as st
 from autoland.ardrone import at
 from autoland.ardrone.h264 import H264Decoder
 from autoland.ardrone.navdata import parse_navdata
-from autoland.ardrone.states import DroneState
 from autoland.ardrone.pave import PaveSplitter
+from autoland.ardrone.states import DroneState
 from autoland.params import load_config
 from autoland.sim.server import SimDroneServer
 from autoland.sim.server_video import FrontView
@@ -52,7 +52,7 @@ class Client:
             try:
                 data, _ = self.nav.recvfrom(65536)
                 return parse_navdata(data)
-            except socket.timeout:
+            except TimeoutError:
                 self.nav.sendto(b"\x01\x00\x00\x00", ("127.0.0.1", self.ports["navdata"]))
 
     def close(self) -> None:
@@ -79,7 +79,7 @@ def test_garbage_to_every_port_never_stops_the_server():
                 size = rng.choice([0, 1, 3, 4, 7, 50, 600, 1023, 1024, 1025, 3000])
                 data = rng.randbytes(size)
                 if index % 3 == 0:  # almost-AT: the parser's edge cases, not only noise
-                    data = rng.choice([b"AT*REF=", b"AT*PCMD=5,1,", b"AT*CONFIG=9,\"", b"AT*X=1\r", b"\r\r"]) + data[:40]
+                    data = rng.choice([b"AT*REF=", b"AT*PCMD=5,1,", b'AT*CONFIG=9,"', b"AT*X=1\r", b"\r\r"]) + data[:40]
                 junk.sendto(data, ("127.0.0.1", ports["at"] if index % 2 else ports["navdata"]))
                 if index % 20 == 0:
                     time.sleep(0.002)
@@ -236,7 +236,12 @@ def test_front_view_moves_with_attitude():
 
 
 @settings(max_examples=300, deadline=None)
-@given(st.lists(st.one_of(st.binary(max_size=80), st.sampled_from([b"AT*REF=", b"AT*PCMD=", b",", b"\r", b'"', b"1", b"-"])), max_size=20))
+@given(
+    st.lists(
+        st.one_of(st.binary(max_size=80), st.sampled_from([b"AT*REF=", b"AT*PCMD=", b",", b"\r", b'"', b"1", b"-"])),
+        max_size=20,
+    )
+)
 def test_at_handler_survives_any_datagram(pieces):
     world = SimWorld(CONFIG, seed=0)
     server = SimDroneServer(world, params=CONFIG.server)  # not started: the parser path alone

@@ -40,7 +40,18 @@ def test_autoland_sim_port_in_use_is_one_line():
         squatter.bind(("127.0.0.1", 0))
         port = squatter.getsockname()[1]
         result = subprocess.run(
-            [sys.executable, "-m", "autoland", "sim", "--at-port", str(port), "--navdata-port", "0", "--video-port", "0"],
+            [
+                sys.executable,
+                "-m",
+                "autoland",
+                "sim",
+                "--at-port",
+                str(port),
+                "--navdata-port",
+                "0",
+                "--video-port",
+                "0",
+            ],
             capture_output=True,
             text=True,
             timeout=30,

@@ -8,11 +8,14 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from autoland.params import load_config
 from autoland.frames import body_from_drone_attitude, body_from_drone_vector, wrap_angle
+from autoland.params import load_config
 from autoland.sim import world as world_module
 from autoland.sim.world import (
+    BATTERY_LOW_BIT,
     CTRL_DEFAULT,
     CTRL_FLYING,
     CTRL_HOVERING,
@@ -21,7 +24,6 @@ from autoland.sim.world import (
     CTRL_TAKING_OFF,
     EMERGENCY_BIT,
     FLYING_BIT,
-    BATTERY_LOW_BIT,
     Mode,
     SimWorld,
 )
@@ -163,7 +165,9 @@ def _naive_pid_flight(config, feedback, seed, seconds=30.0):
         integral += error * period
         u_g = gains.kp * error + gains.ki * integral - gains.kd * v_g
         u_body = np.array([c * u_g[0] + s * u_g[1], -s * u_g[0] + c * u_g[1]])
-        world.pcmd(PilotCommand(hover=False, pitch=float(np.clip(-u_body[0], -1, 1)), roll=float(np.clip(-u_body[1], -1, 1))))
+        world.pcmd(
+            PilotCommand(hover=False, pitch=float(np.clip(-u_body[0], -1, 1)), roll=float(np.clip(-u_body[1], -1, 1)))
+        )
         world.step(period)
         xs.append(world.truth.position_g_m[0])
     return np.array(xs)
@@ -395,7 +399,7 @@ def test_same_seed_same_flight_and_rendering_does_not_change_it(config):
     c_report, c_position, _ = fly(7, render=False)
     d_report, _, d_frames = fly(8, render=True)
     assert a_report == b_report and np.array_equal(a_position, b_position)
-    assert all(np.array_equal(x, y) for x, y in zip(a_frames, b_frames))
+    assert all(np.array_equal(x, y) for x, y in zip(a_frames, b_frames, strict=True))
     assert a_report == c_report and np.array_equal(a_position, c_position)
     assert a_report != d_report
     assert not np.array_equal(a_frames[-1], d_frames[-1])
@@ -461,7 +465,6 @@ def test_state_bits_match_the_codec(config):
 
 # -- wire-fed inputs never take the world down -------------------------------------------------
 
-from hypothesis import given, settings, strategies as st  # noqa: E402
 
 _CONFIG_KEYS = st.sampled_from(
     ["control:euler_angle_max", "control:control_vz_max", "control:control_yaw", "control:altitude_max",
@@ -491,7 +494,9 @@ def hovering_world(config):
 
 
 @settings(max_examples=40, deadline=None)
-@given(commands=st.lists(st.tuples(st.booleans(), _FRACTIONS, _FRACTIONS, _FRACTIONS, _FRACTIONS), min_size=1, max_size=6))
+@given(
+    commands=st.lists(st.tuples(st.booleans(), _FRACTIONS, _FRACTIONS, _FRACTIONS, _FRACTIONS), min_size=1, max_size=6)
+)
 def test_any_pcmd_leaves_the_state_finite_and_the_tilt_bounded(config, hovering_world, commands):
     world = copy.deepcopy(hovering_world)
     for hover, roll, pitch, gaz, yaw in commands:

@@ -71,11 +71,17 @@ def _outcome(result, on_marker=True):
 @pytest.mark.parametrize(
     "result, on_marker, code",
     [
-        ("landed", True, codes.EXIT_LANDED), ("landed", False, codes.EXIT_OFF_MARKER), ("refused", False, codes.EXIT_PREFLIGHT),
-        ("link_lost", False, codes.EXIT_LINK_LOST), ("aborted", False, codes.EXIT_ABORTED),
-        ("emergency", False, codes.EXIT_ABORTED), ("timeout", False, codes.EXIT_TIMEOUT),
-        ("marker_lost", False, codes.EXIT_OFF_MARKER), ("battery_low", False, codes.EXIT_OFF_MARKER),
-        ("takeoff_failed", False, codes.EXIT_TAKEOFF_FAILED), ("dry_run", False, codes.EXIT_LANDED),
+        ("landed", True, codes.EXIT_LANDED),
+        ("landed", False, codes.EXIT_OFF_MARKER),
+        ("refused", False, codes.EXIT_PREFLIGHT),
+        ("link_lost", False, codes.EXIT_LINK_LOST),
+        ("aborted", False, codes.EXIT_ABORTED),
+        ("emergency", False, codes.EXIT_ABORTED),
+        ("timeout", False, codes.EXIT_TIMEOUT),
+        ("marker_lost", False, codes.EXIT_OFF_MARKER),
+        ("battery_low", False, codes.EXIT_OFF_MARKER),
+        ("takeoff_failed", False, codes.EXIT_TAKEOFF_FAILED),
+        ("dry_run", False, codes.EXIT_LANDED),
     ],
 )
 def test_exit_codes(result, on_marker, code):
@@ -90,8 +96,11 @@ def test_percentiles_interpolate():
 
 
 def test_summary_has_exactly_the_issues_fields_and_relative_state_times():
-    pilot = SimpleNamespace(outcome=_outcome("landed"), frames_processed=321,
-                            transitions=[Transition("IDLE", 100.0, "start"), Transition("TAKEOFF", 100.5, "on the ground")])
+    pilot = SimpleNamespace(
+        outcome=_outcome("landed"),
+        frames_processed=321,
+        transitions=[Transition("IDLE", 100.0, "start"), Transition("TAKEOFF", 100.5, "on the ground")],
+    )
     summary = flight_summary(pilot, t0_s=100.0, vision_hz=29.97, latencies_s=[0.02, 0.03, 0.04])
     assert set(summary) == {"landed", "on_marker", "final_error_m", "yaw_error_deg", "duration_s", "states",
                             "frames_processed", "vision_hz", "latency_ms_p50", "latency_ms_p95"}

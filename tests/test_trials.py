@@ -42,12 +42,20 @@ def _yaml(tmp_path, text: str):
 @pytest.mark.parametrize(
     "text, expected",
     [
-        ("trials:\n  profiles:\n    default:\n      start_distance_m: [1.2, 0.8]\n",
-         "trials.profiles.default.start_distance_m: inverted range [1.2, 0.8]"),
-        ("trials:\n  profiles:\n    harsh:\n      wind_sped_m_s: [0, 1]\n", "trials.profiles.harsh.wind_sped_m_s: unknown key"),
+        (
+            "trials:\n  profiles:\n    default:\n      start_distance_m: [1.2, 0.8]\n",
+            "trials.profiles.default.start_distance_m: inverted range [1.2, 0.8]",
+        ),
+        (
+            "trials:\n  profiles:\n    harsh:\n      wind_sped_m_s: [0, 1]\n",
+            "trials.profiles.harsh.wind_sped_m_s: unknown key",
+        ),
         ("trials:\n  colour: red\n", "trials.colour: unknown key"),
         ("trials:\n  success_error_m: -0.05\n", "trials.success_error_m: must be > 0"),
-        ("trials:\n  profiles:\n    default:\n      video_delay_s: [0.1, 0.9]\n", "trials.profiles.default.video_delay_s: must be <= 0.5"),
+        (
+            "trials:\n  profiles:\n    default:\n      video_delay_s: [0.1, 0.9]\n",
+            "trials.profiles.default.video_delay_s: must be <= 0.5",
+        ),
     ],
 )
 def test_bad_trials_section_is_one_line(tmp_path, text, expected):
@@ -101,7 +109,9 @@ def test_conditions_stay_in_their_ranges_and_depend_on_seed_and_index_only(confi
 
 
 def test_a_fixed_range_fixes_the_value(config):
-    profile = dataclasses.replace(config.trials.profiles["default"], start_distance_m=(1.0, 1.0), gust_std_m_s=(0.0, 0.0))
+    profile = dataclasses.replace(
+        config.trials.profiles["default"], start_distance_m=(1.0, 1.0), gust_std_m_s=(0.0, 0.0)
+    )
     assert {draw_conditions(profile, 0, i).start_distance_m for i in range(5)} == {1.0}
 
 
@@ -154,7 +164,7 @@ def test_jittered_world_delays_messages_within_the_bound_and_in_order(config):
         jittered.step(0.005)
     jittered.step(0.05)
     assert [r for _, r in delivered] == [r for _, r in sent]  # all, in order
-    lateness = [d - s for (d, _), (s, _) in zip(delivered, sent)]
+    lateness = [d - s for (d, _), (s, _) in zip(delivered, sent, strict=True)]
     assert min(lateness) >= 0 and max(lateness) <= 0.02 + 0.005 + 1e-9 and max(lateness) > 0.005
     jittered.command(FlightAction.TAKEOFF)
     jittered.step(0.1)
@@ -164,7 +174,9 @@ def test_jittered_world_delays_messages_within_the_bound_and_in_order(config):
         captures.append(jittered.navdata_report().t_capture_s)
     assert captures == sorted(captures)
     ages = [world.t_s - c for c in captures[-1:]]
-    assert all(world.scenario.navdata_delay_s - 1e-9 <= a <= world.scenario.navdata_delay_s + 0.02 + 0.005 for a in ages)
+    assert all(
+        world.scenario.navdata_delay_s - 1e-9 <= a <= world.scenario.navdata_delay_s + 0.02 + 0.005 for a in ages
+    )
 
 
 # ---------------------------------------------------------------------------------- runs
@@ -186,10 +198,21 @@ def test_per_trial_results_are_identical_with_one_and_two_workers(config):
 
 def _record(strategy, index, *, success, error, yaw, time_s, failure=None, ignoring_yaw=None):
     return {
-        "strategy": strategy, "index": index, "seed": index, "parameters": {},
-        "outcome": {"success": success, "success_ignoring_yaw": success if ignoring_yaw is None else ignoring_yaw,
-                    "failure": failure, "final_error_m": error, "yaw_error_deg": yaw, "landing_time_s": time_s,
-                    "final_position_g_m": None if error is None else [error, 0.0], "vision_hz": 30.0, "sim_time_s": 20.0},
+        "strategy": strategy,
+        "index": index,
+        "seed": index,
+        "parameters": {},
+        "outcome": {
+            "success": success,
+            "success_ignoring_yaw": success if ignoring_yaw is None else ignoring_yaw,
+            "failure": failure,
+            "final_error_m": error,
+            "yaw_error_deg": yaw,
+            "landing_time_s": time_s,
+            "final_position_g_m": None if error is None else [error, 0.0],
+            "vision_hz": 30.0,
+            "sim_time_s": 20.0,
+        },
         "wall_s": 5.0,
     }
 
@@ -199,7 +222,9 @@ def test_report_has_exactly_issue_7_keys_and_paper_definitions():
         _record("slicing", 0, success=True, error=0.02, yaw=1.0, time_s=10.0),
         _record("slicing", 1, success=True, error=0.04, yaw=3.0, time_s=14.0),
         _record("slicing", 2, success=False, error=0.09, yaw=2.0, time_s=30.0, failure="final error > 5 cm"),
-        _record("px4", 0, success=False, error=0.03, yaw=80.0, time_s=8.0, failure="yaw error > 5 deg", ignoring_yaw=True),
+        _record(
+            "px4", 0, success=False, error=0.03, yaw=80.0, time_s=8.0, failure="yaw error > 5 deg", ignoring_yaw=True
+        ),
         _record("px4", 1, success=False, error=None, yaw=None, time_s=None, failure="marker_lost"),
     ]
     document = report.build_report(records, ("slicing", "px4"), {"profile": "default", "seed": 0})
@@ -219,7 +244,10 @@ def test_report_has_exactly_issue_7_keys_and_paper_definitions():
     table = report.markdown_table(document)
     assert "| Paper (real, slicing) | `slicing` | `px4` |" in table
     assert "| 3 | The percentage of successful landings | 85.0 % | 66.7 % | 0.0 % |" in table
-    assert "| 5 | The average distance, camera centre to marker centre, after successful landing | 2.9 cm | 3.0 cm | – |" in table
+    assert (
+        "| 5 | The average distance, camera centre to marker centre, after successful landing | 2.9 cm | 3.0 cm | – |"
+        in table
+    )
     assert "success not counting the yaw error | – | 66.7 % | 50.0 % |" in table
 
 
@@ -250,8 +278,26 @@ def test_cli_writes_json_markdown_and_plot(tmp_path):
     # A mission timeout of 3 s: the trial ends quickly (landing where it is) and is a failure.
     path = _yaml(tmp_path, "control:\n  phases:\n    mission_timeout_s: 3.0\n")
     out = tmp_path / "t.json"
-    result = CliRunner().invoke(main, ["trials", "--trials", "1", "--strategy", "pid", "--workers", "1", "--config", str(path),
-                                       "--json", str(out), "--markdown", str(tmp_path / "t.md"), "--plot", str(tmp_path / "t.png")])
+    result = CliRunner().invoke(
+        main,
+        [
+            "trials",
+            "--trials",
+            "1",
+            "--strategy",
+            "pid",
+            "--workers",
+            "1",
+            "--config",
+            str(path),
+            "--json",
+            str(out),
+            "--markdown",
+            str(tmp_path / "t.md"),
+            "--plot",
+            str(tmp_path / "t.png"),
+        ],
+    )
     assert result.exit_code == 0, result.output
     document = json.loads(out.read_text())
     assert set(document["strategies"]["pid"]) == set(report.STRATEGY_KEYS)

@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from autoland.params import load_config
 from autoland.control.autopilot import Autopilot
 from autoland.control.baseline_px4 import position_control, tilt_demand
 from autoland.control.strategies import Situation, make_strategy, strategy_names
+from autoland.params import load_config
 from autoland.sim.world import SimWorld
 
 
@@ -36,7 +36,9 @@ def test_tilt_demand_maps_acceleration_onto_the_drones_maximum_tilt(config):
     drone = config.control.px4.drone
     full = drone.gravity_m_s2 * math.tan(drone.tilt_max_rad)
     assert tilt_demand(np.array([full, 0.0]), drone) == pytest.approx([1.0, 0.0])
-    assert tilt_demand(np.array([0.0, -full / 2]), drone)[1] == pytest.approx(-math.atan(math.tan(drone.tilt_max_rad) / 2) / drone.tilt_max_rad)
+    assert tilt_demand(np.array([0.0, -full / 2]), drone)[1] == pytest.approx(
+        -math.atan(math.tan(drone.tilt_max_rad) / 2) / drone.tilt_max_rad
+    )
     assert np.hypot(*tilt_demand(np.array([10 * full, 10 * full]), drone)) == pytest.approx(1.0)
     # P on position -> P on velocity: towards the target, braking when already moving there.
     towards = position_control(np.array([0.5, 0.0]), np.zeros(2), 0.95, 1.8, 5.0, drone)

@@ -11,13 +11,32 @@ from autoland.cli import main
 
 def test_small_bench_writes_json_and_markdown(tmp_path):
     out_json, out_md = tmp_path / "v.json", tmp_path / "v.md"
-    result = CliRunner().invoke(main, ["bench", "vision", "--frames", "4", "--marker-free", "4", "--solvers", "ippe_square,epnp",
-                                       "--refinements", "subpix", "--json", str(out_json), "--markdown", str(out_md)])
+    result = CliRunner().invoke(
+        main,
+        [
+            "bench",
+            "vision",
+            "--frames",
+            "4",
+            "--marker-free",
+            "4",
+            "--solvers",
+            "ippe_square,epnp",
+            "--refinements",
+            "subpix",
+            "--json",
+            str(out_json),
+            "--markdown",
+            str(out_md),
+        ],
+    )
     assert result.exit_code == 0, result.output
     data = json.loads(out_json.read_text())
     assert [b["band_m"] for b in data["bands"]] == [[0.2, 0.5], [0.5, 1.0], [1.0, 1.5], [1.5, 2.0]]
     rows = data["bands"][2]["results"]
-    assert {(r["solver"], r["hint"]) for r in rows} == {(s, h) for s in ("ippe_square", "epnp") for h in ("none", "imu", "imu_tilt")}
+    assert {(r["solver"], r["hint"]) for r in rows} == {
+        (s, h) for s in ("ippe_square", "epnp") for h in ("none", "imu", "imu_tilt")
+    }
     default = next(r for r in rows if (r["solver"], r["hint"]) == ("ippe_square", "imu_tilt"))
     assert default["visible"] == 4 and default["detected"] >= 3
     assert default["height_median_pct"] < 5.0  # a working pipeline, not a figure

@@ -72,7 +72,9 @@ def test_ros_camera_info_yaml(tmp_path):
 def test_config_calibration_file_replaces_the_numbers_and_keeps_the_mounting(tmp_path):
     path = tmp_path / "bottom.yaml"
     path.write_text(ROS_YAML)
-    params = dataclasses.replace(load_config().camera, calibration_file=str(path), mount_offset_body_m=(0.1, 0.0, -0.02))
+    params = dataclasses.replace(
+        load_config().camera, calibration_file=str(path), mount_offset_body_m=(0.1, 0.0, -0.02)
+    )
     camera = CameraModel.from_params(params)
     np.testing.assert_allclose(camera.camera_matrix, K)
     assert (camera.width_px, camera.height_px) == (320, 240)
@@ -123,14 +125,24 @@ def test_filestorage_missing_distortion_names_it(tmp_path):
 @pytest.mark.parametrize(
     "text, expected",
     [
-        (ROS_YAML.replace("data: [412.5, 0, 161.2, 0, 410.75, 118.9, 0, 0, 1]", "data: [412.5, 0, 161.2]"),
-         "camera_matrix: rows x cols (3 x 3) does not match 3"),
-        (ROS_YAML.replace("data: [412.5, 0, 161.2, 0, 410.75, 118.9, 0, 0, 1]", "data: [-1, 0, 161.2, 0, 410.75, 118.9, 0, 0, 1]"),
-         "not a camera matrix"),
+        (
+            ROS_YAML.replace("data: [412.5, 0, 161.2, 0, 410.75, 118.9, 0, 0, 1]", "data: [412.5, 0, 161.2]"),
+            "camera_matrix: rows x cols (3 x 3) does not match 3",
+        ),
+        (
+            ROS_YAML.replace(
+                "data: [412.5, 0, 161.2, 0, 410.75, 118.9, 0, 0, 1]", "data: [-1, 0, 161.2, 0, 410.75, 118.9, 0, 0, 1]"
+            ),
+            "not a camera matrix",
+        ),
         (ROS_YAML.replace("plumb_bob", "equidistant"), "distortion_model: 'equidistant' is not supported"),
         (ROS_YAML.replace("image_width: 320", "image_width: wide"), "image_width: expected a number"),
-        (ROS_YAML.replace("  cols: 5\n  data: [-0.021, 0.043, 0.0011, -0.0007, 0.002]", "  cols: 3\n  data: [0.1, 0.2, 0.3]"),
-         "expected 4, 5, 8, 12 or 14"),
+        (
+            ROS_YAML.replace(
+                "  cols: 5\n  data: [-0.021, 0.043, 0.0011, -0.0007, 0.002]", "  cols: 3\n  data: [0.1, 0.2, 0.3]"
+            ),
+            "expected 4, 5, 8, 12 or 14",
+        ),
         ("camera_matrix: [\n", "not valid YAML"),
         ("- 1\n- 2\n", "expected a mapping"),
         ("%YAML:1.0\n---\ncamera_matrix: [1, 2\n", "not a readable OpenCV FileStorage file"),
@@ -165,12 +177,21 @@ def test_any_bytes_give_a_calibration_or_a_calibration_error(tmp_path_factory, d
 @settings(max_examples=60, deadline=None)
 @given(
     st.dictionaries(
-        st.sampled_from(["image_width", "image_height", "camera_matrix", "distortion_coefficients", "distortion_model"]),
+        st.sampled_from(
+            ["image_width", "image_height", "camera_matrix", "distortion_coefficients", "distortion_model"]
+        ),
         st.one_of(
-            st.integers(-5, 1000), st.floats(allow_nan=True), st.text(max_size=8),
+            st.integers(-5, 1000),
+            st.floats(allow_nan=True),
+            st.text(max_size=8),
             st.lists(st.floats(-1e3, 1e3), max_size=10),
-            st.fixed_dictionaries({"rows": st.integers(0, 4), "cols": st.integers(0, 4),
-                                   "data": st.lists(st.floats(-1e3, 1e3), max_size=12)}),
+            st.fixed_dictionaries(
+                {
+                    "rows": st.integers(0, 4),
+                    "cols": st.integers(0, 4),
+                    "data": st.lists(st.floats(-1e3, 1e3), max_size=12),
+                }
+            ),
         ),
     )
 )

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -24,7 +24,9 @@ from autoland.types import MarkerFix
 
 def _summary(record, command_delay_s: float) -> dict:
     seen = record.marker_seen
-    yaw_error = np.array([wrap_angle(a - b) for a, b in zip(record.estimate_yaw_rad, record.truth_yaw_rad)])
+    yaw_error = np.array(
+        [wrap_angle(a - b) for a, b in zip(record.estimate_yaw_rad, record.truth_yaw_rad, strict=True)]
+    )
     ahead = record.command_estimate_position_g_m[seen] - record.command_truth_position_g_m[seen]
     return {
         "ticks_marker_seen": int(seen.sum()),
@@ -42,9 +44,15 @@ def run_estimator_bench(config, fix_source_factory: Callable[[int], FixSource], 
     """RMSEs per (height mode, delay handling), averaged over seeds, and the drift figures."""
     est = config.estimator
     s = config.sim.sensors  # the simulator's sensor figures, so both benches see the same drone
-    navdata = NavdataModel(flow_noise_m_s=s.flow_noise_m_s, flow_bias_m_s=s.flow_bias_m_s, height_noise_m=s.height_noise_m,
-                           attitude_noise_rad=s.attitude_noise_rad, yaw_noise_rad=s.yaw_noise_rad,
-                           yaw_drift_rad_s=s.yaw_drift_rad_s, reported_yaw_at_start_rad=0.0)
+    navdata = NavdataModel(
+        flow_noise_m_s=s.flow_noise_m_s,
+        flow_bias_m_s=s.flow_bias_m_s,
+        height_noise_m=s.height_noise_m,
+        attitude_noise_rad=s.attitude_noise_rad,
+        yaw_noise_rad=s.yaw_noise_rad,
+        yaw_drift_rad_s=s.yaw_drift_rad_s,
+        reported_yaw_at_start_rad=0.0,
+    )
     flight = landing_flight()
     rows = []
     for mode in ("paper_eq23", "fused"):
@@ -56,7 +64,9 @@ def run_estimator_bench(config, fix_source_factory: Callable[[int], FixSource], 
                 record = fly(estimator, flight, fix_source_factory(seed), seed=seed, navdata=navdata,
                              video_delay_s=est.video_delay_s, navdata_delay_s=est.navdata_delay_s,
                              command_delay_s=est.command_delay_s, marker_timeout_s=est.marker_timeout_s)
-                per_seed.append({**_summary(record, est.command_delay_s), "counters": dataclasses.asdict(estimator.counters)})
+                per_seed.append(
+                    {**_summary(record, est.command_delay_s), "counters": dataclasses.asdict(estimator.counters)}
+                )
             keys = [k for k, v in per_seed[0].items() if isinstance(v, (int, float)) and v is not None]
             mean = {k: float(np.mean([s[k] for s in per_seed])) for k in keys}
             rows.append({"height_mode": mode, "delay_compensation": aware, "mean": mean, "per_seed": per_seed})
@@ -69,8 +79,14 @@ def run_estimator_bench(config, fix_source_factory: Callable[[int], FixSource], 
         record = fly(estimator, dead_reckoning_flight(10.0), lambda truth, nav: None, seed=seed, navdata=navdata,
                      video_delay_s=est.video_delay_s, navdata_delay_s=est.navdata_delay_s)
         error = record.estimate_position_g_m - record.truth_position_g_m
-        drift.append({"seed": seed, "final_horizontal_m": float(np.hypot(*error[-1, :2])), "final_height_m": float(error[-1, 2]),
-                      "max_horizontal_m": float(np.max(np.hypot(error[:, 0], error[:, 1])))})
+        drift.append(
+            {
+                "seed": seed,
+                "final_horizontal_m": float(np.hypot(*error[-1, :2])),
+                "final_height_m": float(error[-1, 2]),
+                "max_horizontal_m": float(np.max(np.hypot(error[:, 0], error[:, 1]))),
+            }
+        )
     return {
         "flight_s": flight.duration_s,
         "seeds": list(seeds),
@@ -87,27 +103,32 @@ def markdown_report(result: dict) -> str:
     lines = [
         "## Estimator benchmark",
         "",
-        f"Scripted lock-step flight ({result['flight_s']:.0f} s: the paper's trial, 1 m from the marker at 90 deg, marker in "
-        f"view from ~6 s), navdata {result['navdata_hz']:.0f} Hz delayed {1000 * result['navdata_delay_s']:.0f} ms, video "
+        f"Scripted lock-step flight ({result['flight_s']:.0f} s: the paper's trial, 1 m from the marker at 90 "
+        "deg, marker in "
+        f"view from ~6 s), navdata {result['navdata_hz']:.0f} Hz delayed {1000 * result['navdata_delay_s']:.0f} "
+        "ms, video "
         f"30 fps delayed {1000 * result['video_delay_s']:.0f} ms, seeds {result['seeds']} (means shown). RMSE over the "
         "control ticks (30 ms) at which a fix had arrived within the marker timeout.",
         "",
-        "| height mode | late measurements | RMSE 3-D cm | lateral cm | height cm | at now + command delay cm | yaw deg | fixes rejected |",
+        "| height mode | late measurements | RMSE 3-D cm | lateral cm | height cm | at now + command delay cm "
+        "| yaw deg | fixes rejected |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for row in result["rows"]:
         m = row["mean"]
         rejected = np.mean([s["counters"]["rejected_fixes"] for s in row["per_seed"]])
         lines.append(
-            f"| {row['height_mode']} | {'at capture time, re-propagated' if row['delay_compensation'] else 'fused on arrival'} | "
-            f"{100 * m['rmse_seen_m']:.2f} | {100 * m['rmse_seen_lateral_m']:.2f} | {100 * m['rmse_seen_height_m']:.2f} | "
+            f"| {row['height_mode']} | "
+            f"{'at capture time, re-propagated' if row['delay_compensation'] else 'fused on arrival'} | "
+            f"{100 * m['rmse_seen_m']:.2f} | {100 * m['rmse_seen_lateral_m']:.2f} | "
+            f"{100 * m['rmse_seen_height_m']:.2f} | "
             f"{100 * m['rmse_seen_command_ahead_m']:.2f} | {m['yaw_rmse_seen_deg']:.2f} | {rejected:.1f} |"
         )
     drift = result["dead_reckoning_10s"]
     finals = [d["final_horizontal_m"] for d in drift]
     lines += [
         "",
-        f"Dead reckoning without the marker, 10 s (climb and a square): horizontal drift at 10 s "
+        "Dead reckoning without the marker, 10 s (climb and a square): horizontal drift at 10 s "
         + ", ".join(f"{100 * v:.1f}" for v in finals)
         + f" cm (mean {100 * float(np.mean(finals)):.1f} cm); height error "
         + ", ".join(f"{100 * d['final_height_m']:.1f}" for d in drift)
@@ -124,7 +145,9 @@ def synthetic_fix_source(seed: int, lateral_std_per_m: float = 0.005, height_std
         z = truth.position_g_m[2]
         if z < 0.3 or math.hypot(*truth.position_g_m[:2]) > 0.35 * z:
             return None
-        position = truth.position_g_m + rng.normal(0.0, [lateral_std_per_m * z, lateral_std_per_m * z, height_std_per_m * z])
+        position = truth.position_g_m + rng.normal(
+            0.0, [lateral_std_per_m * z, lateral_std_per_m * z, height_std_per_m * z]
+        )
         return MarkerFix(truth.t_s, position, position, truth.roll_rad, truth.pitch_rad,
                          wrap_angle(truth.yaw_rad + rng.normal(0.0, 0.01)), np.zeros((4, 2)), 0.1, (320.0, 180.0))
 

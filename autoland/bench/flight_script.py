@@ -12,8 +12,9 @@ from __future__ import annotations
 
 import heapq
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
+from itertools import pairwise
 
 import numpy as np
 
@@ -42,7 +43,7 @@ class ScriptedFlight:
     horizontal acceleration as a quadrotor's must (pitch forward to accelerate forward)."""
 
     def __init__(self, waypoints: list[tuple[float, float, float, float, float]]):
-        if len(waypoints) < 2 or any(b[0] <= a[0] for a, b in zip(waypoints, waypoints[1:])):
+        if len(waypoints) < 2 or any(b[0] <= a[0] for a, b in pairwise(waypoints)):
             raise ValueError("waypoints need at least two entries with increasing times")
         self.waypoints = [tuple(map(float, w)) for w in waypoints]
 
@@ -54,7 +55,7 @@ class ScriptedFlight:
         w = self.waypoints
         if t_s <= w[0][0]:
             return w[0], w[0], 0.0, 1.0
-        for a, b in zip(w, w[1:]):
+        for a, b in pairwise(w):
             if t_s <= b[0]:
                 return a, b, t_s - a[0], b[0] - a[0]
         return w[-1], w[-1], 0.0, 1.0

@@ -19,8 +19,8 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
@@ -106,7 +106,7 @@ def fly_once(config, *, strategy: str | None, seed: int, max_s: float | None = N
     # The station appends one latency per frame handed over, in hand-over order.
     totals = list(result.latencies_s)
     parts: dict[str, list[float]] = {name: [] for name in PARTS}
-    for (t_capture, tick), total in zip(ticks, totals):
+    for (t_capture, tick), total in zip(ticks, totals, strict=False):
         times = frames.get(t_capture)
         if times is None or times.vision_start is None:
             continue
@@ -127,8 +127,13 @@ def _ms_stats(values_s: list[float]) -> dict:
     if not values_s:
         return {"n": 0, "p50_ms": None, "p95_ms": None, "mean_ms": None, "max_ms": None}
     ms = np.asarray(values_s) * 1000.0
-    return {"n": int(ms.size), "p50_ms": round(float(np.percentile(ms, 50)), 3), "p95_ms": round(float(np.percentile(ms, 95)), 3),
-            "mean_ms": round(float(ms.mean()), 3), "max_ms": round(float(ms.max()), 3)}
+    return {
+        "n": int(ms.size),
+        "p50_ms": round(float(np.percentile(ms, 50)), 3),
+        "p95_ms": round(float(np.percentile(ms, 95)), 3),
+        "mean_ms": round(float(ms.mean()), 3),
+        "max_ms": round(float(ms.max()), 3),
+    }
 
 
 def run_latency_bench(config, *, flights: int = 1, strategy: str | None = None, seed: int = 0,
@@ -150,7 +155,9 @@ def run_latency_bench(config, *, flights: int = 1, strategy: str | None = None, 
                      "latency_ms_p95": summary["latency_ms_p95"], "frames_dropped": flight.frames_dropped,
                      "sim_truth": flight.sim_truth})
     # What the same frames would see without the wait for the step (the processing alone).
-    event_driven = [a + b + c for a, b, c in zip(parts["decode_handoff"], parts["vision"], parts["step_send"])]
+    event_driven = [
+        a + b + c for a, b, c in zip(parts["decode_handoff"], parts["vision"], parts["step_send"], strict=True)
+    ]
     return {
         "flights": runs,
         "strategy": strategy or config.control.strategy,
@@ -190,8 +197,10 @@ def markdown_report(result: dict) -> str:
     lines.append("")
     for run in result["flights"]:
         truth = run["sim_truth"] or {}
-        lines.append(f"- seed {run['seed']}: landed {run['landed']}, on marker {run['on_marker']}, "
-                     f"{run['frames_processed']} frames at {run['vision_hz']} Hz, {run['frames_dropped']} dropped by vision; "
-                     f"station's own p50/p95 {run['latency_ms_p50']} / {run['latency_ms_p95']} ms"
-                     + (f"; touchdown {100 * truth['final_error_m']:.1f} cm, yaw {truth['yaw_error_deg']:.1f}°" if truth else ""))
+        lines.append(
+            f"- seed {run['seed']}: landed {run['landed']}, on marker {run['on_marker']}, "
+            f"{run['frames_processed']} frames at {run['vision_hz']} Hz, {run['frames_dropped']} dropped by vision; "
+            f"station's own p50/p95 {run['latency_ms_p50']} / {run['latency_ms_p95']} ms"
+            + (f"; touchdown {100 * truth['final_error_m']:.1f} cm, yaw {truth['yaw_error_deg']:.1f}°" if truth else "")
+        )
     return "\n".join(lines) + "\n"

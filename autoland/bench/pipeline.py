@@ -25,9 +25,9 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -67,14 +67,16 @@ def _script(t: float, truth, duration_s: float):
     demand = 0.6 * (target - position[:2]) - 0.8 * velocity[:2]
     height = 1.3 - 0.8 * min(1.0, t / duration_s)
     climb = 1.5 * (height - position[2]) - 0.5 * velocity[2]
-    return pilot_command(np.clip(demand, -0.3, 0.3), float(np.clip(climb, -0.5, 0.5)), 0.1 * math.sin(0.3 * t), truth.yaw_rad)
+    return pilot_command(
+        np.clip(demand, -0.3, 0.3), float(np.clip(climb, -0.5, 0.5)), 0.1 * math.sin(0.3 * t), truth.yaw_rad
+    )
 
 
 def make_stream(config, width: int, height: int, frames: int, seed: int = 0) -> SyntheticStream:
     from autoland.ardrone.h264 import H264Encoder
     from autoland.ardrone.navdata import DemoOption, demo_navdata_bytes, parse_navdata
-    from autoland.ardrone.states import DroneState
     from autoland.ardrone.pave import FRAME_TYPE_IDR, FRAME_TYPE_P, encode_pave
+    from autoland.ardrone.states import DroneState
     from autoland.sim.server_video import macroblock_ceil
     from autoland.sim.world import SimWorld
     from autoland.station.inputs import nav_sample_from_navdata
@@ -164,7 +166,9 @@ class _TimedDetector:
         return found
 
 
-def run_whole(config, stream: SyntheticStream, clock=time.thread_time_ns) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+def run_whole(
+    config, stream: SyntheticStream, clock=time.thread_time_ns
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """(per-frame total ns (frames,), per-stage ns (frames, stages), per-frame wall ns, fixes)."""
     from autoland.ardrone.h264 import H264Decoder
     from autoland.ardrone.pave import PaveSplitter
@@ -223,7 +227,9 @@ def run_whole(config, stream: SyntheticStream, clock=time.thread_time_ns) -> tup
     return totals, stages, walls, fixes
 
 
-def run_whole_untimed(config, stream: SyntheticStream, clock=time.thread_time_ns, outputs: list | None = None) -> np.ndarray:
+def run_whole_untimed(
+    config, stream: SyntheticStream, clock=time.thread_time_ns, outputs: list | None = None
+) -> np.ndarray:
     """Per-frame ns of run_whole's pipeline with only the per-frame clock, as the floor is timed.
 
     run_whole's stage timers (eight more CPU-clock reads per frame, each a system call, and the
@@ -289,7 +295,9 @@ def _ms(ns) -> float:
     return float(ns) / 1e6
 
 
-def bench_size(config, width: int, height: int, frames: int, rounds: int, seed: int, progress: Callable[[str], None]) -> dict:
+def bench_size(
+    config, width: int, height: int, frames: int, rounds: int, seed: int, progress: Callable[[str], None]
+) -> dict:
     """One stream size: per-frame CPU time of this thread (time.thread_time_ns: what the frame
     costs one core, however busy the machine), each frame's fastest round; wall time beside it."""
     progress(f"bench pipeline: {width}x{height}: making {frames} frames (render + libx264)")
@@ -363,26 +371,38 @@ def run_pipeline_bench(config, sizes=SIZES, frames: int = 300, rounds: int = 3, 
 
 def markdown_report(result: dict) -> str:
     lines = [
-        "| stream | frames (fixes) | whole median | whole p95 | fps | floor median (decode+detect) | floor fps | whole / floor | wall median, fps |",
+        "| stream | frames (fixes) | whole median | whole p95 | fps | floor median (decode+detect) | floor fps "
+        "| whole / floor | wall median, fps |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in result["sizes"]:
         lines.append(
             f"| {r['width']}×{r['height']} | {r['frames']} ({r['fixes']}) | {r['whole_ms_median']:.2f} ms | "
             f"{r['whole_ms_p95']:.2f} ms | {r['fps']:.0f} | {r['floor_ms_median']:.2f} ms | {r['floor_fps']:.0f} | "
-            f"×{r['ratio_median']:.2f} (mean ×{r['ratio_mean']:.2f}) | {r['wall_ms_median']:.2f} ms, {r['wall_fps']:.0f} |"
+            f"×{r['ratio_median']:.2f} (mean ×{r['ratio_mean']:.2f}) | {r['wall_ms_median']:.2f} ms, "
+            f"{r['wall_fps']:.0f} |"
         )
-    lines += ["", "| stage | " + " | ".join(f"{r['width']}×{r['height']} median / mean, share" for r in result["sizes"]) + " |",
-              "|---|" + "---|" * len(result["sizes"])]
+    lines += [
+        "",
+        "| stage | " + " | ".join(f"{r['width']}×{r['height']} median / mean, share" for r in result["sizes"]) + " |",
+        "|---|" + "---|" * len(result["sizes"]),
+    ]
     for name in STAGES:
-        cells = [f"{r['stage_ms_median'][name]:.3f} / {r['stage_ms_mean'][name]:.3f} ms, {100 * r['stage_share'][name]:.1f} %"
-                 for r in result["sizes"]]
+        cells = [
+            f"{r['stage_ms_median'][name]:.3f} / {r['stage_ms_mean'][name]:.3f} ms, "
+            f"{100 * r['stage_share'][name]:.1f} %"
+            for r in result["sizes"]
+        ]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     lines.append("")
-    lines.append(f"CPU time of the one benchmark thread (OpenCV threads: {result['opencv_threads']}), each frame's fastest "
-                 f"of {result['rounds']} rounds; fps = 1 / mean frame time. The whole pipeline is timed per frame only, as "
-                 f"the floor is; the stages come from a pass with a timer around each, whose totals are "
-                 + ", ".join(f"{r['timed_whole_ms_median']:.2f} ms median (×{r['timed_ratio_median']:.2f}) at {r['width']}×{r['height']}"
-                             for r in result["sizes"])
-                 + "; shares are of that pass's total.")
+    lines.append(
+        f"CPU time of the one benchmark thread (OpenCV threads: {result['opencv_threads']}), each frame's fastest "
+        f"of {result['rounds']} rounds; fps = 1 / mean frame time. The whole pipeline is timed per frame only, as "
+        f"the floor is; the stages come from a pass with a timer around each, whose totals are "
+        + ", ".join(
+            f"{r['timed_whole_ms_median']:.2f} ms median (×{r['timed_ratio_median']:.2f}) at {r['width']}×{r['height']}"
+            for r in result["sizes"]
+        )
+        + "; shares are of that pass's total."
+    )
     return "\n".join(lines) + "\n"

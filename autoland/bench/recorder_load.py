@@ -128,7 +128,12 @@ def measure_throughput(path: str | Path, messages: int = 50000, **recorder_kwarg
             recorder.raw("navdata_in", i * 1e-3, payload_small)
     stats = recorder.close()
     elapsed = time.perf_counter() - started
-    return {"messages": stats.written, "seconds": elapsed, "messages_per_s": stats.written / elapsed, "dropped": stats.dropped}
+    return {
+        "messages": stats.written,
+        "seconds": elapsed,
+        "messages_per_s": stats.written / elapsed,
+        "dropped": stats.dropped,
+    }
 
 
 def synthetic_flight(recorder: FlightRecorder, duration_s: float = 20.0, t0_s: float = 1000.0, seed: int = 0) -> dict:
@@ -171,12 +176,29 @@ def synthetic_flight(recorder: FlightRecorder, duration_s: float = 20.0, t0_s: f
             recorder.derived("marker", t0_s + t, fix)
             written["marker"] += 1
         if i % 6 == 0:
-            recorder.derived("estimate", t0_s + t, {"t_s": t0_s + t, "position_g_m": [x, y, z], "velocity_g_m_s": [vx, vy, 0.0],
-                             "yaw_rad": yaw, "marker_visible": True})
+            recorder.derived(
+                "estimate",
+                t0_s + t,
+                {
+                    "t_s": t0_s + t,
+                    "position_g_m": [x, y, z],
+                    "velocity_g_m_s": [vx, vy, 0.0],
+                    "yaw_rad": yaw,
+                    "marker_visible": True,
+                },
+            )
             state = [s_ for t_, s_ in states if t_ <= t][-1]
             recorder.raw("at_out", t0_s + t, b"AT*PCMD=1,1,0,0,0,0\r")
-            recorder.derived("control", t0_s + t, {"t_s": t0_s + t, "state": state, "action": "none",
-                             "command": {"hover": False, "roll": -0.1 * vy, "pitch": -0.2 * vx, "gaz": 0.0, "yaw": 0.0}})
+            recorder.derived(
+                "control",
+                t0_s + t,
+                {
+                    "t_s": t0_s + t,
+                    "state": state,
+                    "action": "none",
+                    "command": {"hover": False, "roll": -0.1 * vy, "pitch": -0.2 * vx, "gaz": 0.0, "yaw": 0.0},
+                },
+            )
             written["estimate"] += 1
             written["control"] += 1
     recorder.derived("summary", t0_s + duration_s, {"t_s": t0_s + duration_s, "outcome": "landed"})
@@ -193,7 +215,10 @@ def main() -> None:
     for key, value in result.items():
         print(f"{key}: {value:.4g}" if isinstance(value, float) else f"{key}: {value}")
     tp = measure_throughput(args.out + ".throughput", compression=args.compression)
-    print(f"throughput: {tp['messages_per_s']:.0f} messages/s ({tp['messages']} in {tp['seconds']:.2f} s, dropped {tp['dropped']})")
+    print(
+        f"throughput: {tp['messages_per_s']:.0f} messages/s ({tp['messages']} in {tp['seconds']:.2f} s, dropped "
+        f"{tp['dropped']})"
+    )
 
 
 if __name__ == "__main__":

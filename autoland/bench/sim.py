@@ -17,8 +17,8 @@ import time
 import cv2
 import numpy as np
 
-from autoland.params import load_config
 from autoland.frames import ground_from_body
+from autoland.params import load_config
 from autoland.sim.render import FloorRenderer
 from autoland.sim.world import SimWorld
 from autoland.types import FlightAction, PilotCommand
@@ -83,7 +83,10 @@ def main(argv=None) -> None:
         for name, ms in render_times_ms(config, detail).items():
             print(f"render {detail:6s} {name:18s} {ms:6.2f} ms/frame (median)")
     wall, _ = lockstep_flight(config, args.seconds, render=False)
-    print(f"lock-step, world only:        {args.seconds:.0f} s simulated in {wall:.2f} s wall = x{args.seconds / wall:.0f} real time")
+    print(
+        f"lock-step, world only:        {args.seconds:.0f} s simulated in {wall:.2f} s wall = "
+        f"x{args.seconds / wall:.0f} real time"
+    )
     wall, frames = lockstep_flight(config, args.seconds, render=True)
     print(
         f"lock-step, world + {frames} frames: {args.seconds:.0f} s simulated in {wall:.2f} s wall"

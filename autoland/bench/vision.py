@@ -79,7 +79,9 @@ def _true_pose(camera: CameraModel, r_gb: np.ndarray, position: np.ndarray, roll
     t = -r_cg @ centre
     rvec = cv2.Rodrigues(r_cg)[0].reshape(3)
     mirror = ground_pose(cv2.Rodrigues(_mirrored(rvec, t))[0], t, camera)
-    return TruePose(float(position[2]), r_gb, position, roll, pitch, r_gb[2, :].copy(), mirror.ground_from_body[2, :].copy())
+    return TruePose(
+        float(position[2]), r_gb, position, roll, pitch, r_gb[2, :].copy(), mirror.ground_from_body[2, :].copy()
+    )
 
 
 def _fully_visible(renderer, r_gb, position, margin_px: float) -> bool:
@@ -90,7 +92,9 @@ def _fully_visible(renderer, r_gb, position, margin_px: float) -> bool:
         return False
     px = renderer.project_g(corners, r_gb, position)
     w, h = renderer.camera.width_px, renderer.camera.height_px
-    return bool(np.all(px >= margin_px) and np.all(px[:, 0] <= w - 1 - margin_px) and np.all(px[:, 1] <= h - 1 - margin_px))
+    return bool(
+        np.all(px >= margin_px) and np.all(px[:, 0] <= w - 1 - margin_px) and np.all(px[:, 1] <= h - 1 - margin_px)
+    )
 
 
 def sample_poses(renderer, band_m: tuple[float, float], count: int, settings: BenchSettings, rng) -> list[TruePose]:
@@ -196,10 +200,12 @@ def run_vision_bench(config, settings: BenchSettings = BenchSettings(), progress
     noise_rng = np.random.default_rng(settings.seed + 1)
     hint_rng = np.random.default_rng(settings.seed + 2)
     detectors = {
-        r: MarkerDetector(config.marker, dataclasses.replace(config.vision, corner_refinement=r)) for r in settings.refinements
+        r: MarkerDetector(config.marker, dataclasses.replace(config.vision, corner_refinement=r))
+        for r in settings.refinements
     }
     estimators = {
-        s: PoseEstimator(camera, config.marker, dataclasses.replace(config.vision, pose_solver=s)) for s in settings.solvers
+        s: PoseEstimator(camera, config.marker, dataclasses.replace(config.vision, pose_solver=s))
+        for s in settings.solvers
     }
     # none: the solver's own choice and tilt; imu: the navdata hint picks the solution (position
     # from the solver's rotation, eqs. 13-16); imu_tilt: the same choice, position from the
@@ -225,7 +231,7 @@ def run_vision_bench(config, settings: BenchSettings = BenchSettings(), progress
             frames, times = _through_h264(frames, config.sim.camera_fps)
             decode_s.extend(times)
         cells = {(r, s, h): _Cell() for r in settings.refinements for s in settings.solvers for h in hints}
-        for pose, frame in zip(poses, frames):
+        for pose, frame in zip(poses, frames, strict=True):
             hint = (pose.roll_rad + hint_rng.normal(0.0, settings.hint_noise_rad),
                     pose.pitch_rad + hint_rng.normal(0.0, settings.hint_noise_rad))
             for refinement, detector in detectors.items():
@@ -242,7 +248,11 @@ def run_vision_bench(config, settings: BenchSettings = BenchSettings(), progress
                         try:
                             candidates = estimator.candidates(found[0].corners_px)
                             chosen, flip = estimator.choose(candidates, None if hint_name == "none" else hint)
-                            final = tilt_estimators[solver].final_pose(chosen, hint) if hint_name == "imu_tilt" else chosen.pose
+                            final = (
+                                tilt_estimators[solver].final_pose(chosen, hint)
+                                if hint_name == "imu_tilt"
+                                else chosen.pose
+                            )
                         except PoseError:
                             continue
                         elapsed = time.perf_counter() - start
@@ -265,9 +275,14 @@ def run_vision_bench(config, settings: BenchSettings = BenchSettings(), progress
     marker_free = _marker_free(config, renderer, settings, rng, noise_rng) if settings.marker_free_frames else None
     ms = lambda values: float(np.median(values) * 1e3) if values else None  # noqa: E731
     result = {
-        "settings": {**dataclasses.asdict(settings), "render_detail": config.sim.render.detail,
-                     "frame_px": [camera.width_px, camera.height_px], "opencv": cv2.__version__,
-                     "default_solver": config.vision.pose_solver, "default_refinement": config.vision.corner_refinement},
+        "settings": {
+            **dataclasses.asdict(settings),
+            "render_detail": config.sim.render.detail,
+            "frame_px": [camera.width_px, camera.height_px],
+            "opencv": cv2.__version__,
+            "default_solver": config.vision.pose_solver,
+            "default_refinement": config.vision.corner_refinement,
+        },
         "timing_ms": {
             "render_median": ms(render_s),
             "decode_median": ms(decode_s),
@@ -316,8 +331,14 @@ def acceptance(result: dict, config) -> dict:
             continue
         lo, hi = band["band_m"]
         limit = ACCEPT_MEDIAN_HEIGHT_PCT[i] if i < len(ACCEPT_MEDIAN_HEIGHT_PCT) else None
-        checks.append({"what": f"{lo}-{hi} m detection rate", "value": row["detection_rate"], "limit": f">= {ACCEPT_DETECTION}",
-                       "pass": row["detection_rate"] is not None and row["detection_rate"] >= ACCEPT_DETECTION})
+        checks.append(
+            {
+                "what": f"{lo}-{hi} m detection rate",
+                "value": row["detection_rate"],
+                "limit": f">= {ACCEPT_DETECTION}",
+                "pass": row["detection_rate"] is not None and row["detection_rate"] >= ACCEPT_DETECTION,
+            }
+        )
         if limit is not None:
             value = row["height_median_pct"]
             checks.append({"what": f"{lo}-{hi} m median height error %", "value": value, "limit": f"<= {limit}",
@@ -326,9 +347,21 @@ def acceptance(result: dict, config) -> dict:
                        "pass": row["flip_rate"] is not None and row["flip_rate"] <= ACCEPT_FLIP_RATE})
     free = result.get("marker_free")
     if free:
-        checks.append({"what": f"detections in {free['frames']} marker-free frames", "value": free["frames_with_configured_id"],
-                       "limit": "== 0", "pass": free["frames_with_configured_id"] == 0})
-    return {"solver": solver, "refinement": refinement, "hint": mode, "checks": checks, "pass": all(c["pass"] for c in checks)}
+        checks.append(
+            {
+                "what": f"detections in {free['frames']} marker-free frames",
+                "value": free["frames_with_configured_id"],
+                "limit": "== 0",
+                "pass": free["frames_with_configured_id"] == 0,
+            }
+        )
+    return {
+        "solver": solver,
+        "refinement": refinement,
+        "hint": mode,
+        "checks": checks,
+        "pass": all(c["pass"] for c in checks),
+    }
 
 
 def default_hint_mode(config) -> str:
@@ -351,16 +384,20 @@ def markdown_report(result: dict) -> str:
         "## Vision benchmark",
         "",
         f"{s['frames_per_band']} fully visible frames per band, seed {s['seed']}, render detail `{s['render_detail']}` "
-        f"({'320x240 sensor upscaled to ' if s['render_detail'] == 'sensor' else ''}{s['frame_px'][0]}x{s['frame_px'][1]}), "
+        f"({'320x240 sensor upscaled to ' if s['render_detail'] == 'sensor' else ''}"
+        f"{s['frame_px'][0]}x{s['frame_px'][1]}), "
         f"{'through H.264, ' if s['h264'] else ''}tilt std {math.degrees(s['tilt_std_rad']):.1f} deg, "
         f"hint noise {math.degrees(s['hint_noise_rad']):.1f} deg, OpenCV {s['opencv']}.",
         "Errors are % of the true height; lateral = horizontal distance; bias = mean signed height error; "
         "flipped = the other planar solution was nearer the true tilt by more than half the two solutions' separation "
-        "(among frames where they differ by > 2 deg; `other nearer` counts any margin). Hint: `none` the solver's choice; `imu` navdata roll/pitch pick the solution (position from "
-        "its rotation, the paper's eqs. 13-16); `imu_tilt` the same pick, position from the navdata tilt and the solver's yaw.",
+        "(among frames where they differ by > 2 deg; `other nearer` counts any margin). Hint: `none` the "
+        "solver's choice; `imu` navdata roll/pitch pick the solution (position from "
+        "its rotation, the paper's eqs. 13-16); `imu_tilt` the same pick, position from the navdata tilt and "
+        "the solver's yaw.",
         "",
         "### Acceptance (default settings: "
-        f"`{result['acceptance']['solver']}`, `{result['acceptance']['refinement']}`, hint `{result['acceptance']['hint']}`)",
+        f"`{result['acceptance']['solver']}`, `{result['acceptance']['refinement']}`, hint "
+        f"`{result['acceptance']['hint']}`)",
         "",
         "| check | value | limit | |",
         "|---|---|---|---|",
@@ -369,21 +406,32 @@ def markdown_report(result: dict) -> str:
         value = c["value"]
         shown = "–" if value is None else (f"{value:.4f}" if isinstance(value, float) else str(value))
         lines.append(f"| {c['what']} | {shown} | {c['limit']} | {'pass' if c['pass'] else '**FAIL**'} |")
-    for i, band in enumerate(result["bands"]):
+    for band in result["bands"]:
         lo, hi = band["band_m"]
         lines += [
             "",
             f"### {lo:.1f}–{hi:.1f} m",
             "",
-            "| solver | refinement | hint | detected % | lateral median % | lateral p95 % | height median % | height p95 % | height bias % | flipped % | other nearer % | flips avoided | pose ms |",
+            "| solver | refinement | hint | detected % | lateral median % | lateral p95 % | height median % | "
+            "height p95 % | height bias % | flipped % | other nearer % | flips avoided | pose ms |",
             "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
-        for row in sorted(band["results"], key=lambda r: (r["solver"], REFINEMENTS.index(r["refinement"]) if r["refinement"] in REFINEMENTS else 9, r["hint"])):
+        for row in sorted(
+            band["results"],
+            key=lambda r: (
+                r["solver"],
+                REFINEMENTS.index(r["refinement"]) if r["refinement"] in REFINEMENTS else 9,
+                r["hint"],
+            ),
+        ):
             lines.append(
                 f"| {row['solver']} | {row['refinement']} | {row['hint']} | {_fmt(row['detection_rate'], pct=True)} | "
-                f"{_fmt(row['lateral_median_pct'])} | {_fmt(row['lateral_p95_pct'])} | {_fmt(row['height_median_pct'])} | "
-                f"{_fmt(row['height_p95_pct'])} | {_fmt(row['height_bias_pct'])} | {_fmt(row['flip_rate'], pct=True)} | "
-                f"{_fmt(row['other_nearer_rate'], pct=True)} | {row['flips_avoided']} | {_fmt(row['pose_ms_median'], 3)} |"
+                f"{_fmt(row['lateral_median_pct'])} | {_fmt(row['lateral_p95_pct'])} | "
+                f"{_fmt(row['height_median_pct'])} | "
+                f"{_fmt(row['height_p95_pct'])} | {_fmt(row['height_bias_pct'])} | "
+                f"{_fmt(row['flip_rate'], pct=True)} | "
+                f"{_fmt(row['other_nearer_rate'], pct=True)} | {row['flips_avoided']} | "
+                f"{_fmt(row['pose_ms_median'], 3)} |"
             )
     t = result["timing_ms"]
     lines += ["", "### Per-frame time (median ms, this machine)", "", "| stage | ms |", "|---|---|",
@@ -392,8 +440,12 @@ def markdown_report(result: dict) -> str:
     lines += [f"| pose, `{s_}` (both solutions + choice) | {_fmt(v, 3)} |" for s_, v in t["pose_median"].items()]
     free = result.get("marker_free")
     if free:
-        lines += ["", f"Marker-free frames: {free['frames']}, with the configured id detected: {free['frames_with_configured_id']}, "
-                      f"with any id of the dictionary: {free['frames_with_any_id']}."]
+        lines += [
+            "",
+            f"Marker-free frames: {free['frames']}, with the configured id detected: "
+            f"{free['frames_with_configured_id']}, "
+            f"with any id of the dictionary: {free['frames_with_any_id']}.",
+        ]
     return "\n".join(lines) + "\n"
 
 
@@ -402,13 +454,26 @@ def sweep(config, key: str, values: list, settings: BenchSettings, progress=None
     rows = []
     for value in values:
         varied = dataclasses.replace(config, vision=dataclasses.replace(config.vision, **{key: value}))
-        trimmed = dataclasses.replace(settings, solvers=(varied.vision.pose_solver,), refinements=(varied.vision.corner_refinement,),
-                                      marker_free_frames=settings.marker_free_frames)
+        trimmed = dataclasses.replace(
+            settings,
+            solvers=(varied.vision.pose_solver,),
+            refinements=(varied.vision.corner_refinement,),
+            marker_free_frames=settings.marker_free_frames,
+        )
         result = run_vision_bench(varied, trimmed, progress)
-        rows.append({"value": value, "bands": [_row(result, i, varied.vision.corner_refinement, varied.vision.pose_solver,
-                                                    default_hint_mode(varied))
-                                               for i in range(len(result["bands"]))],
-                     "marker_free": result["marker_free"], "detect_ms": result["timing_ms"]["detect_median"]})
+        rows.append(
+            {
+                "value": value,
+                "bands": [
+                    _row(
+                        result, i, varied.vision.corner_refinement, varied.vision.pose_solver, default_hint_mode(varied)
+                    )
+                    for i in range(len(result["bands"]))
+                ],
+                "marker_free": result["marker_free"],
+                "detect_ms": result["timing_ms"]["detect_median"],
+            }
+        )
     return {"key": key, "rows": rows, "bands_m": [list(b) for b in settings.bands_m]}
 
 
@@ -419,7 +484,8 @@ def sweep_markdown(result: dict) -> str:
              "|---|" + "---|" * len(bands) + "---|---|"]
     for row in result["rows"]:
         cells = " | ".join(
-            f"{_fmt(b['detection_rate'], pct=True)} / {_fmt(b['height_median_pct'])} / {_fmt(b['lateral_p95_pct'])}" for b in row["bands"]
+            f"{_fmt(b['detection_rate'], pct=True)} / {_fmt(b['height_median_pct'])} / {_fmt(b['lateral_p95_pct'])}"
+            for b in row["bands"]
         )
         free = row["marker_free"]["frames_with_configured_id"] if row["marker_free"] else "–"
         detect = next(iter(row["detect_ms"].values()))
@@ -437,7 +503,10 @@ def rendered_fix_source(config, seed: int, h264: bool = True):
     rng = np.random.default_rng(seed + 200)
     codec = None
     if h264:
-        codec = (H264Encoder(camera.width_px, camera.height_px, fps=int(round(config.sim.camera_fps)), gop=15), H264Decoder())
+        codec = (
+            H264Encoder(camera.width_px, camera.height_px, fps=int(round(config.sim.camera_fps)), gop=15),
+            H264Decoder(),
+        )
 
     def source(truth, nav):
         frame = renderer.render(truth.ground_from_body, truth.position_g_m, rng)

@@ -7,7 +7,6 @@ import json
 import click
 
 from autoland.cli import write_output
-
 from autoland.config import ConfigError
 from autoland.params import load_config
 
@@ -42,24 +41,38 @@ def bench_group() -> None:
 @click.option("--solvers", default="epnp,ippe_square", show_default=True)
 @click.option("--refinements", default="none,subpix,contour,apriltag", show_default=True)
 @click.option("--no-h264", is_flag=True, help="Skip the H.264 round trip (and its decode time).")
-@click.option("--vary", metavar="KEY=V1,V2,...", help="Sweep one vision.* parameter at the default solver and refinement.")
+@click.option(
+    "--vary", metavar="KEY=V1,V2,...", help="Sweep one vision.* parameter at the default solver and refinement."
+)
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), help="Write the results as JSON here.")
 @click.option("--markdown", "markdown_path", type=click.Path(dir_okay=False), help="Write the Markdown report here.")
 def bench_vision(config_path, frames_per_band, seed, marker_free_frames, solvers, refinements, no_h264, vary, json_path,
                  markdown_path) -> None:
     """Detection and pose accuracy per height band, rendered by the simulator's camera."""
-    from autoland.cli import UserFacingError
     from autoland.bench import vision as benchmark
+    from autoland.cli import UserFacingError
 
     config = _config(config_path)
     solver_list = tuple(s for s in solvers.split(",") if s)
     refinement_list = tuple(r for r in refinements.split(",") if r)
-    for name, chosen, known in (("--solvers", solver_list, benchmark.SOLVERS), ("--refinements", refinement_list, benchmark.REFINEMENTS)):
+    for name, chosen, known in (
+        ("--solvers", solver_list, benchmark.SOLVERS),
+        ("--refinements", refinement_list, benchmark.REFINEMENTS),
+    ):
         unknown = [c for c in chosen if c not in known]
         if unknown or not chosen:
-            raise UserFacingError(f"{name}: expected a comma-separated subset of {', '.join(known)}, got {','.join(chosen) or 'nothing'!r}")
-    settings = benchmark.BenchSettings(frames_per_band=frames_per_band, seed=seed, solvers=solver_list,
-                                       refinements=refinement_list, h264=not no_h264, marker_free_frames=marker_free_frames)
+            raise UserFacingError(
+                f"{name}: expected a comma-separated subset of {', '.join(known)}, got "
+                f"{','.join(chosen) or 'nothing'!r}"
+            )
+    settings = benchmark.BenchSettings(
+        frames_per_band=frames_per_band,
+        seed=seed,
+        solvers=solver_list,
+        refinements=refinement_list,
+        h264=not no_h264,
+        marker_free_frames=marker_free_frames,
+    )
     progress = lambda message: click.echo(message, err=True)  # noqa: E731
     if vary:
         key, _, values = vary.partition("=")
@@ -67,7 +80,9 @@ def bench_vision(config_path, frames_per_band, seed, marker_free_frames, solvers
 
         fields = {f.name for f in dataclasses.fields(config.vision)}
         if key not in fields or not values:
-            raise UserFacingError(f"--vary: expected KEY=V1,V2 with KEY one of {', '.join(sorted(fields))}, got {vary!r}")
+            raise UserFacingError(
+                f"--vary: expected KEY=V1,V2 with KEY one of {', '.join(sorted(fields))}, got {vary!r}"
+            )
         parsed = [_parse_value(v) for v in values.split(",")]
         try:
             from autoland.config import build_section, section_to_dict
@@ -96,8 +111,8 @@ def bench_vision(config_path, frames_per_band, seed, marker_free_frames, solvers
 @click.option("--markdown", "markdown_path", type=click.Path(dir_okay=False), help="Write the Markdown report here.")
 def bench_estimator(config_path, seeds, fixes, json_path, markdown_path) -> None:
     """Estimator RMSE on a scripted flight: delay-aware vs on arrival, both height modes; drift."""
-    from autoland.cli import UserFacingError
     from autoland.bench import estimator as benchmark
+    from autoland.cli import UserFacingError
 
     config = _config(config_path)
     try:
@@ -126,7 +141,13 @@ def _sizes(text: str) -> tuple[tuple[int, int], ...]:
     sizes = []
     for item in (s.strip() for s in text.split(",") if s.strip()):
         width, _, height = item.partition("x")
-        if not (width.isdigit() and height.isdigit()) or int(width) % 2 or int(height) % 2 or not int(width) or not int(height):
+        if (
+            not (width.isdigit() and height.isdigit())
+            or int(width) % 2
+            or int(height) % 2
+            or not int(width)
+            or not int(height)
+        ):
             raise UserFacingError(f"--sizes: expected comma-separated even WIDTHxHEIGHT, got {item!r}")
         sizes.append((int(width), int(height)))
     if not sizes:
@@ -149,8 +170,12 @@ def _pin(cpu: int | None) -> None:
 
 @bench_group.command("pipeline")
 @click.option("--config", "config_path", type=click.Path(dir_okay=False), help="User YAML merged onto the defaults.")
-@click.option("--frames", type=click.IntRange(2, 100000), default=300, show_default=True, help="Frames per stream size.")
-@click.option("--rounds", type=click.IntRange(1, 100), default=3, show_default=True, help="Passes; each frame keeps its fastest.")
+@click.option(
+    "--frames", type=click.IntRange(2, 100000), default=300, show_default=True, help="Frames per stream size."
+)
+@click.option(
+    "--rounds", type=click.IntRange(1, 100), default=3, show_default=True, help="Passes; each frame keeps its fastest."
+)
 @click.option("--sizes", default="320x240,640x360", show_default=True, help="Stream sizes WIDTHxHEIGHT.")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--cpu", type=click.IntRange(0, 4095), default=None, help="Pin the process to this CPU.")

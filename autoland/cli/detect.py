@@ -102,7 +102,9 @@ def detect_command(images, camera_file, marker_size, dictionary, as_json) -> Non
     except CalibrationError as exc:
         raise UserFacingError(str(exc)) from None
     loaded = [(path, _read_gray(path)) for path in images]  # every file readable before any output
-    results = [{"image": path, "markers": detect_markers(image, camera, marker, config.vision)} for path, image in loaded]
+    results = [
+        {"image": path, "markers": detect_markers(image, camera, marker, config.vision)} for path, image in loaded
+    ]
     if as_json:
         click.echo(json.dumps(results))
         return
@@ -114,7 +116,11 @@ def detect_command(images, camera_file, marker_size, dictionary, as_json) -> Non
                 click.echo(f"  id {m['id']}: corners found, no valid pose")
                 continue
             x, y, z = m["position_m"]
-            mine = "" if has_landing_id and m["id"] == config.marker.id else f"  (not the landing marker {config.marker.id})"
+            mine = (
+                ""
+                if has_landing_id and m["id"] == config.marker.id
+                else f"  (not the landing marker {config.marker.id})"
+            )
             click.echo(
                 f"  id {m['id']}: camera at x {x:+.3f} y {y:+.3f} z {z:.3f} m, yaw {m['yaw_deg']:+.1f} deg, "
                 f"reprojection {m['reprojection_error_px']:.2f} px{mine}"

@@ -12,7 +12,9 @@ from autoland.params import load_config
 
 @click.command("sim")
 @click.option("--host", default=None, help="Address to listen on [config server.host: 127.0.0.1].")
-@click.option("--at-port", type=click.IntRange(0, 65535), default=None, help="AT commands, UDP [5556; 0 = any free port].")
+@click.option(
+    "--at-port", type=click.IntRange(0, 65535), default=None, help="AT commands, UDP [5556; 0 = any free port]."
+)
 @click.option("--navdata-port", type=click.IntRange(0, 65535), default=None, help="Navdata, UDP [5554].")
 @click.option("--video-port", type=click.IntRange(0, 65535), default=None, help="Video, TCP [5555].")
 @click.option("--config", "config_path", type=click.Path(dir_okay=False), help="User YAML merged onto the defaults.")

@@ -51,10 +51,14 @@ def _command_line() -> str | None:
               help="Seed of the whole run; each trial's is derived from (seed, strategy, index).")
 @click.option("--config", "config_path", type=click.Path(dir_okay=False), help="User YAML merged onto the defaults.")
 @click.option("--profile", default="default", show_default=True, help="A trials.profiles entry: default | harsh.")
-@click.option("--workers", type=click.IntRange(1, 1024), default=None, help="Parallel processes [default: local cores].")
+@click.option(
+    "--workers", type=click.IntRange(1, 1024), default=None, help="Parallel processes [default: local cores]."
+)
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), help="Write the results as JSON here.")
 @click.option("--markdown", "markdown_path", type=click.Path(dir_okay=False), help="Write the Markdown table here.")
-@click.option("--plot", "plot_path", type=click.Path(dir_okay=False), help="Write the final-position scatter (PNG) here.")
+@click.option(
+    "--plot", "plot_path", type=click.Path(dir_okay=False), help="Write the final-position scatter (PNG) here."
+)
 def trials_command(trials, strategy, seed, config_path, profile, workers, json_path, markdown_path, plot_path) -> None:
     """Fly N seeded landings per strategy in simulated time; print the paper's Table 1 beside ours."""
     from autoland.cli import UserFacingError
@@ -71,17 +75,23 @@ def trials_command(trials, strategy, seed, config_path, profile, workers, json_p
     if profile not in config.trials.profiles:
         raise UserFacingError(f"--profile: expected one of {', '.join(config.trials.profiles)}, got {profile!r}")
     known = known_strategies()
-    names = tuple(s.strip() for s in strategy.split(",") if s.strip()) if strategy is not None else config.trials.strategies
+    names = (
+        tuple(s.strip() for s in strategy.split(",") if s.strip()) if strategy is not None else config.trials.strategies
+    )
     unknown = [n for n in names if n not in known]
     if unknown or not names:
         where = "--strategy" if strategy is not None else "trials.strategies"
-        raise UserFacingError(f"{where}: expected a comma-separated subset of {', '.join(known)}, got {','.join(names) or 'nothing'!r}")
+        raise UserFacingError(
+            f"{where}: expected a comma-separated subset of {', '.join(known)}, got {','.join(names) or 'nothing'!r}"
+        )
     if len(set(names)) != len(names):
         raise UserFacingError(f"--strategy: a strategy is listed twice in {','.join(names)!r}")
     workers = workers or default_workers()
 
     progress = Progress(trials * len(names), sys.stderr)
-    click.echo(f"autoland trials: {trials} x {', '.join(names)}, profile {profile}, seed {seed}, {workers} worker(s)", err=True)
+    click.echo(
+        f"autoland trials: {trials} x {', '.join(names)}, profile {profile}, seed {seed}, {workers} worker(s)", err=True
+    )
     start = time.perf_counter()
     records = run_trials(config, names, trials, seed=seed, profile=profile, workers=workers, on_result=progress.update)
     wall = time.perf_counter() - start

@@ -6,8 +6,9 @@ import datetime as _dt
 import platform
 import sys
 import time
+from collections.abc import Mapping
 from importlib import metadata as _importlib_metadata
-from typing import Any, Mapping
+from typing import Any
 
 
 def _distribution_version(*names: str) -> str:
@@ -30,8 +31,12 @@ def _git_commit() -> str | None:
     try:
         commit = subprocess.run(["git", "-C", str(root), "rev-parse", "--short=12", "HEAD"], capture_output=True,
                                 text=True, timeout=2).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no", "--", "autoland"],
-                               capture_output=True, text=True, timeout=2).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no", "--", "autoland"],
+            capture_output=True,
+            text=True,
+            timeout=2,
+        ).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return None
     return (commit + ("-dirty" if dirty else "")) or None
@@ -47,7 +52,9 @@ def software_versions() -> dict[str, str]:
         "python_version": platform.python_version(),
         # cv2 reports the OpenCV build itself; the wheel's version is the fallback (no import).
         "opencv_version": getattr(opencv, "__version__", None)
-        or _distribution_version("opencv-python-headless", "opencv-python", "opencv-contrib-python-headless", "opencv-contrib-python"),
+        or _distribution_version(
+            "opencv-python-headless", "opencv-python", "opencv-contrib-python-headless", "opencv-contrib-python"
+        ),
         "pyav_version": _distribution_version("av"),
         "numpy_version": _distribution_version("numpy"),
         "mcap_version": _distribution_version("mcap"),

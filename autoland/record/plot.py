@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +26,7 @@ VIDEO_GAP_S = 0.3  # no processed frame for this long: drawn as "unseen" (video 
 
 
 def _gaps(times: np.ndarray, longer_than_s: float) -> list[tuple[float, float]]:
-    return [(float(a), float(b)) for a, b in zip(times[:-1], times[1:]) if b - a > longer_than_s]
+    return [(float(a), float(b)) for a, b in pairwise(times) if b - a > longer_than_s]
 
 
 @dataclass
@@ -138,7 +139,7 @@ def flight_series(recording: Recording) -> FlightSeries:
             else np.zeros(len(series.cmd_t))
         )
         rows = []
-        for (t, v), psi in zip(controls, yaw_at):
+        for (_, v), psi in zip(controls, yaw_at, strict=True):
             cmd = v.get("command") or {}
             if cmd.get("hover", True):
                 rows.append((0.0, 0.0, 0.0))
@@ -153,7 +154,9 @@ def flight_series(recording: Recording) -> FlightSeries:
                 )
             )
         series.cmd_g = np.array(rows, dtype=float)
-        with_setpoint = [(t, v["velocity_setpoint_g_m_s"]) for t, v in controls if isinstance(v.get("velocity_setpoint_g_m_s"), list)]
+        with_setpoint = [
+            (t, v["velocity_setpoint_g_m_s"]) for t, v in controls if isinstance(v.get("velocity_setpoint_g_m_s"), list)
+        ]
         if with_setpoint:
             series.setpoint_t = np.array([t for t, _ in with_setpoint])
             series.setpoint = _arr([sp for _, sp in with_setpoint], 3)
@@ -182,7 +185,7 @@ def _state_spans(recording: Recording, t0: float, controls) -> list[tuple[float,
         return []
     end = max(m.t_s for m in recording.messages) - t0
     spans = []
-    for (t, state), nxt in zip(starts, starts[1:] + [(max(end, starts[-1][0]), None)]):
+    for (t, state), nxt in zip(starts, starts[1:] + [(max(end, starts[-1][0]), None)], strict=True):
         spans.append((t, nxt[0], state))
     return spans
 
@@ -193,7 +196,11 @@ def _info_lines(recording: Recording, s: FlightSeries) -> list[str]:
     summaries = recording.values("summary")
     if summaries:
         summary = summaries[-1][1]
-        for key, unit, scale in (("final_error_m", "cm", 100.0), ("yaw_error_deg", "deg", 1.0), ("duration_s", "s", 1.0)):
+        for key, unit, scale in (
+            ("final_error_m", "cm", 100.0),
+            ("yaw_error_deg", "deg", 1.0),
+            ("duration_s", "s", 1.0),
+        ):
             if isinstance(summary.get(key), (int, float)):
                 lines.append(f"{key.rsplit('_', 1)[0].replace('_', ' ')}: {summary[key] * scale:.1f} {unit}")
     state = "complete" if recording.complete else "INCOMPLETE (cut short)"
@@ -251,7 +258,14 @@ def plot_flight(recording: Recording, out_path: str | Path | None = None, *, tit
     for i, name in enumerate(("x", "y", "z")):
         ax = axes[name]
         if len(s.nav_t):
-            ax.plot(s.nav_t, s.imu_position[:, i], color="tab:gray", lw=1, label="IMU" if i < 2 else "ultrasound", gid=f"imu_{name}")
+            ax.plot(
+                s.nav_t,
+                s.imu_position[:, i],
+                color="tab:gray",
+                lw=1,
+                label="IMU" if i < 2 else "ultrasound",
+                gid=f"imu_{name}",
+            )
         if len(s.est_t):
             ax.plot(s.est_t, s.est_position[:, i], color="tab:blue", lw=1.5, label="estimate", gid=f"estimate_{name}")
         if len(s.fix_t):
@@ -271,7 +285,9 @@ def plot_flight(recording: Recording, out_path: str | Path | None = None, *, tit
     for i, name in enumerate(("vx", "vy", "vz")):
         ax = axes[name]
         if len(s.est_t):
-            ax.plot(s.est_t, s.est_velocity[:, i], color="tab:blue", lw=1.2, label="real (estimate)", gid=f"real_{name}")
+            ax.plot(
+                s.est_t, s.est_velocity[:, i], color="tab:blue", lw=1.2, label="real (estimate)", gid=f"real_{name}"
+            )
         if len(s.setpoint_t):
             ax.plot(s.setpoint_t, s.setpoint[:, i], color="tab:green", lw=1.2, label="setpoint", gid=f"setpoint_{name}")
         ax.set_ylabel(f"{name}_G [m/s]")
@@ -279,7 +295,15 @@ def plot_flight(recording: Recording, out_path: str | Path | None = None, *, tit
         if len(s.cmd_t):
             right = ax.twinx()
             right.set_label(f"{name}_command")
-            right.step(s.cmd_t, s.cmd_g[:, i], where="post", color="tab:orange", lw=1, label="commanded (PCMD)", gid=f"command_{name}")
+            right.step(
+                s.cmd_t,
+                s.cmd_g[:, i],
+                where="post",
+                color="tab:orange",
+                lw=1,
+                label="commanded (PCMD)",
+                gid=f"command_{name}",
+            )
             right.set_ylim(-1.05, 1.05)
             right.set_ylabel("PCMD fraction", fontsize=8)
             h2, n2 = right.get_legend_handles_labels()
@@ -295,8 +319,18 @@ def plot_flight(recording: Recording, out_path: str | Path | None = None, *, tit
             seen[(s.frame_t >= start) & (s.frame_t < end)] = 0.0
         ax.fill_between(s.frame_t, 0, seen, step="post", color="tab:red", alpha=0.3)
         for start, end in s.video_gaps:
-            ax.axvspan(start, end, ymin=0.0, ymax=1.0, facecolor="white", edgecolor="tab:red", hatch="///", lw=0, zorder=3,
-                       label="no video")
+            ax.axvspan(
+                start,
+                end,
+                ymin=0.0,
+                ymax=1.0,
+                facecolor="white",
+                edgecolor="tab:red",
+                hatch="///",
+                lw=0,
+                zorder=3,
+                label="no video",
+            )
     ax.set_ylim(-0.1, 1.1)
     ax.set_yticks([0, 1], ["unseen", "seen"])
     ax.set_xlabel("time since start of recording [s]")
@@ -304,18 +338,42 @@ def plot_flight(recording: Recording, out_path: str | Path | None = None, *, tit
         axes[name].tick_params(labelbottom=False)
 
     half = s.marker_size_m / 2
-    top.add_patch(Rectangle((-half, -half), 2 * half, 2 * half, facecolor="black", alpha=0.8, label=f"marker ({s.marker_size_m * 100:.0f} cm)"))
+    top.add_patch(
+        Rectangle(
+            (-half, -half),
+            2 * half,
+            2 * half,
+            facecolor="black",
+            alpha=0.8,
+            label=f"marker ({s.marker_size_m * 100:.0f} cm)",
+        )
+    )
     if len(s.nav_t):
         top.plot(s.imu_position[:, 0], s.imu_position[:, 1], ":", color="tab:gray", lw=1, label="IMU", gid="top_imu")
     if len(s.est_t):
-        top.plot(s.est_position[:, 0], s.est_position[:, 1], color="tab:blue", lw=1.5, label="estimate", gid="top_estimate")
+        top.plot(
+            s.est_position[:, 0], s.est_position[:, 1], color="tab:blue", lw=1.5, label="estimate", gid="top_estimate"
+        )
         top.plot(*s.est_position[0, :2], "o", color="tab:green", label="start")
-        at = len(s.est_t) - 1 if s.touchdown_t is None else int(np.searchsorted(s.est_t, s.touchdown_t).clip(0, len(s.est_t) - 1))
+        at = (
+            len(s.est_t) - 1
+            if s.touchdown_t is None
+            else int(np.searchsorted(s.est_t, s.touchdown_t).clip(0, len(s.est_t) - 1))
+        )
         end = s.est_position[at, :2]
         what = "end" if s.touchdown_t is None else "touchdown"
-        top.plot(*end, "x", color="tab:red", ms=10, mew=2, label=f"{what} ({math.hypot(*end) * 100:.1f} cm from centre, estimate)")
+        top.plot(
+            *end,
+            "x",
+            color="tab:red",
+            ms=10,
+            mew=2,
+            label=f"{what} ({math.hypot(*end) * 100:.1f} cm from centre, estimate)",
+        )
     if len(s.fix_t):
-        top.plot(s.fix_position[:, 0], s.fix_position[:, 1], ".", color="tab:red", ms=3, label="vision", gid="top_vision")
+        top.plot(
+            s.fix_position[:, 0], s.fix_position[:, 1], ".", color="tab:red", ms=3, label="vision", gid="top_vision"
+        )
     top.set_aspect("equal", adjustable="datalim")
     top.set_xlabel("x_G [m]")
     top.set_ylabel("y_G [m]")

@@ -14,9 +14,10 @@ import io
 import json
 import struct
 import zlib
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Iterator
+from typing import Any
 
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
@@ -216,7 +217,9 @@ class _Parser:
             for _, opcode, _, body in _records(view, 0, len(view)):
                 self.record(opcode, body, offset)
         except (_Truncated, struct.error, ValueError, UnicodeDecodeError) as exc:
-            self.rec.problems.append(f"chunk at byte {offset}: damaged inside ({type(exc).__name__}); rest of chunk skipped")
+            self.rec.problems.append(
+                f"chunk at byte {offset}: damaged inside ({type(exc).__name__}); rest of chunk skipped"
+            )
 
     def message(self, message: McapMessage) -> None:
         channel = self.channels.get(message.channel_id)
@@ -232,7 +235,9 @@ class _Parser:
                     raise ValueError(f"expected a JSON object, got {type(value).__name__}")
             except ValueError as exc:
                 self.rec.bad_messages[channel.topic] = self.rec.bad_messages.get(channel.topic, 0) + 1
-                self.first_bad.setdefault(channel.topic, f"at t={message.log_time / 1e9:.3f} s: {str(exc).splitlines()[0]}")
+                self.first_bad.setdefault(
+                    channel.topic, f"at t={message.log_time / 1e9:.3f} s: {str(exc).splitlines()[0]}"
+                )
                 value = None
         self.rec.messages.append(RecordedMessage(channel.topic, message.log_time / 1e9, data, value))
 
@@ -270,9 +275,13 @@ def read_recording(path: str | Path) -> Recording:
             try:
                 parser.record(opcode, body, offset)
             except (struct.error, ValueError, UnicodeDecodeError, EOFError) as exc:
-                recording.problems.append(f"record at byte {offset} (opcode {opcode:#x}) is damaged ({type(exc).__name__}); skipped")
+                recording.problems.append(
+                    f"record at byte {offset} (opcode {opcode:#x}) is damaged ({type(exc).__name__}); skipped"
+                )
             except Exception as exc:  # noqa: BLE001 - mcap's EndOfFile and friends: same as damaged
-                recording.problems.append(f"record at byte {offset} (opcode {opcode:#x}) is damaged ({type(exc).__name__}); skipped")
+                recording.problems.append(
+                    f"record at byte {offset} (opcode {opcode:#x}) is damaged ({type(exc).__name__}); skipped"
+                )
             recording.bytes_read = end
             if opcode == Opcode.FOOTER:
                 recording.complete = view[end:].tobytes() == MAGIC

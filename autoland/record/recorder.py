@@ -25,8 +25,9 @@ import math
 import queue
 import threading
 import time
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 from mcap.well_known import MessageEncoding, SchemaEncoding
@@ -132,7 +133,7 @@ class FlightRecorder:
         self._thread.start()
 
     @classmethod
-    def from_params(cls, path: str | Path, metadata: Mapping[str, Any] | None, params) -> "FlightRecorder":
+    def from_params(cls, path: str | Path, metadata: Mapping[str, Any] | None, params) -> FlightRecorder:
         """Build from a RecordParams (config `record:`)."""
         return cls(
             path,
@@ -206,7 +207,7 @@ class FlightRecorder:
             raise OSError(f"{self.path}: recording failed: {error}") from error
         return self.stats
 
-    def __enter__(self) -> "FlightRecorder":
+    def __enter__(self) -> FlightRecorder:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -318,4 +319,6 @@ def open_flight_recorder(config, *, record_dir: str | Path | None = None, enable
         directory.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise OSError(f"{directory}: cannot create the recording directory: {exc.strerror or exc}") from None
-    return FlightRecorder.from_params(flight_file_path(directory), flight_metadata(config, drone=drone, **metadata), params)
+    return FlightRecorder.from_params(
+        flight_file_path(directory), flight_metadata(config, drone=drone, **metadata), params
+    )

@@ -11,7 +11,11 @@ RAW_ENCODING = "application/octet-stream"
 # The link's raw tap channel -> the MCAP channel's metadata (what a Foxglove user sees).
 RAW_CHANNELS: dict[str, dict[str, str]] = {
     "navdata_in": {"direction": "drone->station", "transport": "udp:5554", "unit": "one datagram per message"},
-    "video_in": {"direction": "drone->station", "transport": "tcp:5555", "unit": "TCP bytes as received (PaVE + H.264)"},
+    "video_in": {
+        "direction": "drone->station",
+        "transport": "tcp:5555",
+        "unit": "TCP bytes as received (PaVE + H.264)",
+    },
     "at_out": {"direction": "station->drone", "transport": "udp:5556", "unit": "one datagram per message"},
 }
 
@@ -126,7 +130,12 @@ DERIVED_SCHEMAS: dict[str, dict] = {
     "transition": _object(
         "autoland.Transition",
         "The landing state machine entered `state` at t_s, for `reason`.",
-        {"t_s": _TIME, "state": {"type": "string"}, "from_state": {"type": ["string", "null"]}, "reason": {"type": "string"}},
+        {
+            "t_s": _TIME,
+            "state": {"type": "string"},
+            "from_state": {"type": ["string", "null"]},
+            "reason": {"type": "string"},
+        },
         ("t_s", "state", "reason"),
     ),
     "summary": _object(

@@ -172,7 +172,9 @@ class FloorRenderer:
         self._marker_x0_m = -marker.size_m / 2.0 - s0 * texel
         self._marker_y0_m = marker.size_m / 2.0 + s0 * texel
         # Two single-channel textures: remap is twice as fast on them as on one two-channel.
-        self._marker_levels = list(zip(_pyramid(gray * alpha, _MARKER_LEVELS), _pyramid(alpha, _MARKER_LEVELS)))
+        self._marker_levels = list(
+            zip(_pyramid(gray * alpha, _MARKER_LEVELS), _pyramid(alpha, _MARKER_LEVELS), strict=True)
+        )
         half_sheet = marker.size_m / 2.0 + border_px * texel
         self.sheet_half_size_m = half_sheet
         margin = half_sheet + 2 * texel
@@ -185,7 +187,9 @@ class FloorRenderer:
         self._gain = (1.0 - params.vignetting * r2 / max(float(r2.max()), 1e-12)).astype(np.float32)
         n = rw * rh
         noise_rng = np.random.default_rng(params.floor_seed + 1)
-        self._noise = noise_rng.standard_normal(n * _NOISE_BUFFER_FRAMES, dtype=np.float32) * np.float32(params.noise_std)
+        self._noise = noise_rng.standard_normal(n * _NOISE_BUFFER_FRAMES, dtype=np.float32) * np.float32(
+            params.noise_std
+        )
 
     # -- geometry ---------------------------------------------------------------------------------
 
@@ -196,7 +200,9 @@ class FloorRenderer:
         centre = np.asarray(body_position_g_m, dtype=np.float64) + r_gb @ self.camera.camera_offset_body_m
         return r_gc, centre
 
-    def project_g(self, points_g: np.ndarray, ground_from_body: np.ndarray, body_position_g_m: np.ndarray) -> np.ndarray:
+    def project_g(
+        self, points_g: np.ndarray, ground_from_body: np.ndarray, body_position_g_m: np.ndarray
+    ) -> np.ndarray:
         """Stream pixels (N, 2) of points in G: the reference the renderer is tested against."""
         r_gc, centre = self.camera_pose(ground_from_body, body_position_g_m)
         points_c = (np.asarray(points_g, dtype=np.float64) - centre) @ r_gc  # R_CG (p - c), row-wise

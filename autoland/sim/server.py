@@ -28,8 +28,8 @@ import random
 import socket
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Callable
 
 from autoland.ardrone import at
 from autoland.ardrone.states import DroneState
@@ -134,7 +134,7 @@ class _DelayLine:
 class _VideoClient:
     """One TCP viewer: a bounded queue of PaVE frames and a thread writing them."""
 
-    def __init__(self, sock: socket.socket, address, server: "SimDroneServer") -> None:
+    def __init__(self, sock: socket.socket, address, server: SimDroneServer) -> None:
         self.sock = sock
         self.address = address
         self._server = server
@@ -254,7 +254,7 @@ class SimDroneServer:
 
     # ---------------------------------------------------------------- lifecycle
 
-    def __enter__(self) -> "SimDroneServer":
+    def __enter__(self) -> SimDroneServer:
         self.start()
         return self
 
@@ -420,7 +420,7 @@ class SimDroneServer:
         while not self._stop.is_set():
             try:
                 data, _ = sock.recvfrom(65536)
-            except socket.timeout:
+            except TimeoutError:
                 continue
             except OSError:
                 if self._stop.is_set():
@@ -685,7 +685,7 @@ class SimDroneServer:
         while not self._stop.is_set():
             try:
                 data, address = sock.recvfrom(65536)
-            except socket.timeout:
+            except TimeoutError:
                 continue
             except OSError:
                 if self._stop.is_set():
@@ -705,7 +705,7 @@ class SimDroneServer:
         while not self._stop.is_set():
             try:
                 sock, address = self._video_sock.accept()
-            except socket.timeout:
+            except TimeoutError:
                 continue
             except OSError:
                 if self._stop.is_set():

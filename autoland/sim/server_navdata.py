@@ -54,7 +54,7 @@ def time_option(t_s: float) -> TimeOption:
     return TimeOption(time_packed=(seconds << 21) | microseconds)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _zero_option(tag: int) -> RawOption | None:
     """The option `tag` with zero contents at its firmware-2.x size, or None if unknown."""
     sizes = sorted(size for (t, size) in option_layouts() if t == tag)
@@ -64,7 +64,9 @@ def _zero_option(tag: int) -> RawOption | None:
     return RawOption(tag, bytes(size - 4))
 
 
-def options_packet(report, state: int, sequence: int, options_mask: int, demo_mode: bool, t_s: float = 0.0, num_frames: int = 0) -> bytes:
+def options_packet(
+    report, state: int, sequence: int, options_mask: int, demo_mode: bool, t_s: float = 0.0, num_frames: int = 0
+) -> bytes:
     """A demo-mode (demo always first) or full-mode datagram with the options of `options_mask`
     (bit n = tag n), in tag order, then the checksum."""
     options = []

@@ -451,7 +451,7 @@ class SimWorld:
 
         # Horizontal: thrust direction's horizontal part drives, drag is against the air.
         cr, sr = math.cos(self._roll), math.sin(self._roll)
-        cp, sp = math.cos(self._pitch), math.sin(self._pitch)
+        sp = math.sin(self._pitch)
         cy, sy = math.cos(self._yaw), math.sin(self._yaw)
         force_x = cy * sp * cr + sy * sr
         force_y = sy * sp * cr - cy * sr
@@ -661,7 +661,9 @@ class SimWorld:
             from autoland.sim.render import FloorRenderer
             from autoland.vision.camera import CameraModel
 
-            self._renderer = FloorRenderer(CameraModel.from_params(self.config.camera), self.config.marker, self.params.render)
+            self._renderer = FloorRenderer(
+                CameraModel.from_params(self.config.camera), self.config.marker, self.params.render
+            )
         return self._renderer
 
     def bottom_frame(self, t_s: float | None = None) -> BottomFrame:
@@ -685,7 +687,9 @@ def _clip1(value: float) -> float:
     return max(-1.0, min(1.0, value))
 
 
-def _body_from_ground(vx: float, vy: float, vz: float, roll: float, pitch: float, yaw: float) -> tuple[float, float, float]:
+def _body_from_ground(
+    vx: float, vy: float, vz: float, roll: float, pitch: float, yaw: float
+) -> tuple[float, float, float]:
     """R_GB^T v for R_GB = Rz(yaw) Ry(pitch) Rx(roll), written out (called every substep)."""
     cy, sy = math.cos(yaw), math.sin(yaw)
     ax, ay = cy * vx + sy * vy, -sy * vx + cy * vy

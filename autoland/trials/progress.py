@@ -35,7 +35,10 @@ class Progress:
         elapsed = self.clock() - self.start
         fraction = self.done / self.total if self.total else 1.0
         eta = elapsed / self.done * (self.total - self.done) if self.done else None
-        text = f"{self.done}/{self.total} trials ({100 * fraction:.0f} %), {self.successes} successes, {_duration(elapsed)}"
+        text = (
+            f"{self.done}/{self.total} trials ({100 * fraction:.0f} %), {self.successes} successes, "
+            f"{_duration(elapsed)}"
+        )
         if eta is not None and self.done < self.total:
             text += f", ETA {_duration(eta)}"
         return text

@@ -90,7 +90,10 @@ def draw_conditions(profile: TrialProfile, seed: int, index: int) -> TrialCondit
     }
     wind_speed = uniform("wind_speed_m_s")
     wind_direction = float(rng.uniform(-math.pi, math.pi))
-    pairs = {name: (uniform(name), uniform(name)) for name in ("focal_error", "principal_point_error_px", "mount_tilt_error_rad")}
+    pairs = {
+        name: (uniform(name), uniform(name))
+        for name in ("focal_error", "principal_point_error_px", "mount_tilt_error_rad")
+    }
     return TrialConditions(
         index=int(index),
         wind_g_m_s=(wind_speed * math.cos(wind_direction), wind_speed * math.sin(wind_direction)),

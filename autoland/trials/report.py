@@ -122,22 +122,49 @@ def markdown_table(report: dict) -> str:
     rows = [
         ("1", "The number of autolanding tests", f"{p['tests']}", [str(d[n]["trials"]) for n in names]),
         ("2", "The number of successful landings", f"{p['successes']}", [str(d[n]["successes"]) for n in names]),
-        ("3", "The percentage of successful landings", _pct(p["success_rate"]), [_pct(m[n]["success_rate"]) for n in names]),
-        ("4", "The average time of successful landings", _s(p["landing_time_s_mean"]), [_s(m[n]["landing_time_s_mean"]) for n in names]),
-        ("5", "The average distance, camera centre to marker centre, after successful landing", _cm(p["final_error_m_mean"]),
-         [_cm(m[n]["final_error_m_mean"]) for n in names]),
-        ("6", "The average frequency of processing of images", _hz(p["vision_hz"]), [_hz(m[n]["vision_hz"]) for n in names]),
+        (
+            "3",
+            "The percentage of successful landings",
+            _pct(p["success_rate"]),
+            [_pct(m[n]["success_rate"]) for n in names],
+        ),
+        (
+            "4",
+            "The average time of successful landings",
+            _s(p["landing_time_s_mean"]),
+            [_s(m[n]["landing_time_s_mean"]) for n in names],
+        ),
+        (
+            "5",
+            "The average distance, camera centre to marker centre, after successful landing",
+            _cm(p["final_error_m_mean"]),
+            [_cm(m[n]["final_error_m_mean"]) for n in names],
+        ),
+        (
+            "6",
+            "The average frequency of processing of images",
+            _hz(p["vision_hz"]),
+            [_hz(m[n]["vision_hz"]) for n in names],
+        ),
         ("", "p95 time of successful landings", "–", [_s(m[n]["landing_time_s_p95"]) for n in names]),
         ("", "p95 final error of successful landings", "–", [_cm(m[n]["final_error_m_p95"]) for n in names]),
-        ("", "mean / p95 yaw error of successful landings", "–",
-         [f"{_deg(m[n]['yaw_error_deg_mean'])} / {_deg(d[n]['yaw_error_deg_p95'])}" for n in names]),
+        (
+            "",
+            "mean / p95 yaw error of successful landings",
+            "–",
+            [f"{_deg(m[n]['yaw_error_deg_mean'])} / {_deg(d[n]['yaw_error_deg_p95'])}" for n in names],
+        ),
         ("", "success not counting the yaw error", "–", [_pct(d[n]["success_rate_ignoring_yaw"]) for n in names]),
         ("", "mean final error, every touchdown", "–", [_cm(d[n]["final_error_m_mean_all"]) for n in names]),
         ("", "p95 final error, every touchdown", "–", [_cm(d[n]["final_error_m_p95_all"]) for n in names]),
         ("", "mean yaw error, every touchdown", "–", [_deg(d[n]["yaw_error_deg_mean_all"]) for n in names]),
         ("", "failures", "3", [_failures(m[n]["failures"]) for n in names]),
-        ("", "wall time (sum over workers) / simulated speed", "–",
-         [f"{m[n]['wall_s']:.0f} s / ×{m[n]['sim_speedup']:.1f}" if m[n]["sim_speedup"] else "–" for n in names]),
+        (
+            "",
+            "wall time (sum over workers) / simulated speed",
+            "–",
+            [f"{m[n]['wall_s']:.0f} s / ×{m[n]['sim_speedup']:.1f}" if m[n]["sim_speedup"] else "–" for n in names],
+        ),
     ]
     lines = [header, rule]
     for number, topic, paper, ours in rows:
@@ -173,7 +200,7 @@ def plot_final_positions(report: dict, path: str, marker_size_m: float, success_
     columns = len(names)
     fig, axes = plt.subplots(1, columns, figsize=(3.2 * columns, 4.1), squeeze=False)
     limit_cm = 100 * max(2.5 * success_error_m, 1.2 * marker_size_m)
-    for ax, name in zip(axes[0], names):
+    for ax, name in zip(axes[0], names, strict=True):
         half = 100 * marker_size_m / 2
         ax.add_patch(Rectangle((-half, -half), 2 * half, 2 * half, fill=False, color="0.2", lw=1.2, label="marker"))
         ax.add_patch(Circle((0, 0), 100 * success_error_m, fill=False, color="tab:green", ls="--", lw=1,
@@ -188,7 +215,7 @@ def plot_final_positions(report: dict, path: str, marker_size_m: float, success_
             pts = [r["outcome"]["final_position_g_m"] for r in records if member(r["outcome"])]
             inside = [(100 * x, 100 * y) for x, y in pts if abs(100 * x) <= limit_cm and abs(100 * y) <= limit_cm]
             if inside:
-                xs, ys = zip(*inside)
+                xs, ys = zip(*inside, strict=True)
                 ax.scatter(xs, ys, s=9, color=colour, alpha=0.7, label=label)
         outside = sum(1 for r in records if max(abs(v) for v in r["outcome"]["final_position_g_m"]) * 100 > limit_cm)
         rate = report["strategies"][name]["success_rate"]

@@ -12,8 +12,8 @@ import math
 import multiprocessing
 import os
 import time
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from typing import Callable, Iterable
 
 from autoland.trials.randomise import JitteredWorld, draw_conditions, trial_configs, trial_seed
 

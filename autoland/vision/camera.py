@@ -27,7 +27,7 @@ class CameraModel:
     camera_offset_body_m: np.ndarray  # camera optical centre in the body frame
 
     @classmethod
-    def from_params(cls, params: CameraParams) -> "CameraModel":
+    def from_params(cls, params: CameraParams) -> CameraModel:
         """The config's camera; `calibration_file`, when set, replaces the intrinsics."""
         model = cls._from_numbers(params)
         if params.calibration_file is not None:
@@ -35,11 +35,11 @@ class CameraModel:
         return model
 
     @classmethod
-    def from_calibration_file(cls, path: "str | Path", params: CameraParams) -> "CameraModel":
+    def from_calibration_file(cls, path: str | Path, params: CameraParams) -> CameraModel:
         """`params`' mounting with the intrinsics of `path` (the CLI's `--camera FILE`)."""
         return cls._from_numbers(params).with_calibration(load_calibration(path))
 
-    def with_calibration(self, calibration: "Calibration") -> "CameraModel":
+    def with_calibration(self, calibration: Calibration) -> CameraModel:
         """The same mounting with the intrinsics and image size of a calibration file."""
         return replace(
             self,
@@ -49,7 +49,7 @@ class CameraModel:
             distortion=calibration.distortion.copy(),
         )
 
-    def scaled_to(self, width_px: int, height_px: int) -> "CameraModel":
+    def scaled_to(self, width_px: int, height_px: int) -> CameraModel:
         """The same sensor delivered at another resolution (pixels scale per axis)."""
         if (width_px, height_px) == (self.width_px, self.height_px):
             return self
@@ -63,7 +63,7 @@ class CameraModel:
         return replace(self, width_px=width_px, height_px=height_px, camera_matrix=k)
 
     @classmethod
-    def _from_numbers(cls, params: CameraParams) -> "CameraModel":
+    def _from_numbers(cls, params: CameraParams) -> CameraModel:
         k = np.array(
             [[params.fx_px, 0.0, params.cx_px], [0.0, params.fy_px, params.cy_px], [0.0, 0.0, 1.0]]
         )
@@ -271,7 +271,9 @@ def load_calibration(path: str | Path) -> Calibration:
         raise CalibrationError(f"{path}: {name}: expected 3x3 (9 values), got {k.size}")
     k = k.reshape(3, 3)
     if not np.all(np.isfinite(k)) or k[0, 0] <= 0 or k[1, 1] <= 0 or not np.allclose(k[2], (0.0, 0.0, 1.0)):
-        raise CalibrationError(f"{path}: {name}: not a camera matrix (fx, fy > 0, last row 0 0 1): {k.ravel().tolist()}")
+        raise CalibrationError(
+            f"{path}: {name}: not a camera matrix (fx, fy > 0, last row 0 0 1): {k.ravel().tolist()}"
+        )
     name = find("distortion_coefficients")
     dist = reader.matrix(name, f"{path}: {name}").ravel()
     if dist.size not in _OPENCV_DISTORTION_LENGTHS or not np.all(np.isfinite(dist)):

@@ -72,7 +72,7 @@ class MarkerDetector:
             return []
         return [
             Detection(int(marker_id), np.asarray(c, dtype=np.float64).reshape(4, 2))
-            for c, marker_id in zip(corners, ids.ravel())
+            for c, marker_id in zip(corners, ids.ravel(), strict=True)
         ]
 
     def detect(self, gray: np.ndarray) -> list[Detection]:

@@ -240,7 +240,10 @@ class PoseEstimator:
             count, rvecs, tvecs, _ = cv2.solvePnPGeneric(self._object, normalized, _IDENTITY, None, flags=self._flag)
         except cv2.error as exc:
             raise PoseError(f"solvePnP failed: {' '.join(str(exc).split())}") from None
-        solutions = [(np.asarray(r, float).reshape(3), np.asarray(t, float).reshape(3)) for r, t in zip(rvecs, tvecs)]
+        solutions = [
+            (np.asarray(r, float).reshape(3), np.asarray(t, float).reshape(3))
+            for r, t in zip(rvecs, tvecs, strict=True)
+        ]
         return [(r, t) for r, t in solutions[:count] if np.all(np.isfinite(r)) and np.all(np.isfinite(t))]
 
     def choose(
@@ -281,7 +284,11 @@ class PoseEstimator:
         undistortion and reprojection errors), only the chosen one's ground pose, the 3x3
         arithmetic and the centre's projection on floats. Cases off that path (EPnP, IPPE's NaN retry, a solution behind
         the camera) take the generic one."""
-        fast = self._estimate_ippe(detection, t_capture_s, attitude_hint) if self._flag == cv2.SOLVEPNP_IPPE_SQUARE else None
+        fast = (
+            self._estimate_ippe(detection, t_capture_s, attitude_hint)
+            if self._flag == cv2.SOLVEPNP_IPPE_SQUARE
+            else None
+        )
         return fast if fast is not None else self.estimate_generic(detection, t_capture_s, attitude_hint)
 
     def _estimate_ippe(
@@ -296,7 +303,9 @@ class PoseEstimator:
         # two differ by ~1e-9 rad, rounding amplified by IPPE) and reprojects both solutions
         # through K and the distortion, returning their RMS per coordinate.
         try:
-            count, rvecs, tvecs, rms = cv2.solvePnPGeneric(self._object, corners, camera.camera_matrix, camera.distortion, flags=self._flag)
+            count, rvecs, tvecs, rms = cv2.solvePnPGeneric(
+                self._object, corners, camera.camera_matrix, camera.distortion, flags=self._flag
+            )
         except cv2.error as exc:
             raise PoseError(f"solvePnP failed: {' '.join(str(exc).split())}") from None
         if count != 2:
@@ -334,7 +343,11 @@ class PoseEstimator:
             r_gb = _mul3(_transpose3(r_cg), self._camera_from_body)
             (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = r_cg
             t0, t1, t2 = t
-            c0, c1, c2 = m00 * t0 + m10 * t1 + m20 * t2, m01 * t0 + m11 * t1 + m21 * t2, m02 * t0 + m12 * t1 + m22 * t2  # R_CG^T t
+            c0, c1, c2 = (
+                m00 * t0 + m10 * t1 + m20 * t2,
+                m01 * t0 + m11 * t1 + m21 * t2,
+                m02 * t0 + m12 * t1 + m22 * t2,
+            )  # R_CG^T t
         o0, o1, o2 = _apply3(r_gb, self._camera_offset)
         (_, _, _), (r10, _, _), (r20, r21, r22) = r_gb
         r00 = r_gb[0][0]
@@ -355,7 +368,9 @@ class PoseEstimator:
         """The marker centre's distorted pixel (projectPoints of t) on floats for the usual
         (k1, k2, p1, p2[, k3]) model; projectPoints for longer ones."""
         if self._distortion5 is None:
-            projected = cv2.projectPoints(np.array([t]), _ZERO3, _ZERO3, self.camera.camera_matrix, self.camera.distortion)[0]
+            projected = cv2.projectPoints(
+                np.array([t]), _ZERO3, _ZERO3, self.camera.camera_matrix, self.camera.distortion
+            )[0]
             u, v = projected.ravel().tolist()
             return u, v
         k1, k2, p1, p2, k3 = self._distortion5
