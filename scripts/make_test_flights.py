@@ -23,6 +23,7 @@ import dataclasses
 import sys
 import threading
 from pathlib import Path
+from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
@@ -88,7 +89,7 @@ def fly(
             test_flight=name,
             command_line="scripts/make_test_flights.py",
         )
-        stalled = []
+        stalled: list[str] = []
 
         def on_state(state):
             if stall_in_state and state == stall_in_state[0] and not stalled:
@@ -118,7 +119,7 @@ def fly(
     return path
 
 
-FLIGHTS = {
+FLIGHTS: dict[str, dict[str, Any]] = {
     "clean": dict(seed=1),
     "marker_lost": dict(seed=2, stall_in_state=("CENTRE", 0.8, 2.5)),
     "navdata_loss": dict(seed=5, faults={"navdata_loss": 0.15}),

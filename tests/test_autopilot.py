@@ -3,6 +3,7 @@ estimator, so the logic is tested apart from the estimator and the simulated wor
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from types import SimpleNamespace
 
@@ -241,8 +242,6 @@ def test_abort_lands_and_a_second_abort_cuts_the_motors(config):
 
 
 def test_overall_timeout_lands(config):
-    import dataclasses
-
     phases = dataclasses.replace(config.control.phases, mission_timeout_s=9.0)
     short = dataclasses.replace(config, control=dataclasses.replace(config.control, phases=phases))
     pilot, drone, _ = fly(short)
@@ -268,7 +267,6 @@ def test_align_runs_only_while_the_reference_point_is_in_the_valid_region(config
     # Replay the check: whenever ALIGN commanded yaw, the last fix's centre was inside the region.
     pilot2 = Autopilot(config, "slicing", estimator=TruthEstimator(KinematicDrone()))
     pilot2.on_navdata(KinematicDrone().nav())
-    from autoland.types import MarkerFix
 
     def fix_at(u, v):
         return MarkerFix(0.0, np.zeros(3), np.zeros(3), 0, 0, 0, np.zeros((4, 2)), 0.1, (u, v))
@@ -282,8 +280,6 @@ def test_align_runs_only_while_the_reference_point_is_in_the_valid_region(config
 
 
 def test_touchdown_can_be_the_drones_own_landing_instead_of_a_cut(config):
-    import dataclasses
-
     land = dataclasses.replace(config, control=dataclasses.replace(config.control, touchdown="land"))
     pilot, drone, log = fly(land)
     actions = [out.action for _, out in log if out.action is not FlightAction.NONE]
@@ -310,8 +306,6 @@ class WindyDrone(KinematicDrone):
 
 def _paper_holds(config):
     """Slicing as it was: the own hover in the halts, P-D descent hold without the wind trim."""
-    import dataclasses
-
     control = config.control
     slicing = dataclasses.replace(control.slicing, active_halt=False, descent_ki=0.0)
     return dataclasses.replace(config, control=dataclasses.replace(control, slicing=slicing))

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from autoland.bench import pipeline
+from autoland.control import autopilot
 from autoland.params import load_config
 
 
@@ -16,7 +17,6 @@ def config():
 
 def test_untimed_pass_flies_the_same_pipeline_as_the_timed_one(config, monkeypatch):
     stream = pipeline.make_stream(config, 320, 240, 12, seed=3)
-    from autoland.control import autopilot
 
     timed_outputs = []
     original = autopilot.Autopilot.step

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections import deque
 
 import numpy as np
 import pytest
@@ -284,8 +285,6 @@ def _predictive_loop(control, seed=3, duration_s=10.0, noise_m_s=0.04, wind=(0.0
     """Predictive centring a drone of the identified model (docs/simulator.md: v' = (3.73 u -
     v) / 1.72 s, 0.1 s command delay) that starts 10 cm off, its velocity measured with white
     noise as the optical flow is. Returns (true velocity, the strategy's velocity, positions)."""
-    from collections import deque
-
     strategy = make_strategy("predictive", control)
     rng = np.random.default_rng(seed)
     dt, delay = 1 / 30, 0.1

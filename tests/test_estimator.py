@@ -163,7 +163,7 @@ def _feed(estimator, measurements):
 
 def _measurements(seed: int, n: int = 60):
     rng = np.random.default_rng(seed)
-    out = []
+    out: list[tuple[str, NavSample | MarkerFix]] = []
     for k in range(n):
         t = k / 30.0
         if k % 2 == 0:

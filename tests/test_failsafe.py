@@ -4,6 +4,8 @@ navdata stream, the battery)."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -87,8 +89,6 @@ def test_navdata_stopping_commands_hover_and_reports_the_link_lost(config):
 
 
 def test_low_battery_lands_where_it_is(config):
-    import dataclasses
-
     # A pack that drains fast, so the threshold is crossed during the approach.
     sensors = dataclasses.replace(config.sim.sensors, battery_flying_drain_pct_s=1.5)
     scenario = dataclasses.replace(config.sim.scenario, start_battery_pct=30.0)

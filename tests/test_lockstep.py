@@ -10,6 +10,7 @@ and predictive land the same at 15 and 30 Hz.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import multiprocessing
 from dataclasses import dataclass
@@ -17,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
+from autoland.ardrone.navdata import parse_navdata
 from autoland.control.autopilot import Autopilot
 from autoland.params import load_config
 from autoland.sim.world import SimWorld
@@ -92,6 +94,7 @@ def _on_marker(trial: Trial) -> bool:
         trial.result == "landed"
         and trial.true_error_m is not None
         and trial.true_error_m <= radius
+        and trial.true_yaw_error_deg is not None
         and trial.true_yaw_error_deg <= 5.0
     )
 
@@ -140,8 +143,6 @@ def test_a_seed_flies_the_same_flight_twice():
 
 
 def test_navdata_reaches_the_autopilot_through_the_real_codec():
-    from autoland.ardrone.navdata import parse_navdata
-
     config = load_config()
 
     class Recorder:
@@ -164,8 +165,6 @@ def test_navdata_reaches_the_autopilot_through_the_real_codec():
 
 
 def test_the_optional_h264_round_trip_still_sees_the_marker():
-    import dataclasses
-
     config = load_config(overrides={"station": {"lockstep_h264": True}})
     # Hovering 1 m above the marker, a little off-centre: it is in view from the first frame.
     scenario = dataclasses.replace(config.sim.scenario, start_position_g_m=(0.05, -0.03, 1.0))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from itertools import pairwise
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,7 +13,7 @@ from autoland.bench.recorder_load import synthetic_flight
 from autoland.cli import main
 from autoland.params import load_config
 from autoland.record.metadata import flight_metadata
-from autoland.record.plot import TIME_PANELS, plot_flight
+from autoland.record.plot import TIME_PANELS, VIDEO_GAP_S, flight_series, plot_flight
 from autoland.record.reader import read_recording
 from autoland.record.recorder import FlightRecorder
 
@@ -88,10 +89,6 @@ def test_cli_plot_errors_are_one_line(tmp_path):
 
 
 def test_plot_of_a_recorded_sim_flight_shows_its_data_and_the_video_stall():
-    from pathlib import Path
-
-    from autoland.record.plot import VIDEO_GAP_S, flight_series
-
     recording = read_recording(Path(__file__).resolve().parent / "data" / "marker_lost.mcap")
     series = flight_series(recording)
     fig = plot_flight(recording)

@@ -12,6 +12,7 @@ import pytest
 from autoland.bench.vision import BANDS_M, BenchSettings, sample_poses
 from autoland.frames import ground_from_body
 from autoland.params import load_config
+from autoland.sim.render import FloorRenderer
 from autoland.vision.camera import CameraModel
 from autoland.vision.detector import Detection, MarkerDetector
 from autoland.vision.pose import PoseError, PoseEstimator, marker_object_points
@@ -46,8 +47,6 @@ def _estimators(camera, **vision_changes):
 @pytest.fixture(scope="module")
 def bench_frames():
     """The vision benchmark's poses (its sampler, renderer and detector), a few per height band."""
-    from autoland.sim.render import FloorRenderer
-
     camera = CameraModel.from_params(CONFIG.camera)
     renderer = FloorRenderer(camera, CONFIG.marker, CONFIG.sim.render)
     detector = MarkerDetector(CONFIG.marker, CONFIG.vision)

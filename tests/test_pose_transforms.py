@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import cv2
 import numpy as np
 import pytest
 
@@ -12,7 +13,7 @@ from autoland.frames import ground_from_body, wrap_angle
 from autoland.params import load_config
 from autoland.vision.camera import CameraModel
 from autoland.vision.detector import Detection
-from autoland.vision.pose import PoseError, PoseEstimator, ground_pose, marker_object_points
+from autoland.vision.pose import PoseError, PoseEstimator, _mirrored, ground_pose, marker_object_points
 
 CONFIG = load_config()
 SIZE = CONFIG.marker.size_m
@@ -131,10 +132,6 @@ def test_epnp_offers_its_solution_and_the_mirrored_one():
 
 
 def test_the_mirror_of_one_ippe_solution_is_the_other():
-    import cv2
-
-    from autoland.vision.pose import _mirrored
-
     camera = CAMERAS["nominal"]
     estimator = PoseEstimator(camera, CONFIG.marker, CONFIG.vision)
     _, _, _, corners = _truth(camera, 0.1, 0.0, 0.0, 0.3, 0.0, 1.5)

@@ -13,16 +13,20 @@ import time
 
 import numpy as np
 import pytest
+from click.testing import CliRunner
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
+from autoland.ardrone.navdata import DemoOption, demo_navdata_bytes
+from autoland.cli import UserFacingError, main
+from autoland.cli.fly import _open_recorder
 from autoland.config import section_to_dict
 from autoland.params import load_config
 from autoland.record.metadata import flight_metadata
 from autoland.record.reader import MAGIC, RecordingError, read_recording
-from autoland.record.recorder import FlightRecorder
+from autoland.record.recorder import FlightRecorder, open_flight_recorder
 
 
 def _small_flight(path, n=300, seed=3, **kwargs):
@@ -274,8 +278,6 @@ def test_foreign_channels_undefined_channels_and_bad_messages_are_reported(tmp_p
 
 
 def test_fly_opens_a_timestamped_recording_in_the_configured_directory(tmp_path, monkeypatch):
-    from autoland.record.recorder import open_flight_recorder
-
     monkeypatch.chdir(tmp_path)
     config = load_config()
     first = open_flight_recorder(config, mode="sim")
@@ -291,9 +293,6 @@ def test_fly_opens_a_timestamped_recording_in_the_configured_directory(tmp_path,
 
 
 def test_fly_records_unless_told_not_to(tmp_path, monkeypatch):
-    from autoland.cli import UserFacingError
-    from autoland.cli.fly import _open_recorder
-
     monkeypatch.chdir(tmp_path)
     config = load_config()
     assert _open_recorder(config, {"no_record": True}) is None
@@ -310,11 +309,6 @@ def test_fly_records_unless_told_not_to(tmp_path, monkeypatch):
 
 def test_commands_report_corrupted_files_in_one_line_each(tmp_path):
     """Not MCAP, an unknown channel, a bad message: each is one line from every command."""
-    from click.testing import CliRunner
-
-    from autoland.ardrone.navdata import DemoOption, demo_navdata_bytes
-    from autoland.cli import main
-
     path = tmp_path / "odd.mcap"
     with open(path, "wb") as f:
         writer = Writer(f)

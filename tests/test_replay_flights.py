@@ -18,6 +18,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 from itertools import pairwise
 from pathlib import Path
@@ -27,7 +28,9 @@ from click.testing import CliRunner
 
 from autoland.cli import main
 from autoland.record.reader import read_recording
+from autoland.record.recorder import FlightRecorder
 from autoland.record.replay import ReplayDrone, replay_recording
+from autoland.station.realtime import RealtimeStation
 
 DATA = Path(__file__).resolve().parent / "data"
 FLIGHTS = ("clean", "marker_lost", "navdata_loss")
@@ -191,7 +194,6 @@ def test_replay_of_a_file_that_is_not_a_flight_is_one_line(tmp_path):
     result = CliRunner().invoke(main, ["replay", str(not_mcap)])
     assert result.exit_code == 1 and result.output.strip().count("\n") == 0 and "not an MCAP recording" in result.output
     derived_only = tmp_path / "derived.mcap"
-    from autoland.record.recorder import FlightRecorder
 
     with FlightRecorder(derived_only, {}) as rec:
         rec.derived("control", 1.0, {"t_s": 1.0, "state": "IDLE"})
@@ -221,10 +223,6 @@ def test_the_real_time_station_flies_unchanged_on_a_replay_drone():
     """RealtimeStation (autoland fly's own) on a ReplayDrone at 3x the recorded speed: its threads,
     clock and blocking calls run as over the link; the commands it gives are logged, not sent.
     Navdata only: decoding video at 3x on a loaded machine could lag the replayed clock."""
-    import threading
-
-    from autoland.station.realtime import RealtimeStation
-
     recording = read_recording(_flight("clean"))
     drone = ReplayDrone(recording, realtime=True, speed=3.0, video=False)
     station = RealtimeStation(recording.config(), drone)

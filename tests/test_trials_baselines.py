@@ -12,6 +12,7 @@ from autoland.control.baseline_px4 import position_control, tilt_demand
 from autoland.control.strategies import Situation, make_strategy, strategy_names
 from autoland.params import load_config
 from autoland.sim.world import SimWorld
+from autoland.station.lockstep import LockstepRuntime
 
 
 @pytest.fixture(scope="module")
@@ -106,8 +107,6 @@ def test_ardupilot_descends_at_once_slowing_with_the_error_in_the_precision_band
 @pytest.mark.slow
 @pytest.mark.parametrize("strategy", ["px4", "ardupilot"])
 def test_baseline_lands_near_the_marker_without_aligning(config, strategy):
-    from autoland.station.lockstep import LockstepRuntime
-
     world = SimWorld(config, seed=3)
     autopilot = Autopilot(config, strategy)
     result = LockstepRuntime(config, world, autopilot).run()

@@ -7,6 +7,7 @@ import dataclasses
 import cv2
 import numpy as np
 import pytest
+import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -196,8 +197,6 @@ def test_any_bytes_give_a_calibration_or_a_calibration_error(tmp_path_factory, d
     )
 )
 def test_structured_yaml_never_escapes_as_another_error(tmp_path_factory, fields):
-    import yaml
-
     path = tmp_path_factory.mktemp("fuzz") / "cal.yaml"
     path.write_text(yaml.safe_dump(fields))
     try:

@@ -106,7 +106,7 @@ def navdata_sample(truth: TruthState, model: NavdataModel, start_yaw_rad: float,
         pitch_rad=truth.pitch_rad + rng.normal(0.0, model.attitude_noise_rad),
         yaw_rad=wrap_angle(yaw + rng.normal(0.0, model.yaw_noise_rad)),
         height_m=max(0.0, truth.position_g_m[2] + rng.normal(0.0, model.height_noise_m)),
-        velocity_body_m_s=tuple(float(v) for v in velocity_b),
+        velocity_body_m_s=(float(velocity_b[0]), float(velocity_b[1]), float(velocity_b[2])),
     )
 
 
@@ -175,7 +175,7 @@ def fly(
                 fix_times.append(t_capture)
                 heapq.heappush(events, (t_capture + video_delay_s, order, "fix", fix))
     ticks = np.arange(0.0, flight.duration_s, tick_s)
-    record = {k: [] for k in ("truth", "est", "ctruth", "cest", "tyaw", "eyaw", "seen")}
+    record: dict[str, list] = {k: [] for k in ("truth", "est", "ctruth", "cest", "tyaw", "eyaw", "seen")}
     fix_times_arr = np.array(fix_times)
     for now in ticks:
         while events and events[0][0] <= now:

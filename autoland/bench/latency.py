@@ -21,8 +21,16 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
+
+from autoland.ardrone.link import ArDroneLink
+from autoland.sim.server import SimDroneServer
+from autoland.sim.world import SimWorld
+from autoland.station.preflight import run_preflight
+from autoland.station.realtime import RealtimeStation
+from autoland.vision.pipeline import VisionPipeline
 
 PARTS = ("decode_handoff", "vision", "wait_tick", "step_send")
 
@@ -30,9 +38,8 @@ PARTS = ("decode_handoff", "vision", "wait_tick", "step_send")
 @dataclass
 class _FrameTimes:
     t_recv: float
-    vision_start: float | None = None
-    vision_end: float | None = None
-    tick: float | None = None
+    vision_start: float
+    vision_end: float
 
 
 @dataclass
@@ -68,12 +75,6 @@ def fly_once(config, *, strategy: str | None, seed: int, max_s: float | None = N
              dry_run_s: float | None = None) -> FlightLatency:
     """One real-time flight of the station against a SimDroneServer on loopback ephemeral ports
     (`dry_run_s`: the station's dry run instead, everything but the takeoff, for this long)."""
-    from autoland.ardrone.link import ArDroneLink
-    from autoland.sim.server import SimDroneServer
-    from autoland.sim.world import SimWorld
-    from autoland.station.preflight import run_preflight
-    from autoland.station.realtime import RealtimeStation
-
     world = SimWorld(config, seed)
     server = SimDroneServer(world, host="127.0.0.1", params=config.server)
     server.start()
@@ -89,7 +90,10 @@ def fly_once(config, *, strategy: str | None, seed: int, max_s: float | None = N
                 link.flat_trim()
             station = RealtimeStation(config, link, strategy=strategy, dry_run=dry_run_s is not None)
             frames: dict[float, _FrameTimes] = {}
-            station.vision = _TimedVision(station.vision, station.clock, config.estimator.video_delay_s, frames)
+            # A timing wrapper with the pipeline's interface (it delegates everything else).
+            station.vision = cast(
+                VisionPipeline, _TimedVision(station.vision, station.clock, config.estimator.video_delay_s, frames)
+            )
             ticks: list[tuple[float, float]] = []  # (t_capture, tick time) as the loop hands frames over
             on_frame = station.autopilot.on_frame
 
@@ -108,7 +112,7 @@ def fly_once(config, *, strategy: str | None, seed: int, max_s: float | None = N
     parts: dict[str, list[float]] = {name: [] for name in PARTS}
     for (t_capture, tick), total in zip(ticks, totals, strict=False):
         times = frames.get(t_capture)
-        if times is None or times.vision_start is None:
+        if times is None:
             continue
         sent = times.t_recv + total
         parts["decode_handoff"].append(times.vision_start - times.t_recv)

@@ -28,8 +28,23 @@ import time
 from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import dataclass
+from typing import cast
 
+import cv2
 import numpy as np
+
+from autoland.ardrone import h264
+from autoland.ardrone.h264 import H264Decoder, H264Encoder
+from autoland.ardrone.navdata import DemoOption, demo_navdata_bytes, parse_navdata
+from autoland.ardrone.pave import FRAME_TYPE_IDR, FRAME_TYPE_P, PaveSplitter, encode_pave
+from autoland.ardrone.states import DroneState
+from autoland.control.autopilot import Autopilot
+from autoland.control.commands import pilot_command
+from autoland.sim.server_video import macroblock_ceil
+from autoland.sim.world import SimWorld
+from autoland.station.inputs import nav_sample_from_navdata
+from autoland.vision.detector import MarkerDetector
+from autoland.vision.pipeline import VisionPipeline
 
 STAGES = ("pave", "decode", "gray", "detect", "pose", "estimator", "controller")
 SIZES = ((320, 240), (640, 360))
@@ -60,8 +75,6 @@ def _script(t: float, truth, duration_s: float):
     """PCMD of the scripted flight: wander a few cm around the marker while turning slowly and
     descending from 1.3 m to 0.5 m over the stream (a PD on the world's truth: the script is
     the stream's pilot, not the system under test)."""
-    from autoland.control.commands import pilot_command
-
     target = np.array([0.08 * math.sin(0.5 * t), 0.06 * math.sin(0.37 * t)])
     position, velocity = truth.position_g_m, truth.velocity_g_m_s
     demand = 0.6 * (target - position[:2]) - 0.8 * velocity[:2]
@@ -73,14 +86,6 @@ def _script(t: float, truth, duration_s: float):
 
 
 def make_stream(config, width: int, height: int, frames: int, seed: int = 0) -> SyntheticStream:
-    from autoland.ardrone.h264 import H264Encoder
-    from autoland.ardrone.navdata import DemoOption, demo_navdata_bytes, parse_navdata
-    from autoland.ardrone.pave import FRAME_TYPE_IDR, FRAME_TYPE_P, encode_pave
-    from autoland.ardrone.states import DroneState
-    from autoland.sim.server_video import macroblock_ceil
-    from autoland.sim.world import SimWorld
-    from autoland.station.inputs import nav_sample_from_navdata
-
     sim = config.sim
     scenario = dataclasses.replace(sim.scenario, start_position_g_m=(0.12, -0.08, 1.3), start_yaw_rad=0.6,
                                    reported_yaw_at_start_rad=0.0)
@@ -133,8 +138,6 @@ def make_stream(config, width: int, height: int, frames: int, seed: int = 0) -> 
 @contextmanager
 def _timed_y_plane(sink: list, clock):
     """Time the decoder's gray extraction (its Y plane view) inside H264Decoder.decode."""
-    from autoland.ardrone import h264
-
     original = h264._y_plane
 
     def timed(frame):
@@ -170,17 +173,13 @@ def run_whole(
     config, stream: SyntheticStream, clock=time.thread_time_ns
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """(per-frame total ns (frames,), per-stage ns (frames, stages), per-frame wall ns, fixes)."""
-    from autoland.ardrone.h264 import H264Decoder
-    from autoland.ardrone.pave import PaveSplitter
-    from autoland.control.autopilot import Autopilot
-    from autoland.vision.pipeline import VisionPipeline
-
     splitter = PaveSplitter(max_payload_bytes=config.link.video_max_payload_bytes)
     decoder = H264Decoder()
     vision = VisionPipeline(config)
     detect_ns: list[int] = []
     gray_ns: list[int] = []
-    vision.detector = _TimedDetector(vision.detector, detect_ns, clock)
+    # A timing wrapper with the detector's interface (it delegates everything else).
+    vision.detector = cast(MarkerDetector, _TimedDetector(vision.detector, detect_ns, clock))
     autopilot = Autopilot(config)
     n = len(stream.reads)
     totals = np.zeros(n, dtype=np.int64)
@@ -237,11 +236,6 @@ def run_whole_untimed(
     neither the floor pass nor the station pays; this pass gives the totals, run_whole the
     split. The same objects and calls as run_whole, in the same order (`outputs`, if given,
     collects every ControlOutput, outside the timed part)."""
-    from autoland.ardrone.h264 import H264Decoder
-    from autoland.ardrone.pave import PaveSplitter
-    from autoland.control.autopilot import Autopilot
-    from autoland.vision.pipeline import VisionPipeline
-
     splitter = PaveSplitter(max_payload_bytes=config.link.video_max_payload_bytes)
     decoder = H264Decoder()
     vision = VisionPipeline(config)
@@ -277,9 +271,6 @@ def run_whole_untimed(
 
 def run_floor(config, stream: SyntheticStream, clock=time.thread_time_ns) -> np.ndarray:
     """Per-frame ns of the bare floor: H.264 decode + marker detection, nothing else."""
-    from autoland.ardrone.h264 import H264Decoder
-    from autoland.vision.detector import MarkerDetector
-
     decoder = H264Decoder()
     detector = MarkerDetector(config.marker, config.vision)
     out = np.zeros(len(stream.access_units), dtype=np.int64)
@@ -302,7 +293,8 @@ def bench_size(
     costs one core, however busy the machine), each frame's fastest round; wall time beside it."""
     progress(f"bench pipeline: {width}x{height}: making {frames} frames (render + libx264)")
     stream = make_stream(config, width, height, frames, seed)
-    best_total = best_stages = best_floor = best_wall = best_untimed = None
+    best_total: np.ndarray | None = None
+    best_stages = best_floor = best_wall = best_untimed = np.zeros(0)
     fixes = 0
     for r in range(rounds):
         progress(f"bench pipeline: {width}x{height}: round {r + 1}/{rounds}")
@@ -318,6 +310,7 @@ def bench_size(
         best_floor = np.minimum(best_floor, floor)
         best_wall = np.minimum(best_wall, walls)
         best_untimed = np.minimum(best_untimed, untimed)
+    assert best_total is not None, "rounds >= 1"
     # The whole pipeline's time is the untimed pass's (timed like the floor); the stage split is
     # the timed pass's, its totals reported beside as timed_whole_*.
     whole_ms, floor_ms, wall_ms, timed_ms = best_untimed / 1e6, best_floor / 1e6, best_wall / 1e6, best_total / 1e6
@@ -362,8 +355,6 @@ def bench_size(
 
 def run_pipeline_bench(config, sizes=SIZES, frames: int = 300, rounds: int = 3, seed: int = 0,
                        progress: Callable[[str], None] = lambda message: None) -> dict:
-    import cv2
-
     cv2.setNumThreads(1)
     results = [bench_size(config, w, h, frames, rounds, seed, progress) for w, h in sizes]
     return {"sizes": results, "frames": frames, "rounds": rounds, "seed": seed, "opencv_threads": cv2.getNumThreads()}

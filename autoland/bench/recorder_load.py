@@ -23,6 +23,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 from autoland.record.recorder import FlightRecorder
 
@@ -168,7 +169,7 @@ def synthetic_flight(recorder: FlightRecorder, duration_s: float = 20.0, t0_s: f
         written["navdata"] += 1
         if i % 7 == 0:
             seen = 8.0 < t < duration_s - 2.0 and not 11.0 < t < 11.8
-            fix = {"t_capture_s": t0_s + t, "seen": seen}
+            fix: dict[str, Any] = {"t_capture_s": t0_s + t, "seen": seen}
             if seen:
                 fix.update(position_g_m=[x + rng.gauss(0, 0.01), y + rng.gauss(0, 0.01), z + rng.gauss(0, 0.01)],
                            yaw_rad=yaw + rng.gauss(0, 0.01))

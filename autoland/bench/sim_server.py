@@ -24,12 +24,12 @@ def _cpu_s() -> float:
     return usage.ru_utime + usage.ru_stime
 
 
-def measure(seconds: float, seed: int) -> dict[str, float]:
+def measure(seconds: float, seed: int) -> dict[str, float | None]:
     config = load_config()
     world = SimWorld(config, seed=seed)
     ages: list[float] = []  # world time now minus the frame's capture time, at decode
     lock = threading.Lock()
-    results: dict[str, float] = {}
+    results: dict[str, float | None] = {}
     with SimDroneServer(world, params=config.server) as server:
         ports = server.ports
 

@@ -218,8 +218,8 @@ def run_vision_bench(config, settings: BenchSettings = BenchSettings(), progress
     bands = []
     decode_s: list[float] = []
     render_s: list[float] = []
-    detect_s = {r: [] for r in settings.refinements}
-    pose_s = {s: [] for s in settings.solvers}
+    detect_s: dict[str, list[float]] = {r: [] for r in settings.refinements}
+    pose_s: dict[str, list[float]] = {s: [] for s in settings.solvers}
     for band in settings.bands_m:
         poses = sample_poses(renderer, band, settings.frames_per_band, settings, rng)
         frames = []
@@ -299,7 +299,7 @@ def run_vision_bench(config, settings: BenchSettings = BenchSettings(), progress
 def _marker_free(config, renderer, settings: BenchSettings, rng, noise_rng) -> dict:
     """Frames of the floor alone: the drone far from the marker, any height, tilt and yaw."""
     detector = MarkerDetector(config.marker, config.vision)
-    frames = []
+    frames: list[np.ndarray] = []
     while len(frames) < settings.marker_free_frames:
         height = rng.uniform(0.2, 2.0)
         roll, pitch = np.clip(rng.normal(0.0, settings.tilt_std_rad, 2), -settings.tilt_max_rad, settings.tilt_max_rad)
@@ -518,5 +518,4 @@ def rendered_fix_source(config, seed: int, h264: bool = True):
         hint = (nav.roll_rad, nav.pitch_rad) if nav is not None else None
         return pipeline.process(frame, truth.t_s, hint)
 
-    source.pipeline = pipeline
     return source

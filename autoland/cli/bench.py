@@ -2,17 +2,23 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import os
 
 import click
+import yaml
 
-from autoland.cli import write_output
-from autoland.config import ConfigError
-from autoland.params import load_config
+from autoland.cli.output import UserFacingError, write_output
+from autoland.cli.trials import machine_info
+from autoland.config import ConfigError, build_section, section_to_dict
+
+# Each command imports its benchmark (and with it OpenCV, PyAV and the simulator) when it runs:
+# the command line starts without them.
 
 
 def _config(path: str | None):
-    from autoland.cli import UserFacingError
+    from autoland.params import load_config
 
     try:
         return load_config(path)
@@ -21,8 +27,6 @@ def _config(path: str | None):
 
 
 def _parse_value(text: str):
-    import yaml
-
     return yaml.safe_load(text)
 
 
@@ -49,15 +53,15 @@ def bench_group() -> None:
 def bench_vision(config_path, frames_per_band, seed, marker_free_frames, solvers, refinements, no_h264, vary, json_path,
                  markdown_path) -> None:
     """Detection and pose accuracy per height band, rendered by the simulator's camera."""
-    from autoland.bench import vision as benchmark
-    from autoland.cli import UserFacingError
+    from autoland.bench import vision as vision_bench
+    from autoland.vision.params import VisionParams
 
     config = _config(config_path)
     solver_list = tuple(s for s in solvers.split(",") if s)
     refinement_list = tuple(r for r in refinements.split(",") if r)
     for name, chosen, known in (
-        ("--solvers", solver_list, benchmark.SOLVERS),
-        ("--refinements", refinement_list, benchmark.REFINEMENTS),
+        ("--solvers", solver_list, vision_bench.SOLVERS),
+        ("--refinements", refinement_list, vision_bench.REFINEMENTS),
     ):
         unknown = [c for c in chosen if c not in known]
         if unknown or not chosen:
@@ -65,7 +69,7 @@ def bench_vision(config_path, frames_per_band, seed, marker_free_frames, solvers
                 f"{name}: expected a comma-separated subset of {', '.join(known)}, got "
                 f"{','.join(chosen) or 'nothing'!r}"
             )
-    settings = benchmark.BenchSettings(
+    settings = vision_bench.BenchSettings(
         frames_per_band=frames_per_band,
         seed=seed,
         solvers=solver_list,
@@ -76,7 +80,6 @@ def bench_vision(config_path, frames_per_band, seed, marker_free_frames, solvers
     progress = lambda message: click.echo(message, err=True)  # noqa: E731
     if vary:
         key, _, values = vary.partition("=")
-        import dataclasses
 
         fields = {f.name for f in dataclasses.fields(config.vision)}
         if key not in fields or not values:
@@ -85,18 +88,15 @@ def bench_vision(config_path, frames_per_band, seed, marker_free_frames, solvers
             )
         parsed = [_parse_value(v) for v in values.split(",")]
         try:
-            from autoland.config import build_section, section_to_dict
-            from autoland.vision.params import VisionParams
-
             for value in parsed:  # each value must make a valid config section
                 build_section(VisionParams, {**section_to_dict(config.vision), key: value}, "vision")
         except ConfigError as exc:
             raise UserFacingError(f"--vary: {exc}") from None
-        result = benchmark.sweep(config, key, parsed, settings, progress)
-        text = benchmark.sweep_markdown(result)
+        result = vision_bench.sweep(config, key, parsed, settings, progress)
+        text = vision_bench.sweep_markdown(result)
     else:
-        result = benchmark.run_vision_bench(config, settings, progress)
-        text = benchmark.markdown_report(result)
+        result = vision_bench.run_vision_bench(config, settings, progress)
+        text = vision_bench.markdown_report(result)
     write_output(json_path, json.dumps(result, indent=1) + "\n")
     write_output(markdown_path, text)
     click.echo(text, nl=False)
@@ -111,8 +111,8 @@ def bench_vision(config_path, frames_per_band, seed, marker_free_frames, solvers
 @click.option("--markdown", "markdown_path", type=click.Path(dir_okay=False), help="Write the Markdown report here.")
 def bench_estimator(config_path, seeds, fixes, json_path, markdown_path) -> None:
     """Estimator RMSE on a scripted flight: delay-aware vs on arrival, both height modes; drift."""
-    from autoland.bench import estimator as benchmark
-    from autoland.cli import UserFacingError
+    from autoland.bench import estimator as estimator_bench
+    from autoland.bench import vision as vision_bench
 
     config = _config(config_path)
     try:
@@ -122,22 +122,18 @@ def bench_estimator(config_path, seeds, fixes, json_path, markdown_path) -> None
     if not seed_list:
         raise UserFacingError("--seeds: at least one seed")
     if fixes == "rendered":
-        from autoland.bench.vision import rendered_fix_source
-
-        factory = lambda seed: rendered_fix_source(config, seed)  # noqa: E731
+        factory = lambda seed: vision_bench.rendered_fix_source(config, seed)  # noqa: E731
     else:
-        factory = benchmark.synthetic_fix_source
-    result = benchmark.run_estimator_bench(config, factory, seed_list)
+        factory = estimator_bench.synthetic_fix_source
+    result = estimator_bench.run_estimator_bench(config, factory, seed_list)
     result["fixes"] = fixes
-    text = benchmark.markdown_report(result)
+    text = estimator_bench.markdown_report(result)
     write_output(json_path, json.dumps(result, indent=1) + "\n")
     write_output(markdown_path, text)
     click.echo(text, nl=False)
 
 
 def _sizes(text: str) -> tuple[tuple[int, int], ...]:
-    from autoland.cli import UserFacingError
-
     sizes = []
     for item in (s.strip() for s in text.split(",") if s.strip()):
         width, _, height = item.partition("x")
@@ -156,11 +152,8 @@ def _sizes(text: str) -> tuple[tuple[int, int], ...]:
 
 
 def _pin(cpu: int | None) -> None:
-    from autoland.cli import UserFacingError
-
     if cpu is None:
         return
-    import os
 
     try:
         os.sched_setaffinity(0, {cpu})
@@ -183,16 +176,17 @@ def _pin(cpu: int | None) -> None:
 @click.option("--markdown", "markdown_path", type=click.Path(dir_okay=False), help="Write the Markdown report here.")
 def bench_pipeline(config_path, frames, rounds, sizes, seed, cpu, json_path, markdown_path) -> None:
     """Per-frame pipeline time, one thread: PaVE -> H.264 -> gray -> detect -> pose -> estimator -> controller."""
-    from autoland.bench import pipeline
-    from autoland.cli.trials import machine_info
+    from autoland.bench import pipeline as pipeline_bench
 
     config = _config(config_path)
     size_list = _sizes(sizes)
     _pin(cpu)
-    result = pipeline.run_pipeline_bench(config, size_list, frames, rounds, seed, lambda m: click.echo(m, err=True))
+    result = pipeline_bench.run_pipeline_bench(
+        config, size_list, frames, rounds, seed, lambda m: click.echo(m, err=True)
+    )
     result["machine"] = machine_info()
     result["cpu"] = cpu
-    text = pipeline.markdown_report(result)
+    text = pipeline_bench.markdown_report(result)
     write_output(json_path, json.dumps(result, indent=1) + "\n")
     write_output(markdown_path, text)
     click.echo(text, nl=False)
@@ -210,18 +204,22 @@ def bench_pipeline(config_path, frames, rounds, sizes, seed, cpu, json_path, mar
 @click.option("--markdown", "markdown_path", type=click.Path(dir_okay=False), help="Write the Markdown report here.")
 def bench_latency(config_path, flights, strategy, seed, dry_run_s, json_path, markdown_path) -> None:
     """Frame arrival -> AT datagram sent in the real-time station, against the simulated drone."""
-    from autoland.bench import latency
-    from autoland.cli import UserFacingError
-    from autoland.cli.trials import machine_info
+    from autoland.bench import latency as latency_bench
 
     config = _config(config_path)
     try:
-        result = latency.run_latency_bench(config, flights=flights, strategy=strategy, seed=seed, dry_run_s=dry_run_s,
-                                           progress=lambda m: click.echo(m, err=True))
+        result = latency_bench.run_latency_bench(
+            config,
+            flights=flights,
+            strategy=strategy,
+            seed=seed,
+            dry_run_s=dry_run_s,
+            progress=lambda m: click.echo(m, err=True),
+        )
     except (OSError, RuntimeError) as exc:
         raise UserFacingError(f"bench latency: {exc}") from None
     result["machine"] = machine_info()
-    text = latency.markdown_report(result)
+    text = latency_bench.markdown_report(result)
     write_output(json_path, json.dumps(result, indent=1) + "\n")
     write_output(markdown_path, text)
     click.echo(text, nl=False)

@@ -5,8 +5,11 @@ from __future__ import annotations
 import click
 import yaml
 
+from autoland.cli.output import UserFacingError
 from autoland.config import ConfigError, section_to_dict
-from autoland.params import load_config
+
+# The runtime stack (OpenCV, PyAV, the simulator, the config's sections) is imported by the
+# command when it runs, so that the command line starts without it.
 
 
 @click.group("config")
@@ -18,7 +21,7 @@ def config_group() -> None:
 @click.option("--config", "config_path", type=click.Path(dir_okay=False), help="User YAML merged onto the defaults.")
 def show(config_path: str | None) -> None:
     """Print the effective config (defaults merged with --config) as YAML."""
-    from autoland.cli import UserFacingError
+    from autoland.params import load_config
 
     try:
         config = load_config(config_path)

@@ -10,6 +10,14 @@ from typing import Any
 
 import click
 
+from autoland.ardrone.navdata import NavdataError, RawOption, parse_navdata_stream
+from autoland.ardrone.pave import PaveSplitter
+from autoland.ardrone.states import CtrlState, state_flag_names
+from autoland.cli.output import UserFacingError
+
+# The runtime stack (OpenCV, PyAV, the simulator, the config's sections) is imported by the
+# command when it runs, so that the command line starts without it.
+
 VIDEO_CHUNK_BYTES = 65536  # fed like TCP reads, so the splitter works as it does live
 
 
@@ -19,8 +27,6 @@ def decode_group() -> None:
 
 
 def _read(path: Path) -> bytes:
-    from autoland.cli import UserFacingError
-
     try:
         return path.read_bytes()
     except OSError as exc:
@@ -36,7 +42,6 @@ def _finite(value: Any) -> Any:
 
 def navdata_record(navdata) -> dict[str, Any]:
     """The JSON object of one datagram (issue 2's field list)."""
-    from autoland.ardrone.states import state_flag_names
 
     demo = navdata.demo
     return {
@@ -59,9 +64,6 @@ def navdata_record(navdata) -> dict[str, Any]:
 
 
 def _navdata_summary(path: Path, index: int, navdata) -> str:
-    from autoland.ardrone.navdata import RawOption
-    from autoland.ardrone.states import CtrlState, state_flag_names
-
     lines = [
         f"{path} #{index}: sequence {navdata.sequence}, state 0x{int(navdata.state):08X} "
         f"[{' '.join(state_flag_names(navdata.state)) or '-'}], vision flag {navdata.vision_flag}, "
@@ -94,8 +96,6 @@ def _navdata_summary(path: Path, index: int, navdata) -> str:
 @click.option("--json", "as_json", is_flag=True, help="One JSON object per datagram, one per line.")
 def navdata_command(files: tuple[Path, ...], as_json: bool) -> None:
     """Decode navdata datagrams (one per file, or several back to back)."""
-    from autoland.ardrone.navdata import NavdataError, parse_navdata_stream
-    from autoland.cli import UserFacingError
 
     decoded = []
     for path in files:
@@ -118,7 +118,6 @@ def decode_video(data: bytes) -> dict[str, Any]:
     """Split and decode a raw PaVE capture: the JSON object of `autoland decode video`, plus
     private keys (leading underscore) for the readable summary."""
     from autoland.ardrone.h264 import H264Decoder
-    from autoland.ardrone.pave import PaveSplitter
 
     splitter = PaveSplitter()
     decoder = H264Decoder()
@@ -153,7 +152,6 @@ def decode_video(data: bytes) -> dict[str, Any]:
 @click.option("--json", "as_json", is_flag=True, help="One JSON object: counts, size and every frame header.")
 def video_command(file: Path, as_json: bool) -> None:
     """Split a raw PaVE capture (TCP 5555) into frames and decode them."""
-    from autoland.cli import UserFacingError
 
     data = _read(file)
     report = decode_video(data)

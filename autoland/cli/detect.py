@@ -8,10 +8,14 @@ import math
 
 import click
 
+from autoland.cli.output import UserFacingError
+from autoland.config import ConfigError, build_section, section_to_dict
+
+# The runtime stack (OpenCV, PyAV, the simulator, the config's sections) is imported by the
+# command when it runs, so that the command line starts without it.
+
 
 def _marker_params(config, marker_size: float | None, dictionary: str | None):
-    from autoland.cli import UserFacingError
-    from autoland.config import ConfigError, build_section, section_to_dict
     from autoland.vision.params import MarkerParams
 
     data = section_to_dict(config.marker)
@@ -35,8 +39,6 @@ def _marker_params(config, marker_size: float | None, dictionary: str | None):
 def _read_gray(path: str):
     import cv2
     import numpy as np
-
-    from autoland.cli import UserFacingError
 
     try:
         data = np.fromfile(path, dtype=np.uint8)
@@ -84,8 +86,6 @@ def detect_markers(image, camera, marker, vision) -> list[dict]:
 @click.option("--json", "as_json", is_flag=True, help="One JSON document: a list with one entry per image.")
 def detect_command(images, camera_file, marker_size, dictionary, as_json) -> None:
     """Find ArUco markers in IMAGE... and print each one's pose: the camera in the marker's frame."""
-    from autoland.cli import UserFacingError
-    from autoland.config import ConfigError
     from autoland.params import load_config
     from autoland.vision.camera import CalibrationError, CameraModel
 

@@ -6,8 +6,11 @@ import time
 
 import click
 
+from autoland.cli.output import UserFacingError
 from autoland.config import ConfigError
-from autoland.params import load_config
+
+# The runtime stack (OpenCV, PyAV, the simulator, the config's sections) is imported by the
+# command when it runs, so that the command line starts without it.
 
 
 @click.command("sim")
@@ -28,7 +31,7 @@ def sim_command(
     seed: int,
 ) -> None:
     """Serve a simulated AR.Drone 2.0 (AT, navdata and video) until Ctrl-C."""
-    from autoland.cli import UserFacingError
+    from autoland.params import load_config
     from autoland.sim.server import SimDroneServer
     from autoland.sim.world import SimWorld
 

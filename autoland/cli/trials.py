@@ -3,19 +3,24 @@
 from __future__ import annotations
 
 import json
+import os
+import platform
+import shlex
 import sys
 import time
 from pathlib import Path
 
 import click
 
-from autoland.cli import write_output
+from autoland.cli.output import UserFacingError, write_output
+from autoland.config import ConfigError
+
+# The runtime stack (OpenCV, PyAV, the simulator, the config's sections) is imported by the
+# command when it runs, so that the command line starts without it.
 
 
 def machine_info() -> dict:
     """What the figures were measured on."""
-    import os
-    import platform
 
     import cv2
     import numpy
@@ -35,7 +40,6 @@ def machine_info() -> dict:
 
 def _command_line() -> str | None:
     """The command as typed (`autoland ...` or `python -m autoland ...`); None under a test runner."""
-    import shlex
 
     if not sys.argv or not sys.argv[0].endswith(("autoland", "__main__.py")):
         return None
@@ -61,8 +65,6 @@ def _command_line() -> str | None:
 )
 def trials_command(trials, strategy, seed, config_path, profile, workers, json_path, markdown_path, plot_path) -> None:
     """Fly N seeded landings per strategy in simulated time; print the paper's Table 1 beside ours."""
-    from autoland.cli import UserFacingError
-    from autoland.config import ConfigError
     from autoland.params import load_config
     from autoland.trials import report as trials_report
     from autoland.trials.progress import Progress

@@ -4,11 +4,16 @@ from __future__ import annotations
 
 import datetime as _dt
 import platform
+import subprocess
 import sys
 import time
 from collections.abc import Mapping
 from importlib import metadata as _importlib_metadata
+from pathlib import Path
 from typing import Any
+
+from autoland import __version__
+from autoland.config import section_to_dict
 
 
 def _distribution_version(*names: str) -> str:
@@ -22,9 +27,6 @@ def _distribution_version(*names: str) -> str:
 
 def _git_commit() -> str | None:
     """The checkout's commit (plus "-dirty"), when running from one: replay results depend on it."""
-    import subprocess
-    from pathlib import Path
-
     root = Path(__file__).resolve().parents[2]
     if not (root / ".git").exists():
         return None
@@ -44,8 +46,6 @@ def _git_commit() -> str | None:
 
 def software_versions() -> dict[str, str]:
     """Versions of autoland and the libraries whose behaviour shapes a recording."""
-    from autoland import __version__
-
     opencv = sys.modules.get("cv2")
     return {
         "autoland_version": __version__,
@@ -70,8 +70,6 @@ def flight_metadata(config=None, *, drone: Mapping[str, Any] | None = None, **ex
     `drone` what is known of the drone (firmware version, serial, "simulated" ...); `extra` e.g.
     mode="sim", strategy=..., command_line=...
     """
-    from autoland.config import section_to_dict
-
     values: dict[str, Any] = {
         "started_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="milliseconds"),
         # log_time is monotonic; this pair maps it to wall-clock time.

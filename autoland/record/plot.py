@@ -16,6 +16,7 @@ import math
 from dataclasses import dataclass, field
 from itertools import pairwise
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -235,7 +236,7 @@ def plot_flight(recording: Recording, out_path: str | Path | None = None, *, tit
     outer = fig.add_gridspec(1, 2, width_ratios=(2.2, 1))
     left = outer[0].subgridspec(len(TIME_PANELS), 1, height_ratios=(1, 1, 1, 1, 1, 1, 1, 0.5))
     right = outer[1].subgridspec(2, 1, height_ratios=(2.2, 1))
-    axes = {}
+    axes: dict[str, Any] = {}
     for i, name in enumerate(TIME_PANELS):
         ax = fig.add_subplot(left[i], sharex=axes.get("x"))
         ax.set_label(name)
@@ -293,9 +294,9 @@ def plot_flight(recording: Recording, out_path: str | Path | None = None, *, tit
         ax.set_ylabel(f"{name}_G [m/s]")
         handles, names = ax.get_legend_handles_labels()
         if len(s.cmd_t):
-            right = ax.twinx()
-            right.set_label(f"{name}_command")
-            right.step(
+            command_ax = ax.twinx()
+            command_ax.set_label(f"{name}_command")
+            command_ax.step(
                 s.cmd_t,
                 s.cmd_g[:, i],
                 where="post",
@@ -304,9 +305,9 @@ def plot_flight(recording: Recording, out_path: str | Path | None = None, *, tit
                 label="commanded (PCMD)",
                 gid=f"command_{name}",
             )
-            right.set_ylim(-1.05, 1.05)
-            right.set_ylabel("PCMD fraction", fontsize=8)
-            h2, n2 = right.get_legend_handles_labels()
+            command_ax.set_ylim(-1.05, 1.05)
+            command_ax.set_ylabel("PCMD fraction", fontsize=8)
+            h2, n2 = command_ax.get_legend_handles_labels()
             handles, names = handles + h2, names + n2
         if handles:
             ax.legend(handles, names, loc="upper right", fontsize=7, ncols=3)
@@ -360,15 +361,15 @@ def plot_flight(recording: Recording, out_path: str | Path | None = None, *, tit
             if s.touchdown_t is None
             else int(np.searchsorted(s.est_t, s.touchdown_t).clip(0, len(s.est_t) - 1))
         )
-        end = s.est_position[at, :2]
+        end_xy = s.est_position[at, :2]
         what = "end" if s.touchdown_t is None else "touchdown"
         top.plot(
-            *end,
+            *end_xy,
             "x",
             color="tab:red",
             ms=10,
             mew=2,
-            label=f"{what} ({math.hypot(*end) * 100:.1f} cm from centre, estimate)",
+            label=f"{what} ({math.hypot(*end_xy) * 100:.1f} cm from centre, estimate)",
         )
     if len(s.fix_t):
         top.plot(

@@ -151,6 +151,7 @@ def _stream(body: memoryview) -> ReadDataStream:
 
 
 def _decompress(chunk: Chunk) -> bytes:
+    # The codecs come with mcap's optional extras; each is imported when a chunk needs it.
     if chunk.compression == "":
         return chunk.data
     if chunk.compression == "zstd":

@@ -33,6 +33,7 @@ import numpy as np
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
+from autoland.record.metadata import flight_metadata, software_versions
 from autoland.record.schemas import RAW_CHANNELS, RAW_ENCODING, derived_schema, derived_topic, raw_topic
 
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
@@ -117,7 +118,6 @@ class FlightRecorder:
         self._file = open(self.path, "wb")  # noqa: SIM115 - closed by the writer thread
         self._writer = Writer(self._file, chunk_size=chunk_size_bytes, compression=_COMPRESSION[compression])
         self._writer.start(profile="", library="autoland-recorder")
-        from autoland.record.metadata import software_versions
 
         self._writer.add_metadata("autoland", metadata_strings({**software_versions(), **(metadata or {})}))
         self._file.flush()
@@ -309,8 +309,6 @@ def open_flight_recorder(config, *, record_dir: str | Path | None = None, enable
     """The recorder `autoland fly` uses: None when recording is off (--no-record or config
     record.enabled false), else a FlightRecorder on a new timestamped file in record_dir (default
     config record.directory, relative to the working directory), with the flight's metadata."""
-    from autoland.record.metadata import flight_metadata
-
     params = config.record
     if not (params.enabled if enabled is None else enabled):
         return None

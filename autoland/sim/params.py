@@ -137,14 +137,8 @@ class SimParams:
     control_vz_max_m_s: float = field(metadata=POSITIVE)
     control_yaw_rad_s: float = field(metadata=POSITIVE)
     camera_fps: float = field(metadata=POSITIVE)
-    dynamics: DynamicsParams | None = None
-    flight: FlightParams | None = None
-    sensors: SensorParams | None = None
-    render: RenderParams | None = None
-    scenario: ScenarioParams | None = None
-
-    def validate(self) -> str | None:
-        for name in ("dynamics", "flight", "sensors", "render", "scenario"):
-            if getattr(self, name) is None:
-                return f"{name}: missing"
-        return None
+    dynamics: DynamicsParams
+    flight: FlightParams
+    sensors: SensorParams
+    render: RenderParams
+    scenario: ScenarioParams

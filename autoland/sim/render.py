@@ -239,7 +239,7 @@ class FloorRenderer:
             start = int(rng.integers(0, self._noise.size - n + 1))
             image += self._noise[start : start + n].reshape(rh, rw)
         np.clip(image, 0.0, 255.0, out=image)
-        frame = image.astype(np.uint8)
+        frame: np.ndarray = image.astype(np.uint8)
         if (rw, rh) != (self.camera.width_px, self.camera.height_px):
             frame = cv2.resize(frame, (self.camera.width_px, self.camera.height_px), interpolation=cv2.INTER_LINEAR)
         return frame

@@ -30,9 +30,13 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import TypeVar, cast
 
 from autoland.ardrone import at
+from autoland.ardrone.h264 import H264Encoder
+from autoland.ardrone.pave import FRAME_TYPE_IDR, FRAME_TYPE_P, encode_pave
 from autoland.ardrone.states import DroneState
+from autoland.sim import server_navdata
 from autoland.sim.server_params import ServerParams, SimFaults
 from autoland.sim.server_video import FrontView, macroblock_ceil
 from autoland.types import FlightAction, PilotCommand
@@ -186,6 +190,16 @@ class _VideoClient:
             self.close()
 
 
+_T = TypeVar("_T")
+
+
+def _started(part: _T | None) -> _T:
+    """A socket or delay line that exists once the server is started."""
+    if part is None:
+        raise RuntimeError("server not started")
+    return part
+
+
 class SimDroneServer:
     """Serve `world` as an AR.Drone 2.0 on `host` (ports 0 = ephemeral; `.ports` tells the real ones).
 
@@ -231,7 +245,7 @@ class SimDroneServer:
         self._bootstrap = True
         self._navdata_demo = True
         self._navdata_options = params.navdata_options_default
-        self._video_channel = params.video_channel_default
+        self._video_channel: int = params.video_channel_default
         self._config_ids: tuple[str, ...] | None = None
         self._config_values: dict[str, str] = {}
         self._ref_emergency_level = False
@@ -333,9 +347,7 @@ class SimDroneServer:
     @property
     def ports(self) -> dict[str, int]:
         """{"at": .., "navdata": .., "video": ..}: the bound ports (after start())."""
-        if self._at_sock is None:
-            raise RuntimeError("server not started")
-        ports = {"at": self._at_sock.getsockname()[1], "navdata": self._nav_sock.getsockname()[1]}
+        ports = {"at": _started(self._at_sock).getsockname()[1], "navdata": _started(self._nav_sock).getsockname()[1]}
         ports["video"] = self._video_sock.getsockname()[1] if self._video_sock is not None else 0
         return ports
 
@@ -416,7 +428,7 @@ class SimDroneServer:
     # ---------------------------------------------------------------- AT
 
     def _at_loop(self) -> None:
-        sock = self._at_sock
+        sock = _started(self._at_sock)
         while not self._stop.is_set():
             try:
                 data, _ = sock.recvfrom(65536)
@@ -478,7 +490,7 @@ class SimDroneServer:
     def _int_args(self, command: at.ParsedAtCommand, count: int) -> tuple[int, ...]:
         if len(command.args) < count or not all(isinstance(a, int) for a in command.args[:count]):
             raise at.AtError(f"AT*{command.name} needs {count} integer arguments, got {command.args!r}")
-        return command.args[:count]
+        return cast(tuple[int, ...], command.args[:count])
 
     def _at_ref(self, command: at.ParsedAtCommand) -> None:
         (bits,) = self._int_args(command, 1)
@@ -534,9 +546,9 @@ class SimDroneServer:
         # mode 4 (config file on TCP 5559) is not served.
 
     def _at_config(self, command: at.ParsedAtCommand) -> None:
-        if len(command.args) != 2 or not all(isinstance(a, str) for a in command.args):
+        key, value = command.args if len(command.args) == 2 else (None, None)
+        if not isinstance(key, str) or not isinstance(value, str):
             raise at.AtError(f"AT*CONFIG needs two strings, got {command.args!r}")
-        key, value = command.args
         self._bump("configs")
         self._config_values[key] = value
         self._command_ack = True  # the firmware acknowledges every CONFIG (state bit 6)
@@ -642,8 +654,6 @@ class SimDroneServer:
         return int(state) & 0xFFFFFFFF
 
     def _navdata_packet(self) -> bytes:
-        from autoland.sim import server_navdata
-
         report = self.world.navdata_report()
         self._nav_sequence += 1
         state = self._state_word(int(report.state_word))
@@ -668,20 +678,20 @@ class SimDroneServer:
         if faults.navdata_jitter_s > 0:
             delay += self._rng_navdata.uniform(0.0, faults.navdata_jitter_s)
         if delay > 0:
-            self._nav_delay.put(now + delay, lambda: self._sendto_navdata(packet, client))
+            _started(self._nav_delay).put(now + delay, lambda: self._sendto_navdata(packet, client))
         else:
             self._sendto_navdata(packet, client)
 
     def _sendto_navdata(self, packet: bytes, client) -> None:
         try:
-            self._nav_sock.sendto(packet, client)
+            _started(self._nav_sock).sendto(packet, client)
             self._bump("navdata_sent")
         except OSError as exc:
             self._bump("navdata_send_errors")
             log.debug("navdata send to %s failed: %s", client, exc)
 
     def _navdata_rx_loop(self) -> None:
-        sock = self._nav_sock
+        sock = _started(self._nav_sock)
         while not self._stop.is_set():
             try:
                 data, address = sock.recvfrom(65536)
@@ -702,9 +712,10 @@ class SimDroneServer:
     # ---------------------------------------------------------------- video
 
     def _accept_loop(self) -> None:
+        listener = _started(self._video_sock)
         while not self._stop.is_set():
             try:
-                sock, address = self._video_sock.accept()
+                sock, address = listener.accept()
             except TimeoutError:
                 continue
             except OSError:
@@ -720,9 +731,6 @@ class SimDroneServer:
             self._bump("video_clients")
 
     def _video_loop(self) -> None:
-        from autoland.ardrone.h264 import H264Encoder
-        from autoland.ardrone.pave import FRAME_TYPE_IDR, FRAME_TYPE_P, encode_pave
-
         params = self.params
         width, height = self._camera_width_px, self._camera_height_px
         encoder = H264Encoder(width, height, fps=int(round(params.video_fps)), gop=params.video_gop)

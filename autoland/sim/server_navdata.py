@@ -10,6 +10,7 @@ from __future__ import annotations
 import functools
 
 from autoland.ardrone.navdata import (
+    AnyOption,
     DemoOption,
     Navdata,
     OptionTag,
@@ -19,6 +20,7 @@ from autoland.ardrone.navdata import (
     encode_navdata,
     option_layouts,
 )
+from autoland.ardrone.states import DroneState
 
 VISION_FLAG = 1  # as real demo packets carry it
 # Firmware 2.x sizes for tags with more than one known layout (sheet: "27 zimmu/gps").
@@ -69,7 +71,7 @@ def options_packet(
 ) -> bytes:
     """A demo-mode (demo always first) or full-mode datagram with the options of `options_mask`
     (bit n = tag n), in tag order, then the checksum."""
-    options = []
+    options: list[AnyOption] = []
     for tag in range(32):
         if tag == OptionTag.DEMO:
             if demo_mode or options_mask & 1:
@@ -83,4 +85,4 @@ def options_packet(
         zero = _zero_option(tag)
         if zero is not None:
             options.append(zero)
-    return encode_navdata(Navdata(state, sequence, VISION_FLAG, tuple(options)))
+    return encode_navdata(Navdata(DroneState(state), sequence, VISION_FLAG, tuple(options)))

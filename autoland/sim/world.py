@@ -20,7 +20,9 @@ import numpy as np
 
 from autoland.frames import ground_from_body, wrap_angle
 from autoland.sim.params import ScenarioParams, SimParams
+from autoland.sim.render import FloorRenderer
 from autoland.types import FlightAction, PilotCommand
+from autoland.vision.camera import CameraModel
 
 # The contract's name for one flight's starting conditions (config `sim.scenario`).
 Scenario = ScenarioParams
@@ -658,9 +660,6 @@ class SimWorld:
     @property
     def renderer(self):
         if self._renderer is None:
-            from autoland.sim.render import FloorRenderer
-            from autoland.vision.camera import CameraModel
-
             self._renderer = FloorRenderer(
                 CameraModel.from_params(self.config.camera), self.config.marker, self.params.render
             )

@@ -16,10 +16,12 @@ import dataclasses
 import math
 import zlib
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from autoland.trials.params import TrialProfile
+from autoland.vision.camera import CameraModel
 
 _CONDITIONS_STREAM = 0x7C0D  # SeedSequence keys: distinct streams from one user seed
 _TRIAL_STREAM = 0x7E1A
@@ -80,7 +82,7 @@ def draw_conditions(profile: TrialProfile, seed: int, index: int) -> TrialCondit
         return float(rng.uniform(low, high)) if high > low else float(low)
 
     # Always the same number of draws in the same order, whatever the ranges.
-    values = {
+    values: dict[str, Any] = {
         name: uniform(name)
         for name in (
             "start_distance_m", "start_bearing_rad", "start_heading_rad", "marker_yaw_rad", "noise_scale",
@@ -90,7 +92,7 @@ def draw_conditions(profile: TrialProfile, seed: int, index: int) -> TrialCondit
     }
     wind_speed = uniform("wind_speed_m_s")
     wind_direction = float(rng.uniform(-math.pi, math.pi))
-    pairs = {
+    pairs: dict[str, Any] = {
         name: (uniform(name), uniform(name))
         for name in ("focal_error", "principal_point_error_px", "mount_tilt_error_rad")
     }
@@ -106,7 +108,6 @@ def _camera_numbers(camera_params):
     """The camera with a calibration file resolved into numbers (so that errors can be applied)."""
     if camera_params.calibration_file is None:
         return camera_params
-    from autoland.vision.camera import CameraModel
 
     model = CameraModel.from_params(camera_params)
     k, d = model.camera_matrix, [float(v) for v in model.distortion]

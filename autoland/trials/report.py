@@ -44,7 +44,7 @@ def aggregate_strategy(records: list[dict]) -> tuple[dict, dict]:
     touched = [o for o in outcomes if o["final_error_m"] is not None]
     wall = sum(r["wall_s"] for r in records)
     sim = sum(o["sim_time_s"] for o in outcomes)
-    failures = Counter(o["failure"] for o in outcomes if not o["success"])
+    failures: Counter[str] = Counter(o["failure"] for o in outcomes if not o["success"])
     main = {
         "success_rate": _r(len(good) / n if n else None, 4),
         "landing_time_s_mean": _r(_mean(o["landing_time_s"] for o in good), 3),

@@ -15,6 +15,12 @@ import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
+import cv2
+
+from autoland.control.autopilot import Autopilot
+from autoland.control.strategies import strategy_names
+from autoland.sim.world import SimWorld
+from autoland.station.lockstep import LockstepRuntime
 from autoland.trials.randomise import JitteredWorld, draw_conditions, trial_configs, trial_seed
 
 
@@ -26,14 +32,10 @@ class TrialTask:
 
 
 def known_strategies() -> tuple[str, ...]:
-    from autoland.control.strategies import strategy_names
-
     return strategy_names()
 
 
-def make_autopilot(config, strategy: str):
-    from autoland.control.autopilot import Autopilot
-
+def make_autopilot(config, strategy: str) -> Autopilot:
     return Autopilot(config, strategy)
 
 
@@ -70,9 +72,6 @@ def judge(outcome, touchdown, camera_xy, trials_params) -> tuple[bool, bool, str
 
 def run_trial(config, profile_name: str, task: TrialTask, max_sim_time_s: float | None = None) -> dict:
     """One landing; the record of issue 7 (seed, parameters, outcome) plus its wall time."""
-    from autoland.sim.world import SimWorld
-    from autoland.station.lockstep import LockstepRuntime
-
     profile = config.trials.profiles[profile_name]
     conditions = draw_conditions(profile, task.seed, task.index)
     seed = trial_seed(task.seed, task.strategy, task.index)
@@ -87,7 +86,7 @@ def run_trial(config, profile_name: str, task: TrialTask, max_sim_time_s: float 
     result = LockstepRuntime(station_config, jittered, autopilot).run(max_time_s=max_sim_time_s)
     wall_s = time.perf_counter() - start
 
-    outcome, touchdown = result.outcome, world.touchdown
+    outcome, touchdown = autopilot.outcome, world.touchdown  # the run's outcome (result.outcome)
     camera_xy = _camera_centre_xy(world_config, touchdown) if touchdown is not None else None
     success, success_position, failure = judge(outcome, touchdown, camera_xy, config.trials)
     started = outcome.started_s if outcome is not None else None
@@ -133,8 +132,6 @@ _worker_state: dict = {}
 
 
 def _init_worker(config, profile_name: str, max_sim_time_s: float | None) -> None:
-    import cv2
-
     cv2.setNumThreads(1)  # one trial per core; OpenCV's own threads would only fight the others
     _worker_state.update(config=config, profile=profile_name, max_sim_time_s=max_sim_time_s)
 

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import yaml
 
 from autoland.errors import AutolandError
 from autoland.frames import R_BODY_FROM_CAMERA_NOMINAL, rot_x, rot_y, rot_z
@@ -175,8 +176,6 @@ class _YamlReader:
     """Fields of a plain YAML file (ROS camera_info): matrices are {rows, cols, data} mappings."""
 
     def __init__(self, path: str, text: str):
-        import yaml
-
         try:
             data = yaml.safe_load(text)
         except yaml.YAMLError as exc:

@@ -17,6 +17,7 @@ the IMU is chosen; otherwise the solver's own best.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -51,7 +52,7 @@ def _mul3(a: list, b: list) -> list:
     ]
 
 
-def _apply3(m: list, v: list) -> list:
+def _apply3(m: Sequence, v: Sequence) -> list:
     (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = m
     v0, v1, v2 = v
     return [m00 * v0 + m01 * v1 + m02 * v2, m10 * v0 + m11 * v1 + m12 * v2, m20 * v0 + m21 * v1 + m22 * v2]
