@@ -27,6 +27,7 @@ import pytest
 from click.testing import CliRunner
 
 from autoland.cli import main
+from autoland.params import load_config
 from autoland.record.reader import read_recording
 from autoland.record.recorder import FlightRecorder
 from autoland.record.replay import ReplayDrone, replay_recording
@@ -225,7 +226,7 @@ def test_the_real_time_station_flies_unchanged_on_a_replay_drone():
     Navdata only: decoding video at 3x on a loaded machine could lag the replayed clock."""
     recording = read_recording(_flight("clean"))
     drone = ReplayDrone(recording, realtime=True, speed=3.0, video=False)
-    station = RealtimeStation(recording.config(), drone)
+    station = RealtimeStation(load_config(base=recording.config()), drone)
     assert station.clock == drone.clock
     timer = threading.Timer(3.5, station.stop)  # 10.5 s of the flight: takeoff, climb, approach
     with drone:
