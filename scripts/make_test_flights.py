@@ -23,16 +23,18 @@ import dataclasses
 import sys
 import threading
 from pathlib import Path
+from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from autoland.record.replay import replay_recording  # noqa: E402
+
 from autoland.ardrone.link import ArDroneLink  # noqa: E402
-from autoland.config import load_config  # noqa: E402
+from autoland.params import load_config  # noqa: E402
 from autoland.record.metadata import flight_metadata  # noqa: E402
 from autoland.record.reader import read_recording  # noqa: E402
 from autoland.record.recorder import FlightRecorder  # noqa: E402
-from autoland.record.replay import replay_recording  # noqa: E402
 from autoland.sim.server import SimDroneServer  # noqa: E402
 from autoland.sim.world import SimWorld  # noqa: E402
 from autoland.station.preflight import run_preflight  # noqa: E402
@@ -64,8 +66,15 @@ class _Events:
         pass
 
 
-def fly(name: str, out_dir: Path, *, seed: int, faults: dict | None = None, stall_in_state: tuple[str, float, float] | None = None,
-        max_s: float = 90.0) -> Path:
+def fly(
+    name: str,
+    out_dir: Path,
+    *,
+    seed: int,
+    faults: dict | None = None,
+    stall_in_state: tuple[str, float, float] | None = None,
+    max_s: float = 90.0,
+) -> Path:
     config = load_config(overrides=OVERRIDES)
     world = SimWorld(config, seed=seed)
     fault_params = dataclasses.replace(config.server.faults, seed=seed, **(faults or {}))
@@ -81,7 +90,7 @@ def fly(name: str, out_dir: Path, *, seed: int, faults: dict | None = None, stal
             test_flight=name,
             command_line="scripts/make_test_flights.py",
         )
-        stalled = []
+        stalled: list[str] = []
 
         def on_state(state):
             if stall_in_state and state == stall_in_state[0] and not stalled:
@@ -111,7 +120,7 @@ def fly(name: str, out_dir: Path, *, seed: int, faults: dict | None = None, stal
     return path
 
 
-FLIGHTS = {
+FLIGHTS: dict[str, dict[str, Any]] = {
     "clean": dict(seed=1),
     "marker_lost": dict(seed=2, stall_in_state=("CENTRE", 0.8, 2.5)),
     "navdata_loss": dict(seed=5, faults={"navdata_loss": 0.15}),

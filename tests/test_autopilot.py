@@ -3,15 +3,16 @@ estimator, so the logic is tested apart from the estimator and the simulated wor
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from autoland.config import load_config
 from autoland.control.autopilot import Autopilot
 from autoland.frames import rot_z
+from autoland.params import load_config
 from autoland.types import FlightAction, MarkerFix, NavSample
 
 DT = 0.041
@@ -81,7 +82,9 @@ class KinematicDrone:
     def nav(self) -> NavSample:
         body = rot_z(self.yaw).T @ self.velocity
         flags = self.flags | (FLYING_BIT if self.major in (3, 4, 6, 8) else 0)
-        return NavSample(self.t, flags, self.major, self.battery, 0.0, 0.0, self.yaw, float(self.position[2]), tuple(body))
+        return NavSample(
+            self.t, flags, self.major, self.battery, 0.0, 0.0, self.yaw, float(self.position[2]), tuple(body)
+        )
 
     def fix(self, width=640, height=360, fx=700.0, cx=320.0, cy=180.0) -> MarkerFix | None:
         h = self.position[2]
@@ -169,6 +172,7 @@ def test_lands_on_the_marker_through_every_phase(config, strategy):
     for earlier, later in zip(
         ["IDLE", "TAKEOFF", "CLIMB", "APPROACH", "ACQUIRE", "CENTRE", "DESCEND", "TOUCHDOWN", "LANDED"],
         ["TAKEOFF", "CLIMB", "APPROACH", "ACQUIRE", "CENTRE", "DESCEND", "TOUCHDOWN", "LANDED", "DONE"],
+        strict=True,
     ):
         assert seq.index(earlier) < seq.index(later), seq
     assert all(tr.reason for tr in pilot.transitions)
@@ -238,8 +242,6 @@ def test_abort_lands_and_a_second_abort_cuts_the_motors(config):
 
 
 def test_overall_timeout_lands(config):
-    import dataclasses
-
     phases = dataclasses.replace(config.control.phases, mission_timeout_s=9.0)
     short = dataclasses.replace(config, control=dataclasses.replace(config.control, phases=phases))
     pilot, drone, _ = fly(short)
@@ -265,7 +267,6 @@ def test_align_runs_only_while_the_reference_point_is_in_the_valid_region(config
     # Replay the check: whenever ALIGN commanded yaw, the last fix's centre was inside the region.
     pilot2 = Autopilot(config, "slicing", estimator=TruthEstimator(KinematicDrone()))
     pilot2.on_navdata(KinematicDrone().nav())
-    from autoland.types import MarkerFix
 
     def fix_at(u, v):
         return MarkerFix(0.0, np.zeros(3), np.zeros(3), 0, 0, 0, np.zeros((4, 2)), 0.1, (u, v))
@@ -279,8 +280,6 @@ def test_align_runs_only_while_the_reference_point_is_in_the_valid_region(config
 
 
 def test_touchdown_can_be_the_drones_own_landing_instead_of_a_cut(config):
-    import dataclasses
-
     land = dataclasses.replace(config, control=dataclasses.replace(config.control, touchdown="land"))
     pilot, drone, log = fly(land)
     actions = [out.action for _, out in log if out.action is not FlightAction.NONE]
@@ -307,8 +306,6 @@ class WindyDrone(KinematicDrone):
 
 def _paper_holds(config):
     """Slicing as it was: the own hover in the halts, P-D descent hold without the wind trim."""
-    import dataclasses
-
     control = config.control
     slicing = dataclasses.replace(control.slicing, active_halt=False, descent_ki=0.0)
     return dataclasses.replace(config, control=dataclasses.replace(control, slicing=slicing))

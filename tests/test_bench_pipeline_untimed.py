@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from autoland.bench import pipeline
-from autoland.config import load_config
+from autoland.control import autopilot
+from autoland.params import load_config
 
 
 @pytest.fixture(scope="module")
@@ -16,7 +17,6 @@ def config():
 
 def test_untimed_pass_flies_the_same_pipeline_as_the_timed_one(config, monkeypatch):
     stream = pipeline.make_stream(config, 320, 240, 12, seed=3)
-    from autoland.control import autopilot
 
     timed_outputs = []
     original = autopilot.Autopilot.step
@@ -39,6 +39,8 @@ def test_untimed_pass_flies_the_same_pipeline_as_the_timed_one(config, monkeypat
 def test_report_keeps_the_timed_totals_beside(config):
     result = pipeline.run_pipeline_bench(config, ((320, 240),), frames=10, rounds=2, seed=4)
     (size,) = result["sizes"]
-    assert size["timed_ratio_median"] == pytest.approx(size["timed_whole_ms_median"] / size["floor_ms_median"], rel=1e-2)
+    assert size["timed_ratio_median"] == pytest.approx(
+        size["timed_whole_ms_median"] / size["floor_ms_median"], rel=1e-2
+    )
     assert size["floor_ms_median"] < size["whole_ms_median"]
     assert "stages come from a pass with a timer around each" in pipeline.markdown_report(result)

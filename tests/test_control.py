@@ -4,18 +4,20 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections import deque
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autoland.config import ConfigError, load_config
+from autoland.config import ConfigError
 from autoland.control.commands import pilot_command
 from autoland.control.params import PidGains
-from autoland.control.pid import Pid
 from autoland.control.perception import Situation
+from autoland.control.pid import Pid
 from autoland.control.strategies import MovementSlicer, make_strategy
+from autoland.params import load_config
 
 
 @pytest.fixture(scope="module")
@@ -284,8 +286,6 @@ def _predictive_loop(control, seed=3, duration_s=10.0, noise_m_s=0.04, wind=(0.0
     """Predictive centring a drone of the identified model (docs/simulator.md: v' = (3.73 u -
     v) / 1.72 s, 0.1 s command delay) that starts 10 cm off, its velocity measured with white
     noise as the optical flow is. Returns (true velocity, the strategy's velocity, positions)."""
-    from collections import deque
-
     strategy = make_strategy("predictive", control)
     rng = np.random.default_rng(seed)
     dt, delay = 1 / 30, 0.1
@@ -344,6 +344,8 @@ def test_predictive_observer_learns_the_draught_and_its_feed_forward_cancels_it(
     strategy_positions = _predictive_loop(no_integral, duration_s=40.0, noise_m_s=0.0, wind=wind)[2]
     assert float(np.hypot(*strategy_positions[-1])) < 0.004
     without = dataclasses.replace(no_integral.predictive, disturbance_feed_forward=False)
-    parked = _predictive_loop(dataclasses.replace(no_integral, predictive=without), duration_s=40.0, noise_m_s=0.0, wind=wind)[2]
+    parked = _predictive_loop(
+        dataclasses.replace(no_integral, predictive=without), duration_s=40.0, noise_m_s=0.0, wind=wind
+    )[2]
     # P-D alone parks it wind / (3.73 kp) downwind.
     assert float(np.hypot(*parked[-1])) == pytest.approx(np.hypot(*wind) / (3.73 * p.kp), rel=0.15)

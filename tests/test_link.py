@@ -13,15 +13,16 @@ import threading
 import time
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from autoland.ardrone import at
 from autoland.ardrone.acceptor import NavdataAcceptor, Verdict
 from autoland.ardrone.link import ArDroneLink, LinkError, LinkTimeout
 from autoland.ardrone.navdata import DemoOption, bootstrap_navdata_bytes, demo_navdata_bytes
 from autoland.ardrone.states import DroneState
-from autoland.config import load_config
+from autoland.params import load_config
 from autoland.types import PilotCommand
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 HEALTHY = DroneState.NAVDATA_DEMO | DroneState.CAMERA_READY
 

@@ -10,14 +10,17 @@ and predictive land the same at 15 and 30 Hz.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import multiprocessing
 from dataclasses import dataclass
 
 import numpy as np
 import pytest
-from autoland.config import load_config
+
+from autoland.ardrone.navdata import parse_navdata
 from autoland.control.autopilot import Autopilot
+from autoland.params import load_config
 from autoland.sim.world import SimWorld
 from autoland.station.lockstep import LockstepRuntime
 
@@ -91,10 +94,12 @@ def _on_marker(trial: Trial) -> bool:
         trial.result == "landed"
         and trial.true_error_m is not None
         and trial.true_error_m <= radius
+        and trial.true_yaw_error_deg is not None
         and trial.true_yaw_error_deg <= 5.0
     )
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(400)
 @pytest.mark.parametrize("strategy", ["slicing", "predictive"])
 def test_slicing_and_predictive_land_on_the_marker_every_time(trials, strategy):
@@ -107,6 +112,7 @@ def test_slicing_and_predictive_land_on_the_marker_every_time(trials, strategy):
     assert np.mean([t.true_error_m for t in trials[strategy]]) <= 0.03
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(400)
 def test_pid_shows_the_papers_oscillation_and_slicing_does_not(trials):
     pid, slicing = trials["pid"], trials["slicing"]
@@ -118,6 +124,7 @@ def test_pid_shows_the_papers_oscillation_and_slicing_does_not(trials):
     assert np.median([t.overshoot_m for t in slicing]) < 0.6 * np.median([t.overshoot_m for t in pid])
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(400)
 def test_predictive_is_faster_than_slicing_at_equal_accuracy(trials):
     slicing = [t.summary["duration_s"] for t in trials["slicing"]]
@@ -136,8 +143,6 @@ def test_a_seed_flies_the_same_flight_twice():
 
 
 def test_navdata_reaches_the_autopilot_through_the_real_codec():
-    from autoland.ardrone.navdata import parse_navdata
-
     config = load_config()
 
     class Recorder:
@@ -160,8 +165,6 @@ def test_navdata_reaches_the_autopilot_through_the_real_codec():
 
 
 def test_the_optional_h264_round_trip_still_sees_the_marker():
-    import dataclasses
-
     config = load_config(overrides={"station": {"lockstep_h264": True}})
     # Hovering 1 m above the marker, a little off-centre: it is in view from the first frame.
     scenario = dataclasses.replace(config.sim.scenario, start_position_g_m=(0.05, -0.03, 1.0))

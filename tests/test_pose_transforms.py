@@ -5,14 +5,15 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import cv2
 import numpy as np
 import pytest
 
-from autoland.config import load_config
 from autoland.frames import ground_from_body, wrap_angle
+from autoland.params import load_config
 from autoland.vision.camera import CameraModel
 from autoland.vision.detector import Detection
-from autoland.vision.pose import PoseError, PoseEstimator, ground_pose, marker_object_points
+from autoland.vision.pose import PoseError, PoseEstimator, _mirrored, ground_pose, marker_object_points
 
 CONFIG = load_config()
 SIZE = CONFIG.marker.size_m
@@ -131,9 +132,6 @@ def test_epnp_offers_its_solution_and_the_mirrored_one():
 
 
 def test_the_mirror_of_one_ippe_solution_is_the_other():
-    from autoland.vision.pose import _mirrored
-    import cv2
-
     camera = CAMERAS["nominal"]
     estimator = PoseEstimator(camera, CONFIG.marker, CONFIG.vision)
     _, _, _, corners = _truth(camera, 0.1, 0.0, 0.0, 0.3, 0.0, 1.5)
@@ -141,7 +139,9 @@ def test_the_mirror_of_one_ippe_solution_is_the_other():
     mirrored, _ = cv2.Rodrigues(_mirrored(first.rvec, first.tvec))
     other, _ = cv2.Rodrigues(second.rvec)
     angle = math.degrees(math.acos(np.clip((np.trace(mirrored.T @ other) - 1) / 2, -1, 1)))
-    separation = math.degrees(math.acos(np.clip(first.pose.ground_from_body[2] @ second.pose.ground_from_body[2], -1, 1)))
+    separation = math.degrees(
+        math.acos(np.clip(first.pose.ground_from_body[2] @ second.pose.ground_from_body[2], -1, 1))
+    )
     assert separation > 5.0 and angle < 0.1 * separation  # first-order exact
 
 

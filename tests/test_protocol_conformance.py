@@ -13,7 +13,8 @@ import time
 
 import av
 import pytest
-from autoland.config import load_config
+
+from autoland.params import load_config
 from autoland.sim.server import SimDroneServer
 from autoland.sim.world import SimWorld
 

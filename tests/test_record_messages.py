@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+
 from autoland.control.autopilot import ControlOutput
 from autoland.record.messages import (
     control_message,

@@ -5,14 +5,15 @@ from __future__ import annotations
 import random
 
 import pytest
+
 from autoland.ardrone.h264 import H264Decoder
 from autoland.ardrone.pave import PaveSplitter
+from autoland.params import load_config
 from autoland.record.reader import read_recording
 from autoland.record.recorder import FlightRecorder
 from autoland.record.replay_link import ReplayDrone
 from autoland.station.inputs import nav_sample_from_navdata
 from autoland.station.replay import replay_recording
-
 from conftest import fixture_file
 
 # In increasing sequence order, as the link would accept them.
@@ -55,7 +56,7 @@ def test_real_navdata_replays_as_the_link_would_decode_it(tmp_path):
     path = tmp_path / "nav.mcap"
     _record_capture(path, NAVDATA, None)
     recording = read_recording(path)
-    drone = ReplayDrone(recording, params=recording.config().link, realtime=False)
+    drone = ReplayDrone(recording, params=load_config(base=recording.config()).link, realtime=False)
     samples = []
     drone.on_navdata(lambda navdata, t: samples.append(nav_sample_from_navdata(navdata, t, 0.04)))
     drone.start()
@@ -73,7 +74,7 @@ def test_real_video_replays_frame_for_frame(tmp_path, name, promised):
     _record_capture(path, [], name, seed=len(name))
     recording = read_recording(path)
     assert recording.complete
-    drone = ReplayDrone(recording, params=recording.config().link, realtime=False)
+    drone = ReplayDrone(recording, params=load_config(base=recording.config()).link, realtime=False)
     frames = []
     drone.on_frame(frames.append)
     drone.start()

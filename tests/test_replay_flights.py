@@ -18,15 +18,20 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 from pathlib import Path
 
 import pytest
-from autoland.cli import main
-from autoland.record.reader import read_recording
-from autoland.record.replay_link import ReplayDrone
-from autoland.station.replay import replay_recording
 from click.testing import CliRunner
+
+from autoland.cli import main
+from autoland.params import load_config
+from autoland.record.reader import read_recording
+from autoland.record.recorder import FlightRecorder
+from autoland.record.replay_link import ReplayDrone
+from autoland.station.realtime import RealtimeStation
+from autoland.station.replay import replay_recording
 
 DATA = Path(__file__).resolve().parent / "data"
 FLIGHTS = ("clean", "marker_lost", "navdata_loss")
@@ -152,6 +157,7 @@ _RERECORD = textwrap.dedent(
 )
 
 
+@pytest.mark.slow
 def test_a_flight_killed_mid_recording_still_replays(tmp_path):
     killed = tmp_path / "killed.mcap"
     child = subprocess.Popen([sys.executable, "-c", _RERECORD, str(_flight("clean")), str(killed)],
@@ -189,7 +195,6 @@ def test_replay_of_a_file_that_is_not_a_flight_is_one_line(tmp_path):
     result = CliRunner().invoke(main, ["replay", str(not_mcap)])
     assert result.exit_code == 1 and result.output.strip().count("\n") == 0 and "not an MCAP recording" in result.output
     derived_only = tmp_path / "derived.mcap"
-    from autoland.record.recorder import FlightRecorder
 
     with FlightRecorder(derived_only, {}) as rec:
         rec.derived("control", 1.0, {"t_s": 1.0, "state": "IDLE"})
@@ -199,7 +204,8 @@ def test_replay_of_a_file_that_is_not_a_flight_is_one_line(tmp_path):
 
 def test_replay_drone_at_recorded_speed_keeps_the_recorded_clock():
     recording = read_recording(_flight("clean"))
-    drone = ReplayDrone(recording, params=recording.config().link, realtime=True, speed=40.0, video=False)
+    config = load_config(base=recording.config())
+    drone = ReplayDrone(recording, params=config.link, realtime=True, speed=40.0, video=False)
     received = []
     drone.on_navdata(lambda navdata, t: received.append((t, drone.clock())))
     with drone:
@@ -214,17 +220,15 @@ def test_replay_drone_at_recorded_speed_keeps_the_recorded_clock():
     assert span > 20.0
 
 
+@pytest.mark.slow
 def test_the_real_time_station_flies_unchanged_on_a_replay_drone():
     """RealtimeStation (autoland fly's own) on a ReplayDrone at 3x the recorded speed: its threads,
     clock and blocking calls run as over the link; the commands it gives are logged, not sent.
     Navdata only: decoding video at 3x on a loaded machine could lag the replayed clock."""
-    import threading
-
-    from autoland.station.realtime import RealtimeStation
-
     recording = read_recording(_flight("clean"))
-    drone = ReplayDrone(recording, params=recording.config().link, realtime=True, speed=3.0, video=False)
-    station = RealtimeStation(recording.config(), drone)
+    config = load_config(base=recording.config())
+    drone = ReplayDrone(recording, params=config.link, realtime=True, speed=3.0, video=False)
+    station = RealtimeStation(config, drone)
     assert station.clock == drone.clock
     timer = threading.Timer(3.5, station.stop)  # 10.5 s of the flight: takeoff, climb, approach
     with drone:

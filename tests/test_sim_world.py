@@ -8,14 +8,15 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from autoland.ardrone.states import CtrlState, DroneState
-from autoland.config import load_config
 from autoland.frames import body_from_drone_attitude, body_from_drone_vector, wrap_angle
+from autoland.params import load_config
 from autoland.sim import world as world_module
 from autoland.sim.world import Mode, SimWorld
 from autoland.types import FlightAction, PilotCommand
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 DT = 0.005
 

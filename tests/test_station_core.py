@@ -6,6 +6,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+
 from autoland.ardrone.navdata import DemoOption, bootstrap_navdata_bytes, demo_navdata_bytes, parse_navdata
 from autoland.station.core import ACTION_CALLS, StationCore, VisionResult, perform
 from autoland.types import FlightAction, MarkerFix

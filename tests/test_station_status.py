@@ -6,6 +6,7 @@ import io
 from types import SimpleNamespace
 
 import pytest
+
 from autoland.control.machine import Transition
 from autoland.station import summary as codes
 from autoland.station.status import StatusLine, format_status

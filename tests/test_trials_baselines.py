@@ -7,12 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from autoland.config import load_config
 from autoland.control.autopilot import Autopilot
 from autoland.control.baseline import position_control, tilt_demand
 from autoland.control.perception import Situation
 from autoland.control.strategies import make_strategy, strategy_names
+from autoland.params import load_config
 from autoland.sim.world import SimWorld
+from autoland.station.lockstep import LockstepRuntime
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +38,9 @@ def test_tilt_demand_maps_acceleration_onto_the_drones_maximum_tilt(config):
     drone = config.control.px4.drone
     full = drone.gravity_m_s2 * math.tan(drone.tilt_max_rad)
     assert tilt_demand(np.array([full, 0.0]), drone) == pytest.approx([1.0, 0.0])
-    assert tilt_demand(np.array([0.0, -full / 2]), drone)[1] == pytest.approx(-math.atan(math.tan(drone.tilt_max_rad) / 2) / drone.tilt_max_rad)
+    assert tilt_demand(np.array([0.0, -full / 2]), drone)[1] == pytest.approx(
+        -math.atan(math.tan(drone.tilt_max_rad) / 2) / drone.tilt_max_rad
+    )
     assert np.hypot(*tilt_demand(np.array([10 * full, 10 * full]), drone)) == pytest.approx(1.0)
     # P on position -> P on velocity: towards the target, braking when already moving there.
     towards = position_control(np.array([0.5, 0.0]), np.zeros(2), 0.95, 1.8, 5.0, drone)
@@ -102,10 +105,9 @@ def test_ardupilot_descends_at_once_slowing_with_the_error_in_the_precision_band
     assert not ap.descend(situation(30.0 + 2 * p.retry_timeout_s, (0.2, 0.0), height=0.5, fix_times=[0.0])).lost
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("strategy", ["px4", "ardupilot"])
 def test_baseline_lands_near_the_marker_without_aligning(config, strategy):
-    from autoland.station.lockstep import LockstepRuntime
-
     world = SimWorld(config, seed=3)
     autopilot = Autopilot(config, strategy)
     result = LockstepRuntime(config, world, autopilot).run()

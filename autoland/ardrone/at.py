@@ -12,8 +12,8 @@ import math
 import re
 import struct
 import threading
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Iterable
 
 from autoland.errors import AutolandError
 from autoland.types import PilotCommand
@@ -321,7 +321,7 @@ def parsed_pcmd(cmd: ParsedAtCommand) -> tuple[int, PilotCommand]:
     if not 0 <= flag <= 7:
         raise AtError(f"AT*{cmd.name} (seq {cmd.seq}): flag must be in 0..7, got {flag}")
     values = []
-    for name, bits in zip(("roll", "pitch", "gaz", "yaw"), cmd.args[1:5]):
+    for name, bits in zip(("roll", "pitch", "gaz", "yaw"), cmd.args[1:5], strict=False):
         value = decode_float(bits)
         if not -1.0 <= value <= 1.0:  # also refuses NaN
             raise AtError(f"AT*{cmd.name} (seq {cmd.seq}): {name} {value!r} is not a fraction in [-1, 1]")

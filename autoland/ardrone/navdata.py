@@ -19,9 +19,10 @@ from __future__ import annotations
 import dataclasses
 import math
 import struct
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from enum import IntEnum
-from typing import Any, ClassVar, Iterable, TypeVar, Union
+from typing import Any, ClassVar, TypeVar
 
 from autoland.ardrone.states import DroneState
 from autoland.errors import AutolandError
@@ -140,14 +141,14 @@ class NavdataOption:
         return self.TAG
 
     @classmethod
-    def decode(cls, body: bytes) -> "NavdataOption":
+    def decode(cls, body: bytes) -> NavdataOption:
         values = cls._STRUCT.unpack(body)
         if cls._PLAN is not None:
             values = tuple(values[start] if stop is None else values[start:stop] for start, stop in cls._PLAN)
         # Full navdata arrives at 200 Hz with ~500 fields: filling __dict__ at once is ~5x faster
         # than the frozen dataclass __init__ (no validation is lost: the struct already decided).
         record = object.__new__(cls)
-        record.__dict__.update(zip(cls._NAMES, values))
+        record.__dict__.update(zip(cls._NAMES, values, strict=False))
         return record
 
     def encode(self) -> bytes:
@@ -265,7 +266,7 @@ class DemoOption(NavdataOption):
         vy_m_s: float,
         vz_m_s: float,
         num_frames: int = 0,
-    ) -> "DemoOption":
+    ) -> DemoOption:
         """A demo option from SI values in frame D, rounded as the wire stores them."""
         for what, value in (("ctrl_state_major", ctrl_state_major), ("ctrl_state_minor", ctrl_state_minor)):
             if not 0 <= int(value) <= 0xFFFF:
@@ -597,7 +598,7 @@ class TrackersSendOption(NavdataOption):
 
     @property
     def points(self) -> tuple[tuple[int, int], ...]:
-        return tuple(zip(self.point_xy[0::2], self.point_xy[1::2]))
+        return tuple(zip(self.point_xy[0::2], self.point_xy[1::2], strict=False))
 
 
 @_option(16, 328, "vision_detect")
@@ -824,7 +825,7 @@ class GpsOption(NavdataOption):
 
     @property
     def satellite_channels(self) -> tuple[tuple[int, int], ...]:
-        return tuple(zip(self.channels[0::2], self.channels[1::2]))
+        return tuple(zip(self.channels[0::2], self.channels[1::2], strict=False))
 
 
 @_option(27, 480, "gps")
@@ -869,7 +870,7 @@ class RawOption:
         return _OPTION_HEADER.pack(self.tag, 4 + len(self.data)) + bytes(self.data)
 
 
-AnyOption = Union[NavdataOption, RawOption]
+AnyOption = NavdataOption | RawOption
 
 
 def option_layouts() -> dict[tuple[int, int], type[NavdataOption]]:
@@ -1053,5 +1054,9 @@ def option_to_dict(opt: AnyOption) -> dict[str, Any]:
     result: dict[str, Any] = {"tag": opt.TAG, "name": opt.NAME}
     for f in dataclasses.fields(opt):
         value = getattr(opt, f.name)
-        result[f.name] = value.hex() if isinstance(value, bytes) else (list(value) if isinstance(value, tuple) else value)
+        if isinstance(value, bytes):
+            value = value.hex()
+        elif isinstance(value, tuple):
+            value = list(value)
+        result[f.name] = value
     return result

@@ -19,10 +19,18 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import cast
 
 import numpy as np
+
+from autoland.ardrone.link import ArDroneLink
+from autoland.sim.server import SimDroneServer
+from autoland.sim.world import SimWorld
+from autoland.station.preflight import run_preflight
+from autoland.station.realtime import RealtimeStation
+from autoland.vision.pipeline import VisionPipeline
 
 PARTS = ("decode_handoff", "vision", "wait_tick", "step_send")
 
@@ -30,9 +38,8 @@ PARTS = ("decode_handoff", "vision", "wait_tick", "step_send")
 @dataclass
 class _FrameTimes:
     t_recv: float
-    vision_start: float | None = None
-    vision_end: float | None = None
-    tick: float | None = None
+    vision_start: float
+    vision_end: float
 
 
 @dataclass
@@ -68,12 +75,6 @@ def fly_once(config, *, strategy: str | None, seed: int, max_s: float | None = N
              dry_run_s: float | None = None) -> FlightLatency:
     """One real-time flight of the station against a SimDroneServer on loopback ephemeral ports
     (`dry_run_s`: the station's dry run instead, everything but the takeoff, for this long)."""
-    from autoland.ardrone.link import ArDroneLink
-    from autoland.sim.server import SimDroneServer
-    from autoland.sim.world import SimWorld
-    from autoland.station.preflight import run_preflight
-    from autoland.station.realtime import RealtimeStation
-
     world = SimWorld(config, seed)
     server = SimDroneServer(world, host="127.0.0.1", params=config.server)
     server.start()
@@ -89,7 +90,10 @@ def fly_once(config, *, strategy: str | None, seed: int, max_s: float | None = N
                 link.flat_trim()
             station = RealtimeStation(config, link, strategy=strategy, dry_run=dry_run_s is not None)
             frames: dict[float, _FrameTimes] = {}
-            station.vision = _TimedVision(station.vision, station.clock, config.estimator.video_delay_s, frames)
+            # A timing wrapper with the pipeline's interface (it delegates everything else).
+            station.vision = cast(
+                VisionPipeline, _TimedVision(station.vision, station.clock, config.estimator.video_delay_s, frames)
+            )
             ticks: list[tuple[float, float]] = []  # (t_capture, tick time) as the loop hands frames over
             on_frame = station.autopilot.on_frame
 
@@ -106,9 +110,9 @@ def fly_once(config, *, strategy: str | None, seed: int, max_s: float | None = N
     # The station appends one latency per frame handed over, in hand-over order.
     totals = list(result.latencies_s)
     parts: dict[str, list[float]] = {name: [] for name in PARTS}
-    for (t_capture, tick), total in zip(ticks, totals):
+    for (t_capture, tick), total in zip(ticks, totals, strict=False):
         times = frames.get(t_capture)
-        if times is None or times.vision_start is None:
+        if times is None:
             continue
         sent = times.t_recv + total
         parts["decode_handoff"].append(times.vision_start - times.t_recv)
@@ -127,8 +131,13 @@ def _ms_stats(values_s: list[float]) -> dict:
     if not values_s:
         return {"n": 0, "p50_ms": None, "p95_ms": None, "mean_ms": None, "max_ms": None}
     ms = np.asarray(values_s) * 1000.0
-    return {"n": int(ms.size), "p50_ms": round(float(np.percentile(ms, 50)), 3), "p95_ms": round(float(np.percentile(ms, 95)), 3),
-            "mean_ms": round(float(ms.mean()), 3), "max_ms": round(float(ms.max()), 3)}
+    return {
+        "n": int(ms.size),
+        "p50_ms": round(float(np.percentile(ms, 50)), 3),
+        "p95_ms": round(float(np.percentile(ms, 95)), 3),
+        "mean_ms": round(float(ms.mean()), 3),
+        "max_ms": round(float(ms.max()), 3),
+    }
 
 
 def run_latency_bench(config, *, flights: int = 1, strategy: str | None = None, seed: int = 0,
@@ -150,7 +159,9 @@ def run_latency_bench(config, *, flights: int = 1, strategy: str | None = None, 
                      "latency_ms_p95": summary["latency_ms_p95"], "frames_dropped": flight.frames_dropped,
                      "sim_truth": flight.sim_truth})
     # What the same frames would see without the wait for the step (the processing alone).
-    event_driven = [a + b + c for a, b, c in zip(parts["decode_handoff"], parts["vision"], parts["step_send"])]
+    event_driven = [
+        a + b + c for a, b, c in zip(parts["decode_handoff"], parts["vision"], parts["step_send"], strict=True)
+    ]
     return {
         "flights": runs,
         "strategy": strategy or config.control.strategy,
@@ -190,8 +201,10 @@ def markdown_report(result: dict) -> str:
     lines.append("")
     for run in result["flights"]:
         truth = run["sim_truth"] or {}
-        lines.append(f"- seed {run['seed']}: landed {run['landed']}, on marker {run['on_marker']}, "
-                     f"{run['frames_processed']} frames at {run['vision_hz']} Hz, {run['frames_dropped']} dropped by vision; "
-                     f"station's own p50/p95 {run['latency_ms_p50']} / {run['latency_ms_p95']} ms"
-                     + (f"; touchdown {100 * truth['final_error_m']:.1f} cm, yaw {truth['yaw_error_deg']:.1f}°" if truth else ""))
+        lines.append(
+            f"- seed {run['seed']}: landed {run['landed']}, on marker {run['on_marker']}, "
+            f"{run['frames_processed']} frames at {run['vision_hz']} Hz, {run['frames_dropped']} dropped by vision; "
+            f"station's own p50/p95 {run['latency_ms_p50']} / {run['latency_ms_p95']} ms"
+            + (f"; touchdown {100 * truth['final_error_m']:.1f} cm, yaw {truth['yaw_error_deg']:.1f}°" if truth else "")
+        )
     return "\n".join(lines) + "\n"

@@ -8,10 +8,14 @@ import math
 
 import click
 
+from autoland.cli.output import UserFacingError
+from autoland.config import ConfigError, build_section, section_to_dict
+
+# The runtime stack (OpenCV, PyAV, the simulator, the config's sections) is imported by the
+# command when it runs, so that the command line starts without it.
+
 
 def _marker_params(config, marker_size: float | None, dictionary: str | None):
-    from autoland.cli import UserFacingError
-    from autoland.config import ConfigError, build_section, section_to_dict
     from autoland.vision.params import MarkerParams
 
     data = section_to_dict(config.marker)
@@ -35,8 +39,6 @@ def _marker_params(config, marker_size: float | None, dictionary: str | None):
 def _read_gray(path: str):
     import cv2
     import numpy as np
-
-    from autoland.cli import UserFacingError
 
     try:
         data = np.fromfile(path, dtype=np.uint8)
@@ -84,8 +86,7 @@ def detect_markers(image, camera, marker, vision) -> list[dict]:
 @click.option("--json", "as_json", is_flag=True, help="One JSON document: a list with one entry per image.")
 def detect_command(images, camera_file, marker_size, dictionary, as_json) -> None:
     """Find ArUco markers in IMAGE... and print each one's pose: the camera in the marker's frame."""
-    from autoland.cli import UserFacingError
-    from autoland.config import ConfigError, load_config
+    from autoland.params import load_config
     from autoland.vision.camera import CalibrationError, CameraModel
 
     try:
@@ -101,7 +102,9 @@ def detect_command(images, camera_file, marker_size, dictionary, as_json) -> Non
     except CalibrationError as exc:
         raise UserFacingError(str(exc)) from None
     loaded = [(path, _read_gray(path)) for path in images]  # every file readable before any output
-    results = [{"image": path, "markers": detect_markers(image, camera, marker, config.vision)} for path, image in loaded]
+    results = [
+        {"image": path, "markers": detect_markers(image, camera, marker, config.vision)} for path, image in loaded
+    ]
     if as_json:
         click.echo(json.dumps(results))
         return
@@ -113,7 +116,11 @@ def detect_command(images, camera_file, marker_size, dictionary, as_json) -> Non
                 click.echo(f"  id {m['id']}: corners found, no valid pose")
                 continue
             x, y, z = m["position_m"]
-            mine = "" if has_landing_id and m["id"] == config.marker.id else f"  (not the landing marker {config.marker.id})"
+            mine = (
+                ""
+                if has_landing_id and m["id"] == config.marker.id
+                else f"  (not the landing marker {config.marker.id})"
+            )
             click.echo(
                 f"  id {m['id']}: camera at x {x:+.3f} y {y:+.3f} z {z:.3f} m, yaw {m['yaw_deg']:+.1f} deg, "
                 f"reprojection {m['reprojection_error_px']:.2f} px{mine}"

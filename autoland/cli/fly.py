@@ -27,7 +27,8 @@ _EPILOG = "\b\nExit codes: " + "; ".join(f"{k} {v}" for k, v in codes.EXIT_CODE_
 
 def _load(config_path, strategy=None, marker_id=None, marker_size=None):
     from autoland.cli import UserFacingError
-    from autoland.config import ConfigError, load_config
+    from autoland.config import ConfigError
+    from autoland.params import load_config
 
     overrides: dict = {}
     if strategy is not None:
@@ -151,9 +152,11 @@ def _sim_truth_line(server) -> str | None:
 @click.option("--dry-run", is_flag=True, help="Everything but the takeoff: connect, preflight, vision and status.")
 @click.option("--summary-json", type=click.Path(dir_okay=False, writable=True), help="Write the flight summary here.")
 @click.option("--sim-seed", type=int, default=0, show_default=True, help="Seed of the simulated world (with --sim).")
-@click.option("--record-dir", type=click.Path(file_okay=False), help="Record the flight to a timestamped .mcap here (default: record.directory, flights/).")
+@click.option("--record-dir", type=click.Path(file_okay=False),
+              help="Record the flight to a timestamped .mcap here (default: record.directory, flights/).")
 @click.option("--no-record", is_flag=True, help="Do not record the flight.")
-def fly(sim, host, config_path, strategy, marker_id, marker_size, dry_run, summary_json, sim_seed, record_dir, no_record) -> None:
+def fly(sim, host, config_path, strategy, marker_id, marker_size, dry_run, summary_json, sim_seed, record_dir,
+        no_record) -> None:
     """Take off, find the marker, centre, align, descend and land on it."""
     from autoland.cli import UserFacingError
     from autoland.station.preflight import run_preflight
@@ -178,7 +181,8 @@ def fly(sim, host, config_path, strategy, marker_id, marker_size, dry_run, summa
                 status.message(f"warning: flat trim failed: {exc}")
         recorder = _open_recorder(config, {
             "record_dir": record_dir, "no_record": no_record, "mode": "sim" if sim else "drone",
-            "drone": {"simulated": True, "seed": sim_seed} if sim else {"host": host or config.link.host, "known": False},
+            "drone": ({"simulated": True, "seed": sim_seed} if sim
+                      else {"host": host or config.link.host, "known": False}),
         })
         if recorder is not None:
             status.message(f"recording to {recorder.path}")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import click
 
 from autoland.config import ConfigError
+from autoland.params import load_config
 
 
 def _open(path: str):
@@ -41,7 +42,8 @@ def plot_cmd(flight: str, output: str) -> None:
 @click.command("export")
 @click.argument("flight", type=click.Path(dir_okay=False))
 @click.option("--format", "fmt", type=click.Choice(["csv", "jsonl"]), default="csv", show_default=True)
-@click.option("-o", "--output", "output", required=True, type=click.Path(file_okay=False), help="Directory for one file per channel.")
+@click.option("-o", "--output", "output", required=True, type=click.Path(file_okay=False),
+              help="Directory for one file per channel.")
 def export_cmd(flight: str, fmt: str, output: str) -> None:
     """Export every channel of FLIGHT.mcap to DIR, one file per channel."""
     from autoland.cli import UserFacingError
@@ -60,7 +62,8 @@ def export_cmd(flight: str, fmt: str, output: str) -> None:
 @click.command("replay")
 @click.argument("flight", type=click.Path(dir_okay=False))
 @click.option("--fast", is_flag=True, help="As fast as possible instead of at the recorded speed.")
-@click.option("--config", "config_path", type=click.Path(dir_okay=False), help="YAML merged onto the flight's recorded config (offline tuning).")
+@click.option("--config", "config_path", type=click.Path(dir_okay=False),
+              help="YAML merged onto the flight's recorded config (offline tuning).")
 def replay_cmd(flight: str, fast: bool, config_path: str | None) -> None:
     """Re-run vision and estimation over FLIGHT.mcap's raw channels; report how the new
     estimates differ from the recorded ones."""
@@ -69,7 +72,7 @@ def replay_cmd(flight: str, fast: bool, config_path: str | None) -> None:
 
     recording = _open(flight)
     try:
-        config = recording.config(config_path)
+        config = load_config(config_path, base=recording.config(), base_name=f"{recording.path} (recorded config)")
     except ConfigError as exc:
         raise UserFacingError(str(exc)) from None
     try:

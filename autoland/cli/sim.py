@@ -6,12 +6,18 @@ import time
 
 import click
 
-from autoland.config import ConfigError, load_config
+from autoland.cli.output import UserFacingError
+from autoland.config import ConfigError
+
+# The runtime stack (OpenCV, PyAV, the simulator, the config's sections) is imported by the
+# command when it runs, so that the command line starts without it.
 
 
 @click.command("sim")
 @click.option("--host", default=None, help="Address to listen on [config server.host: 127.0.0.1].")
-@click.option("--at-port", type=click.IntRange(0, 65535), default=None, help="AT commands, UDP [5556; 0 = any free port].")
+@click.option(
+    "--at-port", type=click.IntRange(0, 65535), default=None, help="AT commands, UDP [5556; 0 = any free port]."
+)
 @click.option("--navdata-port", type=click.IntRange(0, 65535), default=None, help="Navdata, UDP [5554].")
 @click.option("--video-port", type=click.IntRange(0, 65535), default=None, help="Video, TCP [5555].")
 @click.option("--config", "config_path", type=click.Path(dir_okay=False), help="User YAML merged onto the defaults.")
@@ -25,7 +31,7 @@ def sim_command(
     seed: int,
 ) -> None:
     """Serve a simulated AR.Drone 2.0 (AT, navdata and video) until Ctrl-C."""
-    from autoland.cli import UserFacingError
+    from autoland.params import load_config
     from autoland.sim.server import SimDroneServer
     from autoland.sim.world import SimWorld
 

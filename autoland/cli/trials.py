@@ -3,20 +3,25 @@
 from __future__ import annotations
 
 import json
+import os
+import platform
+import shlex
 import sys
 import time
 from pathlib import Path
 
 import click
 
-from autoland.cli import write_output
+from autoland.cli.output import UserFacingError, write_output
+from autoland.config import ConfigError
 from autoland.control.params import STRATEGY_NAMES
+
+# The runtime stack (OpenCV, PyAV, the simulator, the config's sections) is imported by the
+# command when it runs, so that the command line starts without it.
 
 
 def machine_info() -> dict:
     """What the figures were measured on."""
-    import os
-    import platform
 
     import cv2
     import numpy
@@ -36,7 +41,6 @@ def machine_info() -> dict:
 
 def _command_line() -> str | None:
     """The command as typed (`autoland ...` or `python -m autoland ...`); None under a test runner."""
-    import shlex
 
     if not sys.argv or not sys.argv[0].endswith(("autoland", "__main__.py")):
         return None
@@ -53,14 +57,17 @@ def _command_line() -> str | None:
               help="Seed of the whole run; each trial's is derived from (seed, strategy, index).")
 @click.option("--config", "config_path", type=click.Path(dir_okay=False), help="User YAML merged onto the defaults.")
 @click.option("--profile", default="default", show_default=True, help="A trials.profiles entry: default | harsh.")
-@click.option("--workers", type=click.IntRange(1, 1024), default=None, help="Parallel processes [default: local cores].")
+@click.option(
+    "--workers", type=click.IntRange(1, 1024), default=None, help="Parallel processes [default: local cores]."
+)
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), help="Write the results as JSON here.")
 @click.option("--markdown", "markdown_path", type=click.Path(dir_okay=False), help="Write the Markdown table here.")
-@click.option("--plot", "plot_path", type=click.Path(dir_okay=False), help="Write the final-position scatter (PNG) here.")
+@click.option(
+    "--plot", "plot_path", type=click.Path(dir_okay=False), help="Write the final-position scatter (PNG) here."
+)
 def trials_command(trials, strategy, seed, config_path, profile, workers, json_path, markdown_path, plot_path) -> None:
     """Fly N seeded landings per strategy in simulated time; print the paper's Table 1 beside ours."""
-    from autoland.cli import UserFacingError
-    from autoland.config import ConfigError, load_config
+    from autoland.params import load_config
     from autoland.trials import report as trials_report
     from autoland.trials.progress import Progress
     from autoland.trials.runner import default_workers, known_strategies, run_trials
@@ -72,17 +79,23 @@ def trials_command(trials, strategy, seed, config_path, profile, workers, json_p
     if profile not in config.trials.profiles:
         raise UserFacingError(f"--profile: expected one of {', '.join(config.trials.profiles)}, got {profile!r}")
     known = known_strategies()
-    names = tuple(s.strip() for s in strategy.split(",") if s.strip()) if strategy is not None else config.trials.strategies
+    names = (
+        tuple(s.strip() for s in strategy.split(",") if s.strip()) if strategy is not None else config.trials.strategies
+    )
     unknown = [n for n in names if n not in known]
     if unknown or not names:
         where = "--strategy" if strategy is not None else "trials.strategies"
-        raise UserFacingError(f"{where}: expected a comma-separated subset of {', '.join(known)}, got {','.join(names) or 'nothing'!r}")
+        raise UserFacingError(
+            f"{where}: expected a comma-separated subset of {', '.join(known)}, got {','.join(names) or 'nothing'!r}"
+        )
     if len(set(names)) != len(names):
         raise UserFacingError(f"--strategy: a strategy is listed twice in {','.join(names)!r}")
     workers = workers or default_workers()
 
     progress = Progress(trials * len(names), sys.stderr)
-    click.echo(f"autoland trials: {trials} x {', '.join(names)}, profile {profile}, seed {seed}, {workers} worker(s)", err=True)
+    click.echo(
+        f"autoland trials: {trials} x {', '.join(names)}, profile {profile}, seed {seed}, {workers} worker(s)", err=True
+    )
     start = time.perf_counter()
     records = run_trials(config, names, trials, seed=seed, profile=profile, workers=workers, on_result=progress.update)
     wall = time.perf_counter() - start

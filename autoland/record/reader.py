@@ -14,9 +14,10 @@ import io
 import json
 import struct
 import zlib
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Iterator
+from typing import Any
 
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
@@ -96,25 +97,11 @@ class Recording:
         except ValueError:
             return text
 
-    def config(self, path: str | Path | None = None):
-        """The AutolandConfig the flight ran with, with the user file `path` merged on (offline
-        tuning). Keys this version no longer knows are left out; a recording without a config
-        gets the defaults."""
-        from autoland.config import DEFAULT_CONFIG_PATH, ConfigError, build_section, deep_merge, read_yaml_mapping
-        from autoland.params import AutolandConfig
-
-        merged = read_yaml_mapping(DEFAULT_CONFIG_PATH)
+    def config(self) -> dict[str, Any]:
+        """The config mapping the flight ran with, as recorded ({} when the recording has none).
+        `load_config(path, base=recording.config())` builds an AutolandConfig from it."""
         recorded = self.metadata_json("autoland", "config")
-        if isinstance(recorded, dict):
-            merged = deep_merge(merged, _known_only(merged, recorded))
-        source = f"{self.path} (recorded config)"
-        if path is not None:
-            merged = deep_merge(merged, read_yaml_mapping(path))
-            source = str(path)
-        try:
-            return build_section(AutolandConfig, merged, "")
-        except ConfigError as exc:
-            raise ConfigError(f"{source}: {exc}") from None
+        return recorded if isinstance(recorded, dict) else {}
 
     def duration_s(self) -> float:
         if not self.messages:
@@ -130,17 +117,6 @@ class Recording:
             lines.append(f"  {topic}: {count}")
         lines.extend(self.problems)
         return lines
-
-
-def _known_only(defaults: dict, recorded: dict) -> dict:
-    out = {}
-    for key, value in recorded.items():
-        if key in defaults:
-            if isinstance(value, dict) and isinstance(defaults[key], dict):
-                out[key] = _known_only(defaults[key], value)
-            else:
-                out[key] = value
-    return out
 
 
 def _topics_for(name: str) -> set[str]:
@@ -175,6 +151,7 @@ def _stream(body: memoryview) -> ReadDataStream:
 
 
 def _decompress(chunk: Chunk) -> bytes:
+    # The codecs come with mcap's optional extras; each is imported when a chunk needs it.
     if chunk.compression == "":
         return chunk.data
     if chunk.compression == "zstd":
@@ -241,7 +218,9 @@ class _Parser:
             for _, opcode, _, body in _records(view, 0, len(view)):
                 self.record(opcode, body, offset)
         except (_Truncated, struct.error, ValueError, UnicodeDecodeError) as exc:
-            self.rec.problems.append(f"chunk at byte {offset}: damaged inside ({type(exc).__name__}); rest of chunk skipped")
+            self.rec.problems.append(
+                f"chunk at byte {offset}: damaged inside ({type(exc).__name__}); rest of chunk skipped"
+            )
 
     def message(self, message: McapMessage) -> None:
         channel = self.channels.get(message.channel_id)
@@ -257,7 +236,9 @@ class _Parser:
                     raise ValueError(f"expected a JSON object, got {type(value).__name__}")
             except ValueError as exc:
                 self.rec.bad_messages[channel.topic] = self.rec.bad_messages.get(channel.topic, 0) + 1
-                self.first_bad.setdefault(channel.topic, f"at t={message.log_time / 1e9:.3f} s: {str(exc).splitlines()[0]}")
+                self.first_bad.setdefault(
+                    channel.topic, f"at t={message.log_time / 1e9:.3f} s: {str(exc).splitlines()[0]}"
+                )
                 value = None
         self.rec.messages.append(RecordedMessage(channel.topic, message.log_time / 1e9, data, value))
 
@@ -295,9 +276,13 @@ def read_recording(path: str | Path) -> Recording:
             try:
                 parser.record(opcode, body, offset)
             except (struct.error, ValueError, UnicodeDecodeError, EOFError) as exc:
-                recording.problems.append(f"record at byte {offset} (opcode {opcode:#x}) is damaged ({type(exc).__name__}); skipped")
+                recording.problems.append(
+                    f"record at byte {offset} (opcode {opcode:#x}) is damaged ({type(exc).__name__}); skipped"
+                )
             except Exception as exc:  # noqa: BLE001 - mcap's EndOfFile and friends: same as damaged
-                recording.problems.append(f"record at byte {offset} (opcode {opcode:#x}) is damaged ({type(exc).__name__}); skipped")
+                recording.problems.append(
+                    f"record at byte {offset} (opcode {opcode:#x}) is damaged ({type(exc).__name__}); skipped"
+                )
             recording.bytes_read = end
             if opcode == Opcode.FOOTER:
                 recording.complete = view[end:].tobytes() == MAGIC

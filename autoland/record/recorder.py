@@ -25,13 +25,15 @@ import math
 import queue
 import threading
 import time
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
+from autoland.record.metadata import flight_metadata, software_versions
 from autoland.record.schemas import RAW_CHANNELS, RAW_ENCODING, derived_schema, derived_topic, raw_topic
 
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
@@ -116,7 +118,6 @@ class FlightRecorder:
         self._file = open(self.path, "wb")  # noqa: SIM115 - closed by the writer thread
         self._writer = Writer(self._file, chunk_size=chunk_size_bytes, compression=_COMPRESSION[compression])
         self._writer.start(profile="", library="autoland-recorder")
-        from autoland.record.metadata import software_versions
 
         self._writer.add_metadata("autoland", metadata_strings({**software_versions(), **(metadata or {})}))
         self._file.flush()
@@ -132,7 +133,7 @@ class FlightRecorder:
         self._thread.start()
 
     @classmethod
-    def from_params(cls, path: str | Path, metadata: Mapping[str, Any] | None, params) -> "FlightRecorder":
+    def from_params(cls, path: str | Path, metadata: Mapping[str, Any] | None, params) -> FlightRecorder:
         """Build from a RecordParams (config `record:`)."""
         return cls(
             path,
@@ -206,7 +207,7 @@ class FlightRecorder:
             raise OSError(f"{self.path}: recording failed: {error}") from error
         return self.stats
 
-    def __enter__(self) -> "FlightRecorder":
+    def __enter__(self) -> FlightRecorder:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -308,8 +309,6 @@ def open_flight_recorder(config, *, record_dir: str | Path | None = None, enable
     """The recorder `autoland fly` uses: None when recording is off (--no-record or config
     record.enabled false), else a FlightRecorder on a new timestamped file in record_dir (default
     config record.directory, relative to the working directory), with the flight's metadata."""
-    from autoland.record.metadata import flight_metadata
-
     params = config.record
     if not (params.enabled if enabled is None else enabled):
         return None
@@ -318,4 +317,6 @@ def open_flight_recorder(config, *, record_dir: str | Path | None = None, enable
         directory.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise OSError(f"{directory}: cannot create the recording directory: {exc.strerror or exc}") from None
-    return FlightRecorder.from_params(flight_file_path(directory), flight_metadata(config, drone=drone, **metadata), params)
+    return FlightRecorder.from_params(
+        flight_file_path(directory), flight_metadata(config, drone=drone, **metadata), params
+    )

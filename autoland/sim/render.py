@@ -114,11 +114,7 @@ def marker_corners_g(marker: MarkerParams) -> np.ndarray:
 class FloorRenderer:
     """Bottom-camera frames of the floor and the landing marker (whose centre is G's origin)."""
 
-    def __init__(self, camera: CameraModel, marker: MarkerParams, params: RenderParams | None = None):
-        if params is None:
-            from autoland.config import load_config
-
-            params = load_config().sim.render
+    def __init__(self, camera: CameraModel, marker: MarkerParams, params: RenderParams):
         self.camera = camera
         self.marker = marker
         self.params = params
@@ -176,7 +172,9 @@ class FloorRenderer:
         self._marker_x0_m = -marker.size_m / 2.0 - s0 * texel
         self._marker_y0_m = marker.size_m / 2.0 + s0 * texel
         # Two single-channel textures: remap is twice as fast on them as on one two-channel.
-        self._marker_levels = list(zip(_pyramid(gray * alpha, _MARKER_LEVELS), _pyramid(alpha, _MARKER_LEVELS)))
+        self._marker_levels = list(
+            zip(_pyramid(gray * alpha, _MARKER_LEVELS), _pyramid(alpha, _MARKER_LEVELS), strict=True)
+        )
         half_sheet = marker.size_m / 2.0 + border_px * texel
         self.sheet_half_size_m = half_sheet
         margin = half_sheet + 2 * texel
@@ -189,7 +187,9 @@ class FloorRenderer:
         self._gain = (1.0 - params.vignetting * r2 / max(float(r2.max()), 1e-12)).astype(np.float32)
         n = rw * rh
         noise_rng = np.random.default_rng(params.floor_seed + 1)
-        self._noise = noise_rng.standard_normal(n * _NOISE_BUFFER_FRAMES, dtype=np.float32) * np.float32(params.noise_std)
+        self._noise = noise_rng.standard_normal(n * _NOISE_BUFFER_FRAMES, dtype=np.float32) * np.float32(
+            params.noise_std
+        )
 
     # -- geometry ---------------------------------------------------------------------------------
 
@@ -200,7 +200,9 @@ class FloorRenderer:
         centre = np.asarray(body_position_g_m, dtype=np.float64) + r_gb @ self.camera.camera_offset_body_m
         return r_gc, centre
 
-    def project_g(self, points_g: np.ndarray, ground_from_body: np.ndarray, body_position_g_m: np.ndarray) -> np.ndarray:
+    def project_g(
+        self, points_g: np.ndarray, ground_from_body: np.ndarray, body_position_g_m: np.ndarray
+    ) -> np.ndarray:
         """Stream pixels (N, 2) of points in G: the reference the renderer is tested against."""
         r_gc, centre = self.camera_pose(ground_from_body, body_position_g_m)
         points_c = (np.asarray(points_g, dtype=np.float64) - centre) @ r_gc  # R_CG (p - c), row-wise
@@ -237,7 +239,7 @@ class FloorRenderer:
             start = int(rng.integers(0, self._noise.size - n + 1))
             image += self._noise[start : start + n].reshape(rh, rw)
         np.clip(image, 0.0, 255.0, out=image)
-        frame = image.astype(np.uint8)
+        frame: np.ndarray = image.astype(np.uint8)
         if (rw, rh) != (self.camera.width_px, self.camera.height_px):
             frame = cv2.resize(frame, (self.camera.width_px, self.camera.height_px), interpolation=cv2.INTER_LINEAR)
         return frame

@@ -10,6 +10,7 @@ from __future__ import annotations
 import functools
 
 from autoland.ardrone.navdata import (
+    AnyOption,
     DemoOption,
     Navdata,
     OptionTag,
@@ -19,6 +20,7 @@ from autoland.ardrone.navdata import (
     encode_navdata,
     option_layouts,
 )
+from autoland.ardrone.states import DroneState
 
 VISION_FLAG = 1  # as real demo packets carry it
 # Firmware 2.x sizes for tags with more than one known layout (sheet: "27 zimmu/gps").
@@ -54,7 +56,7 @@ def time_option(t_s: float) -> TimeOption:
     return TimeOption(time_packed=(seconds << 21) | microseconds)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _zero_option(tag: int) -> RawOption | None:
     """The option `tag` with zero contents at its firmware-2.x size, or None if unknown."""
     sizes = sorted(size for (t, size) in option_layouts() if t == tag)
@@ -64,10 +66,12 @@ def _zero_option(tag: int) -> RawOption | None:
     return RawOption(tag, bytes(size - 4))
 
 
-def options_packet(report, state: int, sequence: int, options_mask: int, demo_mode: bool, t_s: float = 0.0, num_frames: int = 0) -> bytes:
+def options_packet(
+    report, state: int, sequence: int, options_mask: int, demo_mode: bool, t_s: float = 0.0, num_frames: int = 0
+) -> bytes:
     """A demo-mode (demo always first) or full-mode datagram with the options of `options_mask`
     (bit n = tag n), in tag order, then the checksum."""
-    options = []
+    options: list[AnyOption] = []
     for tag in range(32):
         if tag == OptionTag.DEMO:
             if demo_mode or options_mask & 1:
@@ -81,4 +85,4 @@ def options_packet(report, state: int, sequence: int, options_mask: int, demo_mo
         zero = _zero_option(tag)
         if zero is not None:
             options.append(zero)
-    return encode_navdata(Navdata(state, sequence, VISION_FLAG, tuple(options)))
+    return encode_navdata(Navdata(DroneState(state), sequence, VISION_FLAG, tuple(options)))

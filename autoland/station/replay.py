@@ -21,6 +21,7 @@ from autoland.ardrone.navdata import Navdata
 from autoland.control.autopilot import Autopilot
 from autoland.errors import AutolandError
 from autoland.frames import wrap_angle
+from autoland.params import load_config
 from autoland.record.commands import CommandComparison
 from autoland.record.reader import Recording
 from autoland.record.replay_link import ReplayCounters, ReplayDrone
@@ -148,9 +149,9 @@ def replay_recording(recording: Recording, config=None, *, realtime: bool = Fals
                      drone_factory: Callable[..., ReplayDrone] | None = None) -> ReplayReport:
     """Re-run vision, estimation and the autopilot over `recording`'s raw channels with `config`
     (default: the recorded one) and compare with what was recorded."""
+    recorded_config = load_config(base=recording.config(), base_name=f"{recording.path} (recorded config)")
     if config is None:
-        config = recording.config()
-    recorded_config = recording.config()
+        config = recorded_config
     if not recording.topic("navdata_in") and not recording.topic("video_in"):
         raise ReplayError(f"{recording.path}: no raw navdata or video to replay "
                           f"({len(recording.messages)} messages in other channels)")

@@ -1,6 +1,6 @@
 """Measure the simulator: renderer time per frame and the lock-step speed of a flight.
 
-    taskset -c 0 python -m autoland.sim.bench [--seconds 60] [--config FILE]
+    taskset -c 0 python -m autoland.bench.sim [--seconds 60] [--config FILE]
 
 Prints the figures docs/simulator.md quotes. Single-threaded OpenCV, one core (taskset), so
 the numbers are what one lock-step trial costs on one core.
@@ -9,6 +9,7 @@ the numbers are what one lock-step trial costs on one core.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import statistics
 import time
@@ -16,8 +17,8 @@ import time
 import cv2
 import numpy as np
 
-from autoland.config import load_config
 from autoland.frames import ground_from_body
+from autoland.params import load_config
 from autoland.sim.render import FloorRenderer
 from autoland.sim.world import SimWorld
 from autoland.types import FlightAction, PilotCommand
@@ -25,8 +26,6 @@ from autoland.vision.camera import CameraModel
 
 
 def render_times_ms(config, detail: str, frames: int = 300) -> dict[str, float]:
-    import dataclasses
-
     camera = CameraModel.from_params(config.camera)
     renderer = FloorRenderer(camera, config.marker, dataclasses.replace(config.sim.render, detail=detail))
     rng = np.random.default_rng(0)
@@ -84,7 +83,10 @@ def main(argv=None) -> None:
         for name, ms in render_times_ms(config, detail).items():
             print(f"render {detail:6s} {name:18s} {ms:6.2f} ms/frame (median)")
     wall, _ = lockstep_flight(config, args.seconds, render=False)
-    print(f"lock-step, world only:        {args.seconds:.0f} s simulated in {wall:.2f} s wall = x{args.seconds / wall:.0f} real time")
+    print(
+        f"lock-step, world only:        {args.seconds:.0f} s simulated in {wall:.2f} s wall = "
+        f"x{args.seconds / wall:.0f} real time"
+    )
     wall, frames = lockstep_flight(config, args.seconds, render=True)
     print(
         f"lock-step, world + {frames} frames: {args.seconds:.0f} s simulated in {wall:.2f} s wall"

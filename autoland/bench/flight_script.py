@@ -12,8 +12,9 @@ from __future__ import annotations
 
 import heapq
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
+from itertools import pairwise
 
 import numpy as np
 
@@ -42,7 +43,7 @@ class ScriptedFlight:
     horizontal acceleration as a quadrotor's must (pitch forward to accelerate forward)."""
 
     def __init__(self, waypoints: list[tuple[float, float, float, float, float]]):
-        if len(waypoints) < 2 or any(b[0] <= a[0] for a, b in zip(waypoints, waypoints[1:])):
+        if len(waypoints) < 2 or any(b[0] <= a[0] for a, b in pairwise(waypoints)):
             raise ValueError("waypoints need at least two entries with increasing times")
         self.waypoints = [tuple(map(float, w)) for w in waypoints]
 
@@ -54,7 +55,7 @@ class ScriptedFlight:
         w = self.waypoints
         if t_s <= w[0][0]:
             return w[0], w[0], 0.0, 1.0
-        for a, b in zip(w, w[1:]):
+        for a, b in pairwise(w):
             if t_s <= b[0]:
                 return a, b, t_s - a[0], b[0] - a[0]
         return w[-1], w[-1], 0.0, 1.0
@@ -105,7 +106,7 @@ def navdata_sample(truth: TruthState, model: NavdataModel, start_yaw_rad: float,
         pitch_rad=truth.pitch_rad + rng.normal(0.0, model.attitude_noise_rad),
         yaw_rad=wrap_angle(yaw + rng.normal(0.0, model.yaw_noise_rad)),
         height_m=max(0.0, truth.position_g_m[2] + rng.normal(0.0, model.height_noise_m)),
-        velocity_body_m_s=tuple(float(v) for v in velocity_b),
+        velocity_body_m_s=(float(velocity_b[0]), float(velocity_b[1]), float(velocity_b[2])),
     )
 
 
@@ -174,7 +175,7 @@ def fly(
                 fix_times.append(t_capture)
                 heapq.heappush(events, (t_capture + video_delay_s, order, "fix", fix))
     ticks = np.arange(0.0, flight.duration_s, tick_s)
-    record = {k: [] for k in ("truth", "est", "ctruth", "cest", "tyaw", "eyaw", "seen")}
+    record: dict[str, list] = {k: [] for k in ("truth", "est", "ctruth", "cest", "tyaw", "eyaw", "seen")}
     fix_times_arr = np.array(fix_times)
     for now in ticks:
         while events and events[0][0] <= now:

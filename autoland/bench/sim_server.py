@@ -1,4 +1,4 @@
-"""Measure the link against the simulated drone over loopback: `python -m autoland.sim.server_bench`.
+"""Measure the link against the simulated drone over loopback: `python -m autoland.bench.sim_server`.
 
 Prints the figures docs/simulator.md quotes (handshake times, video rate and latency, navdata
 spacing, CPU load). Wall-clock numbers of this machine, not properties of the code: run it again
@@ -14,7 +14,7 @@ import threading
 import time
 
 from autoland.ardrone.link import ArDroneLink
-from autoland.config import load_config
+from autoland.params import load_config
 from autoland.sim.server import SimDroneServer
 from autoland.sim.world import SimWorld
 
@@ -24,12 +24,12 @@ def _cpu_s() -> float:
     return usage.ru_utime + usage.ru_stime
 
 
-def measure(seconds: float, seed: int) -> dict[str, float]:
+def measure(seconds: float, seed: int) -> dict[str, float | None]:
     config = load_config()
     world = SimWorld(config, seed=seed)
     ages: list[float] = []  # world time now minus the frame's capture time, at decode
     lock = threading.Lock()
-    results: dict[str, float] = {}
+    results: dict[str, float | None] = {}
     with SimDroneServer(world, params=config.server) as server:
         ports = server.ports
 

@@ -1,6 +1,6 @@
 """Recorder load measurement: the traffic of a real flight, at real rates, from real threads.
 
-    python -m autoland.record.loadtest [--seconds 20] [--out /tmp/load.mcap]
+    python -m autoland.bench.recorder_load [--seconds 20] [--out FILE.mcap]
 
 Three producer threads play the link and the station: navdata at 200 Hz (a 500-byte datagram
 on /raw/navdata_in plus its /navdata message), video at 30 fps (a PaVE+H.264 frame of ~6 KB,
@@ -19,9 +19,11 @@ import argparse
 import math
 import os
 import random
+import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 from autoland.record.recorder import FlightRecorder
 
@@ -127,7 +129,12 @@ def measure_throughput(path: str | Path, messages: int = 50000, **recorder_kwarg
             recorder.raw("navdata_in", i * 1e-3, payload_small)
     stats = recorder.close()
     elapsed = time.perf_counter() - started
-    return {"messages": stats.written, "seconds": elapsed, "messages_per_s": stats.written / elapsed, "dropped": stats.dropped}
+    return {
+        "messages": stats.written,
+        "seconds": elapsed,
+        "messages_per_s": stats.written / elapsed,
+        "dropped": stats.dropped,
+    }
 
 
 def synthetic_flight(recorder: FlightRecorder, duration_s: float = 20.0, t0_s: float = 1000.0, seed: int = 0) -> dict:
@@ -162,7 +169,7 @@ def synthetic_flight(recorder: FlightRecorder, duration_s: float = 20.0, t0_s: f
         written["navdata"] += 1
         if i % 7 == 0:
             seen = 8.0 < t < duration_s - 2.0 and not 11.0 < t < 11.8
-            fix = {"t_capture_s": t0_s + t, "seen": seen}
+            fix: dict[str, Any] = {"t_capture_s": t0_s + t, "seen": seen}
             if seen:
                 fix.update(position_g_m=[x + rng.gauss(0, 0.01), y + rng.gauss(0, 0.01), z + rng.gauss(0, 0.01)],
                            yaw_rad=yaw + rng.gauss(0, 0.01))
@@ -170,12 +177,29 @@ def synthetic_flight(recorder: FlightRecorder, duration_s: float = 20.0, t0_s: f
             recorder.derived("marker", t0_s + t, fix)
             written["marker"] += 1
         if i % 6 == 0:
-            recorder.derived("estimate", t0_s + t, {"t_s": t0_s + t, "position_g_m": [x, y, z], "velocity_g_m_s": [vx, vy, 0.0],
-                             "yaw_rad": yaw, "marker_visible": True})
+            recorder.derived(
+                "estimate",
+                t0_s + t,
+                {
+                    "t_s": t0_s + t,
+                    "position_g_m": [x, y, z],
+                    "velocity_g_m_s": [vx, vy, 0.0],
+                    "yaw_rad": yaw,
+                    "marker_visible": True,
+                },
+            )
             state = [s_ for t_, s_ in states if t_ <= t][-1]
             recorder.raw("at_out", t0_s + t, b"AT*PCMD=1,1,0,0,0,0\r")
-            recorder.derived("control", t0_s + t, {"t_s": t0_s + t, "state": state, "action": "none",
-                             "command": {"hover": False, "roll": -0.1 * vy, "pitch": -0.2 * vx, "gaz": 0.0, "yaw": 0.0}})
+            recorder.derived(
+                "control",
+                t0_s + t,
+                {
+                    "t_s": t0_s + t,
+                    "state": state,
+                    "action": "none",
+                    "command": {"hover": False, "roll": -0.1 * vy, "pitch": -0.2 * vx, "gaz": 0.0, "yaw": 0.0},
+                },
+            )
             written["estimate"] += 1
             written["control"] += 1
     recorder.derived("summary", t0_s + duration_s, {"t_s": t0_s + duration_s, "outcome": "landed"})
@@ -185,14 +209,17 @@ def synthetic_flight(recorder: FlightRecorder, duration_s: float = 20.0, t0_s: f
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=20.0)
-    parser.add_argument("--out", default="/tmp/autoland-recorder-load.mcap")
+    parser.add_argument("--out", default=str(Path(tempfile.gettempdir()) / "autoland-recorder-load.mcap"))
     parser.add_argument("--compression", default="zstd", choices=("zstd", "lz4", "none"))
     args = parser.parse_args()
     result = measure_load(args.out, args.seconds, compression=args.compression)
     for key, value in result.items():
         print(f"{key}: {value:.4g}" if isinstance(value, float) else f"{key}: {value}")
     tp = measure_throughput(args.out + ".throughput", compression=args.compression)
-    print(f"throughput: {tp['messages_per_s']:.0f} messages/s ({tp['messages']} in {tp['seconds']:.2f} s, dropped {tp['dropped']})")
+    print(
+        f"throughput: {tp['messages_per_s']:.0f} messages/s ({tp['messages']} in {tp['seconds']:.2f} s, dropped "
+        f"{tp['dropped']})"
+    )
 
 
 if __name__ == "__main__":
