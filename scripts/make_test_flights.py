@@ -28,8 +28,6 @@ from typing import Any
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from autoland.record.replay import replay_recording  # noqa: E402
-
 from autoland.ardrone.link import ArDroneLink  # noqa: E402
 from autoland.params import load_config  # noqa: E402
 from autoland.record.metadata import flight_metadata  # noqa: E402
@@ -39,6 +37,7 @@ from autoland.sim.server import SimDroneServer  # noqa: E402
 from autoland.sim.world import SimWorld  # noqa: E402
 from autoland.station.preflight import run_preflight  # noqa: E402
 from autoland.station.realtime import RealtimeStation  # noqa: E402
+from autoland.station.replay import replay_recording  # noqa: E402
 
 MAX_BYTES = 2_000_000
 # Test data must stay small (<= 2 MB a flight of 30-40 s): video is most of a recording (P-frames

@@ -208,7 +208,8 @@ class ReferenceEstimator:
                 self._apply(later)
         self._trim()
 
-    def _restore(self, snapshot: tuple) -> None:
+    def _restore(self, snapshot: tuple | None) -> None:
+        assert snapshot is not None, "every applied entry keeps its snapshot"
         t, x, cov, aux = snapshot
         self._t = t
         self._kf.x = x.copy()
@@ -222,6 +223,7 @@ class ReferenceEstimator:
             len(self._entries) > 1 and self._entries[0].t_s < newest - self.params.history_s
         ):
             dropped = self._entries.pop(0)
+            assert dropped.snapshot is not None, "every applied entry keeps its snapshot"
             self._base = dropped.snapshot
 
     # -- the filter -------------------------------------------------------------------------------
@@ -241,10 +243,11 @@ class ReferenceEstimator:
 
     def _apply(self, entry: _Entry) -> None:
         self._predict_to(entry.t_s)
-        if entry.kind == "nav":
-            outcome = self._apply_navdata(entry.payload)
+        payload = entry.payload
+        if isinstance(payload, NavSample):
+            outcome = self._apply_navdata(payload)
         else:
-            outcome = self._apply_fix(entry.payload)
+            outcome = self._apply_fix(payload)
         self._count(entry.outcome, outcome)
         entry.outcome = outcome
         entry.snapshot = (self._t, self._kf.x.copy(), self._kf.P.copy(), self._aux)

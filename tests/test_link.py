@@ -65,6 +65,7 @@ class ScriptedDrone:
         return self.nav_sock.getsockname()[1]
 
     def send(self, data: bytes) -> None:
+        assert self.client is not None, "no navdata client has woken the drone yet"
         self.nav_sock.sendto(data, self.client)
 
     def send_demo(self, state: int | None = None, sequence: int | None = None, major: int = 2) -> int:

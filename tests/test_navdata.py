@@ -412,4 +412,4 @@ def test_option_to_dict_gives_wire_fields_and_raw_hex():
 def test_option_records_are_frozen():
     demo = DemoOption()
     with pytest.raises(dataclasses.FrozenInstanceError):
-        demo.battery_pct = 3  # type: ignore[misc]
+        demo.battery_pct = 3

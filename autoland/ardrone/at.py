@@ -315,13 +315,14 @@ def parsed_pcmd(cmd: ParsedAtCommand) -> tuple[int, PilotCommand]:
     expected = {"PCMD": 5, "PCMD_MAG": 7}.get(cmd.name)
     if expected is None:
         raise AtError(f"AT*{cmd.name} is not a PCMD")
-    if len(cmd.args) != expected or not all(isinstance(a, int) for a in cmd.args):
+    args = [a for a in cmd.args if isinstance(a, int)]
+    if len(args) != expected or len(args) != len(cmd.args):
         raise AtError(f"AT*{cmd.name} (seq {cmd.seq}) needs {expected} integer arguments, got {cmd.args!r}")
-    flag = cmd.args[0]
+    flag = args[0]
     if not 0 <= flag <= 7:
         raise AtError(f"AT*{cmd.name} (seq {cmd.seq}): flag must be in 0..7, got {flag}")
     values = []
-    for name, bits in zip(("roll", "pitch", "gaz", "yaw"), cmd.args[1:5], strict=False):
+    for name, bits in zip(("roll", "pitch", "gaz", "yaw"), args[1:5], strict=True):
         value = decode_float(bits)
         if not -1.0 <= value <= 1.0:  # also refuses NaN
             raise AtError(f"AT*{cmd.name} (seq {cmd.seq}): {name} {value!r} is not a fraction in [-1, 1]")

@@ -19,6 +19,7 @@ from fractions import Fraction
 import av
 import numpy as np
 from av.codec.context import Flags, Flags2, ThreadType
+from av.video.codeccontext import VideoCodecContext
 
 from autoland.ardrone._annexb import contains_idr
 
@@ -38,7 +39,7 @@ class H264Decoder:
         self._context = self._open()
 
     @staticmethod
-    def _open() -> av.CodecContext:
+    def _open() -> VideoCodecContext:
         context = av.CodecContext.create("h264", "r")
         context.thread_type = ThreadType.NONE
         context.thread_count = 1
@@ -86,7 +87,7 @@ class H264Decoder:
 def _y_plane(frame: av.VideoFrame) -> np.ndarray:
     """The luma plane as (height, width) uint8, without a copy when rows are not padded."""
     plane = frame.planes[0]
-    rows = np.frombuffer(plane, dtype=np.uint8)[: plane.line_size * frame.height]
+    rows = np.frombuffer(memoryview(plane), dtype=np.uint8)[: plane.line_size * frame.height]
     image = rows.reshape(frame.height, plane.line_size)
     if plane.line_size == frame.width:
         return image

@@ -22,7 +22,7 @@ import struct
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from enum import IntEnum
-from typing import Any, ClassVar, TypeVar
+from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
 
 from autoland.ardrone.states import DroneState
 from autoland.errors import AutolandError
@@ -187,12 +187,20 @@ def _find_bad_field(option: NavdataOption) -> str:
 _LAYOUTS: dict[tuple[int, int], type[NavdataOption]] = {}
 _O = TypeVar("_O", bound=type[NavdataOption])
 
+if TYPE_CHECKING:
+    from typing_extensions import dataclass_transform
+else:
 
+    def dataclass_transform(**_kwargs):  # the type checker's marker only: nothing to do at run time
+        return lambda decorator: decorator
+
+
+@dataclass_transform(frozen_default=True, field_specifiers=(dataclasses.field,))
 def _option(tag: int, size: int, name: str):
     """Register a layout; checks at import that the declared fields add up to the wire size."""
 
     def wrap(cls: _O) -> _O:
-        cls = dataclass(frozen=True)(cls)
+        dataclass(frozen=True)(cls)  # in place: the same class object, now a frozen dataclass
         specs = []
         plan: list[tuple[int, int | None]] = []
         fmt = "<"

@@ -27,6 +27,7 @@ import numpy as np
 from autoland.ardrone.h264 import H264Decoder, H264Encoder
 from autoland.ardrone.navdata import DemoOption, demo_navdata_bytes, parse_navdata
 from autoland.ardrone.states import DroneState
+from autoland.control.outcome import Outcome
 from autoland.record.messages import (
     control_message,
     marker_message,
@@ -55,7 +56,7 @@ class TracePoint:
 @dataclass
 class LockstepResult:
     summary: dict  # the same fields as `autoland fly --summary-json`
-    outcome: object  # the autopilot's Outcome (None if the run hit the time limit first)
+    outcome: Outcome | None  # the autopilot's (None if the run hit the time limit first)
     touchdown: Touchdown | None  # the world's own scoring of where it touched down
     sim_time_s: float
     trace: list[TracePoint] = field(default_factory=list)

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 from autoland.ardrone.drone_link import DroneLink, VideoFrame
 from autoland.ardrone.navdata import Navdata
 from autoland.control.autopilot import Autopilot
+from autoland.control.outcome import Outcome
 from autoland.record.messages import (
     control_message,
     estimate_message,
@@ -51,7 +52,7 @@ _NavEntry = tuple[NavSample, float, int, "int | None"]
 @dataclass
 class RealtimeResult:
     summary: dict
-    outcome: object
+    outcome: Outcome | None  # the autopilot's (None if stopped before an outcome)
     latencies_s: list[float] = field(default_factory=list)
     action_errors: list[str] = field(default_factory=list)
     frames_dropped: int = 0  # decoded frames vision never looked at (a newer one arrived first)
