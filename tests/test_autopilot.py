@@ -20,6 +20,9 @@ EMERGENCY_BIT = 1 << 31
 FLYING_BIT = 1
 
 
+_ESTIMATOR = load_config().estimator  # the delays the stand-in drone's reports arrive with
+
+
 class KinematicDrone:
     """Test stand-in: first-order velocity response to PCMD, its own hover brakes, no delays."""
 
@@ -83,7 +86,8 @@ class KinematicDrone:
         body = rot_z(self.yaw).T @ self.velocity
         flags = self.flags | (FLYING_BIT if self.major in (3, 4, 6, 8) else 0)
         return NavSample(
-            self.t, flags, self.major, self.battery, 0.0, 0.0, self.yaw, float(self.position[2]), tuple(body)
+            self.t, flags, self.major, self.battery, 0.0, 0.0, self.yaw, float(self.position[2]), tuple(body),
+            t_recv_s=self.t + _ESTIMATOR.navdata_delay_s,  # received as the configured delay says
         )
 
     def fix(self, width=640, height=360, fx=700.0, cx=320.0, cy=180.0) -> MarkerFix | None:
@@ -99,6 +103,7 @@ class KinematicDrone:
             t_capture_s=self.t, position_g_m=self.position.copy(), camera_position_g_m=self.position.copy(),
             roll_rad=0.0, pitch_rad=0.0, yaw_rad=self.yaw, corners_px=np.zeros((4, 2)),
             reprojection_error_px=0.1, center_px=(float(u), float(v)),
+            t_recv_s=self.t + _ESTIMATOR.video_delay_s,
         )
 
 

@@ -160,8 +160,6 @@ class Perception:
         self._yaw_target_rad = control.yaw_target_rad
         self._marker_lost_s = control.failsafe.marker_lost_s
         self._prediction_horizon_s = prediction_horizon_s
-        self._navdata_delay_s = config.estimator.navdata_delay_s
-        self._video_delay_s = config.estimator.video_delay_s
         ox, oy = np.asarray(config.camera.mount_offset_body_m, dtype=float)[:2].tolist()
         self._camera_offset_xy: tuple[float, float] = (ox, oy)
         self._image_size = (config.camera.width_px, config.camera.height_px)
@@ -223,7 +221,7 @@ class Perception:
             self._estimate_yaw = float(estimate.yaw_rad)
             self._estimate_bias.add_velocity_xy(now_s, vx, vy)
         yaw = self._yaw()
-        marker_lost = fix is None or now_s - self._video_delay_s - fix.t_capture_s > self._marker_lost_s
+        marker_lost = fix is None or now_s - fix.t_recv_s > self._marker_lost_s
         marker_seen = self.consecutive_fixes > 0 and not marker_lost
         scale = max(1.0, (height or 0.0) / phases.precision_height_m) ** phases.radius_height_exponent
         nav_speed, flow_speed = self._still_speeds(yaw)
@@ -248,7 +246,7 @@ class Perception:
             flow_speed_m_s=flow_speed,
             radius_m=phases.centre_radius_m * scale,
             hold_radius_m=phases.descent_hold_radius_m * scale,
-            navdata_age_s=math.inf if nav is None else now_s - (nav.t_capture_s + self._navdata_delay_s),
+            navdata_age_s=math.inf if nav is None else now_s - nav.t_recv_s,
             below_blind_height=height is not None and fix is not None and height <= phases.blind_height_m,
             fixes=tuple(self._fix_points),
             fixes_in_order=self._fixes_in_order,
@@ -283,7 +281,7 @@ class Perception:
         x, y = self._camera_xy(estimate)
         if self.last_fix is not None and marker_lost:
             # Without vision the filter dead-reckons on its biased velocity: take the drift back.
-            unseen_s = max(0.0, now_s - self._video_delay_s - self.last_fix.t_capture_s)
+            unseen_s = max(0.0, now_s - self.last_fix.t_recv_s)
             bx, by = self._bias_xy(self._estimate_bias, yaw)
             x, y = x - bx * unseen_s, y - by * unseen_s
         predicted = None
