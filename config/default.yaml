@@ -1,10 +1,10 @@
 # autoland: every gain, threshold and constant, with where it comes from.
 # A user file (autoland fly --config mine.yaml) is merged onto this one; only the keys it
 # changes need to be in it. Units are SI (m, s, rad) unless a key's name says otherwise.
-# "Paper" is Sani, Shoaran & Karimian (2019); "sheet" is the AR.Drone protocol fact sheet.
+# "Paper" is Sani, Shoaran & Karimian (2019); "protocol" is docs/protocol.md (its numbered sections).
 
 camera:
-  # Sheet, section 4: one published bottom-camera calibration of the 640x360 stream.
+  # Protocol, section 4: one published bottom-camera calibration of the 640x360 stream.
   width_px: 640
   height_px: 360
   fx_px: 700.49
@@ -54,9 +54,9 @@ estimator:
   height_weight_ultrasound: 0.7    # paper eq. 23, w1
   height_weight_vision: 0.3        # paper eq. 23, w2
   eq23_max_vision_age_s: 0.5       # chosen: an older vision height is no longer "the" vision height
-  video_delay_s: 0.1               # sheet, section 3 (tum_ardrone: 75-120 ms)
-  navdata_delay_s: 0.04            # sheet, section 3 (tum_ardrone: 40-70 ms)
-  command_delay_s: 0.1             # sheet, section 3 (tum_ardrone: control effect 100-120 ms)
+  video_delay_s: 0.1               # protocol, section 3 (tum_ardrone: 75-120 ms)
+  navdata_delay_s: 0.04            # protocol, section 3 (tum_ardrone: 40-70 ms)
+  command_delay_s: 0.1             # protocol, section 3 (tum_ardrone: control effect 100-120 ms)
   delay_compensation: true         # issue 4: late measurements fused at their capture time
   history_s: 1.0                   # chosen: 10x the video delay
   history_max_entries: 1024        # chosen: 1 s of 200 Hz navdata plus 30 fps fixes, bounded
@@ -79,7 +79,7 @@ control:
   descent: {kp: 0.5, ki: 0.01, kd: 0.001, output_limit: 0.5, integral_limit: 0.1}   # paper eq. 29
   cut_height_m: 0.15               # paper, section 4.4
   touchdown: cut                   # paper, section 4.4: motors off (or land: the drone's own)
-  command_delay_s: 0.1             # sheet, section 3 (tum_ardrone: control effect 100-120 ms)
+  command_delay_s: 0.1             # protocol, section 3 (tum_ardrone: control effect 100-120 ms)
   yaw_target_rad: 0.0              # paper eq. 25: nose along the marker's x_G axis
   descent_target_m: 0.0            # paper eq. 28: descend towards the floor
   phases:                          # Figures 8-9; timeouts and tolerances are ours
@@ -172,7 +172,7 @@ control:
     reacquire_timeout_s: 6.0
     max_retries: 2
     link_lost_s: 0.5               # issue 5: no navdata for 0.5 s
-    link_lost_timeout_s: 5.0       # the drone's own com watchdog lands it after 2 s (sheet, 1)
+    link_lost_timeout_s: 5.0       # the drone's own com watchdog lands it after 2 s (protocol, section 1)
     battery_land_pct: 15.0         # below this: land where it is
     on_marker_radius_m: 0.065      # half the 13 cm marker: the camera centre is over it
     emergency_s: 1.0
@@ -186,7 +186,7 @@ control:
     xy_p: 0.95                     # MPC_XY_P
     xy_vel_p: 1.8                  # MPC_XY_VEL_P_ACC
     xy_vel_max_m_s: 5.0            # MPC_XY_CRUISE
-    drone: {tilt_max_rad: 0.2094, vz_max_m_s: 0.7, gravity_m_s2: 9.81}  # sheet: euler_angle_max, control_vz_max defaults
+    drone: {tilt_max_rad: 0.2094, vz_max_m_s: 0.7, gravity_m_s2: 9.81}  # protocol: euler_angle_max, control_vz_max defaults
   ardupilot:                       # ArduCopter LAND mode with PLND (mode.cpp, AC_PrecLand.cpp)
     land_speed_m_s: 0.5            # LAND_SPEED 50 cm/s
     xy_dist_max_m: 2.5             # PLND_XY_DIST_MAX
@@ -200,7 +200,7 @@ control:
     pos_p: 1.0                     # PSC_POSXY_P
     vel_p: 2.0                     # PSC_VELXY_P (Copter 4.x)
     vel_max_m_s: 10.0              # WPNAV_SPEED 1000 cm/s: no limit at these offsets
-    drone: {tilt_max_rad: 0.2094, vz_max_m_s: 0.7, gravity_m_s2: 9.81}  # sheet: euler_angle_max, control_vz_max defaults
+    drone: {tilt_max_rad: 0.2094, vz_max_m_s: 0.7, gravity_m_s2: 9.81}  # protocol: euler_angle_max, control_vz_max defaults
   velocity_bias:                   # ours: the optical flow's bias (a few cm/s) learnt against vision
     enabled: true
     window_s: 0.5
@@ -222,10 +222,10 @@ station:
   lockstep_vision_latency_s: 0.01  # measured detect + pose time per frame (docs/control.md)
 
 sim:
-  euler_angle_max_rad: 0.2094      # sheet: control:euler_angle_max default (12 deg)
-  control_vz_max_m_s: 0.7          # sheet: control:control_vz_max default 700 mm/s
-  control_yaw_rad_s: 1.745         # sheet: control:control_yaw default 100 deg/s
-  camera_fps: 30.0                 # sheet, section 3
+  euler_angle_max_rad: 0.2094      # protocol: control:euler_angle_max default (12 deg)
+  control_vz_max_m_s: 0.7          # protocol: control:control_vz_max default 700 mm/s
+  control_yaw_rad_s: 1.745         # protocol: control:control_yaw default 100 deg/s
+  camera_fps: 30.0                 # protocol, section 3
   # docs/simulator.md states the model these constants feed and where each comes from.
   dynamics:                        # tum_ardrone DroneKalmanFilter.cpp (Engel et al.), c1..c8
     tilt_time_constant_s: 0.1      # tum_ardrone c3 = 10 /s
@@ -240,8 +240,8 @@ sim:
     takeoff_height_m: 1.0          # issue 3: takeoff climbs to about 1 m
     takeoff_climb_speed_m_s: 0.6   # estimate: ~2 s from floor to 1 m
     land_descent_speed_m_s: 0.4    # estimate: the firmware's own landing
-    altitude_min_m: 0.05           # SDK control:altitude_min default 50 mm (assumed, not in the sheet)
-    altitude_max_m: 3.0            # sheet: control:altitude_max default 3000 mm
+    altitude_min_m: 0.05           # SDK control:altitude_min default 50 mm (assumed, not in docs/protocol.md)
+    altitude_max_m: 3.0            # protocol: control:altitude_max default 3000 mm
     altitude_hold_gain_1_s: 0.8    # chosen: with the 0.71 s vertical lag, damping 0.66 (6 % overshoot)
     ground_effect_height_m: 0.2    # paper, section 4.4: near-ground effect below 20 cm
     ground_effect_lift_m_s: 0.25   # chosen: descent slowed by this much on the floor itself
@@ -262,7 +262,7 @@ sim:
     battery_idle_drain_pct_s: 0.005    # chosen
     battery_low_pct: 20.0          # estimate: low-battery alert threshold
   render:
-    detail: sensor                 # sheet, section 3: 320x240 sensor upscaled into 640x360
+    detail: sensor                 # protocol, section 3: 320x240 sensor upscaled into 640x360
     blur_sigma_px: 0.7             # chosen: the soft bottom camera
     noise_std: 2.5                 # chosen: gray levels
     vignetting: 0.15               # chosen
@@ -279,27 +279,27 @@ sim:
     start_yaw_rad: 1.5708          # ... at 90 deg to it: the marker is 1 m ahead of the nose
     reported_yaw_at_start_rad: 0.0 # the drone's heading reads 0 at takeoff
     start_battery_pct: 100.0
-    command_delay_s: 0.1           # sheet, section 3 (tum_ardrone: control effect 100-120 ms)
-    navdata_delay_s: 0.04          # sheet, section 3 (tum_ardrone: 40-70 ms)
-    video_delay_s: 0.1             # sheet, section 3 (tum_ardrone: 75-120 ms)
+    command_delay_s: 0.1           # protocol, section 3 (tum_ardrone: control effect 100-120 ms)
+    navdata_delay_s: 0.04          # protocol, section 3 (tum_ardrone: 40-70 ms)
+    video_delay_s: 0.1             # protocol, section 3 (tum_ardrone: 75-120 ms)
     noise_scale: 1.0
     wind_mean_g_m_s: [0.0, 0.0]    # indoors: no wind unless a trial sets it
     gust_std_m_s: 0.0
     gust_time_constant_s: 2.0      # chosen
 
 link:
-  host: 192.168.1.1                # sheet: the drone is the Wi-Fi access point
-  at_port: 5556                    # sheet, port table
+  host: 192.168.1.1                # protocol: the drone is the Wi-Fi access point
+  at_port: 5556                    # protocol, port table
   navdata_port: 5554
   video_port: 5555
-  at_interval_s: 0.03              # sheet, section 1: every 20-30 ms (most drivers 30 ms)
-  navdata_wake_after_s: 0.1        # sheet, section 2: re-send the wake-up after ~100 ms of silence
+  at_interval_s: 0.03              # protocol, section 1: every 20-30 ms (most drivers 30 ms)
+  navdata_wake_after_s: 0.1        # protocol, section 2: re-send the wake-up after ~100 ms of silence
   navdata_stale_restart_count: 30  # chosen: 2 s of demo navdata all "stale" = the drone restarted
-  navdata_demo: true               # sheet, section 2: demo mode ~15 Hz
-  config_ack_timeout_s: 0.5        # sheet, section 1: time out ~0.5-1 s and retry
+  navdata_demo: true               # protocol, section 2: demo mode ~15 Hz
+  config_ack_timeout_s: 0.5        # protocol, section 1: time out ~0.5-1 s and retry
   config_retries: 4                # chosen
-  ctrl_ack_interval_s: 0.05        # sheet, section 1: CTRL 5 repeatedly (~50 ms)
-  config_ids: null                 # sheet, section 1: default session, no CONFIG_IDS
+  ctrl_ack_interval_s: 0.05        # protocol, section 1: CTRL 5 repeatedly (~50 ms)
+  config_ids: null                 # protocol, section 1: default session, no CONFIG_IDS
   connect_timeout_s: 5.0           # chosen: first navdata and the demo handshake
   takeoff_timeout_s: 10.0          # chosen: the AR.Drone takes ~3-5 s to climb to hover
   land_timeout_s: 15.0             # chosen: descent from 3 m at the firmware's landing speed
@@ -312,21 +312,21 @@ link:
 
 server:
   host: 127.0.0.1                  # loopback: `autoland sim --host 0.0.0.0` to serve a network
-  at_port: 5556                    # sheet, port table (0 = ephemeral)
+  at_port: 5556                    # protocol, port table (0 = ephemeral)
   navdata_port: 5554
   video_port: 5555
   world_step_s: 0.005              # chosen: 200 Hz, the full-navdata rate
   max_catch_up_s: 0.25             # chosen
-  navdata_bootstrap_hz: 15.0       # sheet, section 2 (bootstrap rate undocumented: the demo rate)
-  navdata_demo_hz: 15.0            # sheet, section 2: demo mode ~15 Hz
-  navdata_full_hz: 200.0           # sheet, section 2: navdata_demo FALSE ~200 Hz
-  navdata_options_default: 65537   # sheet, section 2: default DEMO | VISION_DETECT (bits 0, 16)
-  com_watchdog_flag_after_s: 0.05  # sheet, section 1: >50 ms of silence sets state bit 30
-  com_watchdog_s: 2.0              # sheet, section 1: general:com_watchdog 2 s, then hover
+  navdata_bootstrap_hz: 15.0       # protocol, section 2 (bootstrap rate undocumented: the demo rate)
+  navdata_demo_hz: 15.0            # protocol, section 2: demo mode ~15 Hz
+  navdata_full_hz: 200.0           # protocol, section 2: navdata_demo FALSE ~200 Hz
+  navdata_options_default: 65537   # protocol, section 2: default DEMO | VISION_DETECT (bits 0, 16)
+  com_watchdog_flag_after_s: 0.05  # protocol, section 1: >50 ms of silence sets state bit 30
+  com_watchdog_s: 2.0              # protocol, section 1: general:com_watchdog 2 s, then hover
   lost_com_land_after_s: 1.0       # chosen: hover 1 s more, then land (firmware value undocumented)
-  video_channel_default: 0         # sheet, section 3: 0 = front (the firmware's default)
-  video_fps: 30.0                  # sheet, section 3
-  video_gop: 15                    # sheet, section 3: an IDR every 15 frames
+  video_channel_default: 0         # protocol, section 3: 0 = front (the firmware's default)
+  video_fps: 30.0                  # protocol, section 3
+  video_gop: 15                    # protocol, section 3: an IDR every 15 frames
   video_client_queue_frames: 30    # chosen: 1 s of video queued per client, then drop to an IDR
   faults:                          # all off; tests and `autoland sim --config` turn them on
     seed: 0
@@ -362,9 +362,9 @@ trials:
       marker_yaw_rad: [1.4835, 1.6581] # paper: the drone at 90 deg to the marker, +-5 deg
       noise_scale: [0.8, 1.2]          # sim.sensors noise and bias stds (chosen) +-20 %
       image_noise_scale: [0.8, 1.2]    # sim.render.noise_std +-20 %
-      command_delay_s: [0.1, 0.12]     # sheet, section 3 (tum_ardrone: control effect 100-120 ms)
-      navdata_delay_s: [0.04, 0.07]    # sheet, section 3 (tum_ardrone: 40-70 ms)
-      video_delay_s: [0.075, 0.12]     # sheet, section 3 (tum_ardrone: 75-120 ms)
+      command_delay_s: [0.1, 0.12]     # protocol, section 3 (tum_ardrone: control effect 100-120 ms)
+      navdata_delay_s: [0.04, 0.07]    # protocol, section 3 (tum_ardrone: 40-70 ms)
+      video_delay_s: [0.075, 0.12]     # protocol, section 3 (tum_ardrone: 75-120 ms)
       command_jitter_s: [0.0, 0.01]    # chosen: Wi-Fi, a few ms per datagram
       navdata_jitter_s: [0.0, 0.01]    # chosen
       video_jitter_s: [0.0, 0.01]      # chosen: under the 33 ms frame period (TCP keeps order)

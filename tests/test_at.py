@@ -1,4 +1,4 @@
-"""AT command codec: the sheet's vectors, validation, packing, parsing, round trips, fuzzing."""
+"""AT command codec: docs/protocol.md's vectors, validation, packing, parsing, round trips, fuzzing."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from autoland.types import PilotCommand
 # Deterministic (house rule): the same 200 examples every run, nothing stored between runs.
 FAST = settings(max_examples=200, deadline=None, derandomize=True, database=None)
 
-# Protocol sheet, section 1.
+# docs/protocol.md, section 1.
 FLOAT_VECTORS = [
     (0.0, 0),
     (0.1, 1036831949),
@@ -31,12 +31,12 @@ FLOAT_VECTORS = [
 
 
 @pytest.mark.parametrize("value, bits", FLOAT_VECTORS)
-def test_float_vectors_from_the_sheet(value, bits):
+def test_float_vectors_from_the_protocol_page(value, bits):
     assert at.encode_float(value) == bits
     assert at.decode_float(bits) == pytest.approx(value, abs=1e-7)
 
 
-def test_ref_vectors_from_the_sheet():
+def test_ref_vectors_from_the_protocol_page():
     assert at.ref(takeoff=True).encode(1) == b"AT*REF=1,290718208\r"
     assert at.ref(takeoff=False).encode(7) == b"AT*REF=7,290717696\r"
     assert at.ref(takeoff=False, emergency=True).encode(2) == b"AT*REF=2,290717952\r"
@@ -55,7 +55,7 @@ def test_pcmd_mag_appends_psi_and_accuracy():
     assert cmd.encode(9) == b"AT*PCMD_MAG=9,5,1061158912,0,0,0,-1085485875,1056964608\r"
 
 
-def test_other_commands_exactly_as_the_sheet():
+def test_other_commands_exactly_as_documented():
     assert at.ftrim().encode(3) == b"AT*FTRIM=3\r"
     assert at.calib().encode(4) == b"AT*CALIB=4,0\r"
     assert at.config("general:navdata_demo", True).encode(10) == b'AT*CONFIG=10,"general:navdata_demo","TRUE"\r'

@@ -83,7 +83,7 @@ def test_pid_output_never_exceeds_its_limit(setpoint, measurement, dt, kp, ki, k
         assert abs(pid.update(setpoint, measurement + 0.1 * i, i * dt)) <= limit + 1e-12
 
 
-# ------------------------------------------------------------- PCMD signs (protocol sheet, 1)
+# ------------------------------------------------------------- PCMD signs (docs/protocol.md, section 1)
 
 
 @pytest.mark.parametrize(

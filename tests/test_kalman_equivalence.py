@@ -1,4 +1,4 @@
-"""The estimator's speed work (session 2) against the algorithm it replaced: same estimates.
+"""The closed-form estimator against the algorithm it replaced: same estimates.
 
 `ReferenceEstimator` below is a verbatim copy of autoland/estimation/kalman.py's LandingEstimator
 as of commit 6a848da (filterpy's generic KalmanFilter.update for every measurement, every late

@@ -1,7 +1,7 @@
 """ArDroneLink against a scripted drone made of raw loopback sockets in the test.
 
 The scripted drone decides exactly what the link receives (sequence numbers, state bits, garbage,
-foreign senders), so each rule of the protocol sheet the link must follow is checked on its own.
+foreign senders), so each rule of docs/protocol.md the link must follow is checked on its own.
 The end-to-end flights against the simulated drone are in test_e2e.py.
 """
 

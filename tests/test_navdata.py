@@ -292,12 +292,12 @@ def test_encode_refuses_bad_values_naming_the_field():
         DemoOption.from_si(2, 0, 50, float("nan"), 0, 0, 0, 0, 0, 0)
 
 
-def test_layout_table_matches_the_sheet_sizes():
-    sheet = {0: 148, 1: 8, 2: 52, 3: 46, 4: 16, 5: 12, 6: 88, 7: 16, 8: 24, 9: 76, 10: 56, 11: 16, 12: 44,
+def test_layout_table_matches_the_documented_sizes():
+    documented = {0: 148, 1: 8, 2: 52, 3: 46, 4: 16, 5: 12, 6: 88, 7: 16, 8: 24, 9: 76, 10: 56, 11: 16, 12: 44,
              13: 92, 14: 108, 15: 364, 16: 328, 17: 8, 18: 40, 19: 65, 20: 12, 21: 18, 22: 75, 23: 56, 24: 72,
              25: 32, 26: 8}  # fmt: skip
     layouts = nd.option_layouts()
-    for tag, size in sheet.items():
+    for tag, size in documented.items():
         assert (tag, size) in layouts
     assert {size for (tag, size) in layouts if tag == 27} == {12, 216, 480}
 

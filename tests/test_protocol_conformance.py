@@ -1,7 +1,7 @@
-"""The simulated drone against the protocol sheet, through a minimal client written here.
+"""The simulated drone against docs/protocol.md, through a minimal client written here.
 
 The client uses raw sockets, hand-written AT text and `struct` only (PyAV for the video), none of
-the project's codecs or link: the server must give exactly what the sheet says, not merely what
+the project's codecs or link: the server must give exactly what docs/protocol.md says, not merely what
 our own link happens to accept.
 """
 
@@ -95,7 +95,7 @@ def header(data: bytes) -> tuple[int, int, int, int]:
 
 
 def options(data: bytes) -> list[tuple[int, int, int]]:
-    """(tag, size, offset) of every option, walking sizes as the sheet says."""
+    """(tag, size, offset) of every option, walking sizes as docs/protocol.md says."""
     found, offset = [], 16
     while offset < len(data):
         tag, size = struct.unpack_from("<HH", data, offset)

@@ -1,6 +1,6 @@
 """AT commands (UDP 5556): build, encode, pack into datagrams, and parse them back.
 
-Wire format (protocol sheet, section 1): ``AT*NAME=<seq>[,arg...]\\r``; arguments are decimal
+Wire format (docs/protocol.md, section 1): ``AT*NAME=<seq>[,arg...]\\r``; arguments are decimal
 int32 or double-quoted strings; floats travel as the decimal of their IEEE-754 single bit pattern
 read as a signed int32. Several commands share a datagram of at most 1024 bytes; a command is
 never split. Pure: no sockets, no clock. The simulated drone uses the parser.
@@ -20,7 +20,7 @@ from autoland.types import PilotCommand
 
 INT32_MIN = -(1 << 31)
 INT32_MAX = (1 << 31) - 1
-MAX_DATAGRAM_BYTES = 1024  # sheet: a longer datagram is dropped whole by the drone
+MAX_DATAGRAM_BYTES = 1024  # docs/protocol.md: a longer datagram is dropped whole by the drone
 
 # REF: bits 18, 20, 22, 24 and 28 always set; bit 9 start (take off / stay flying), bit 8 select
 # (emergency toggle).

@@ -58,7 +58,7 @@ class LinkCounters:
     navdata_foreign: int = 0  # datagrams from another address than the drone's: ignored
     navdata_wakeups: int = 0  # wake-ups sent (the first one included)
     navdata_sequence_restarts: int = 0  # the drone restarted its numbering without COM_WATCHDOG
-    navdata_rebootstraps: int = 0  # the drone fell back to bootstrap mid-session and was configured again
+    navdata_rebootstraps: int = 0  # the drone fell back to bootstrap mid-flight and was configured again
     at_datagrams: int = 0
     at_commands: int = 0
     at_send_errors: int = 0

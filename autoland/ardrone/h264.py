@@ -115,7 +115,7 @@ class H264Encoder:
             "preset": "ultrafast",
             "tune": "zerolatency",
             "profile": "baseline",
-            "level": "3.0",  # what the drone streams (protocol sheet, section 3)
+            "level": "3.0",  # what the drone streams (docs/protocol.md, section 3)
             # A fixed IDR cadence (no scene-cut IDRs), one thread so output is deterministic,
             # parameter sets before every IDR so a viewer can join at any IDR.
             "x264-params": f"keyint={self.gop}:min-keyint={self.gop}:scenecut=0:threads=1:repeat-headers=1",

@@ -1,6 +1,6 @@
 """Navdata (UDP 5554): one datagram <-> typed, frozen records, field by field.
 
-Layout (protocol sheet, section 2; SDK 2.0 navdata_common.h): a 16-byte little-endian header
+Layout (docs/protocol.md, section 2; SDK 2.0 navdata_common.h): a 16-byte little-endian header
 (magic 0x55667788, state word, sequence, vision flag), then options `u16 tag, u16 size` (size
 counts these 4 bytes), the last being the checksum (tag 0xFFFF, size 8, the unsigned 32-bit sum
 of every byte before it).
@@ -31,7 +31,7 @@ NAVDATA_MAGIC = 0x55667788
 HEADER_SIZE = 16
 CHECKSUM_TAG = 0xFFFF
 CHECKSUM_SIZE = 8
-MAX_NAVDATA_BYTES = 4096  # sheet: the largest datagram the firmware sends; encode refuses more
+MAX_NAVDATA_BYTES = 4096  # docs/protocol.md: the largest datagram the firmware sends; encode refuses more
 
 _HEADER = struct.Struct("<IIII")
 _OPTION_HEADER = struct.Struct("<HH")

@@ -1,7 +1,7 @@
 """PaVE, Parrot's video encapsulation on TCP 5555: a streaming splitter and the encoder.
 
 Every H.264 access unit is preceded by a little-endian header starting with "PaVE" (protocol
-sheet, section 3); `header_size` (64, or 68 on firmware 2.4) says where the payload starts and is
+docs/protocol.md, section 3); `header_size` (64, or 68 on firmware 2.4) says where the payload starts and is
 always honoured. TCP gives no boundaries, so `PaveSplitter.feed` takes arbitrary chunks and
 returns whole frames. Corruption is survived, never raised:
 

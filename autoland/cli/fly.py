@@ -176,7 +176,7 @@ def fly(sim, host, config_path, strategy, marker_id, marker_size, dry_run, summa
             _finish(summary_json, None, codes.EXIT_PREFLIGHT, status)
         if not dry_run and report.ctrl_state == "landed":
             try:
-                link.flat_trim()  # AT*FTRIM: level reference before takeoff (sheet, section 1)
+                link.flat_trim()  # AT*FTRIM: level reference before takeoff (docs/protocol.md, section 1)
             except Exception as exc:  # noqa: BLE001
                 status.message(f"warning: flat trim failed: {exc}")
         recorder = _open_recorder(config, {

@@ -2,7 +2,7 @@
 
 The controller thinks in frame G (autoland/frames.py): a horizontal demand (x_G, y_G), a climb
 demand and a yaw-rate demand counter-clockwise positive, each a fraction of the drone's maximum.
-The drone obeys its body frame with its own signs (protocol sheet, section 1): roll > 0 moves
+The drone obeys its body frame with its own signs (docs/protocol.md, section 1): roll > 0 moves
 right, pitch < 0 (nose down) moves forward, gaz > 0 climbs, yaw > 0 turns clockwise from above.
 """
 

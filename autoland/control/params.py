@@ -232,7 +232,7 @@ class ControlParams:
     cut_height_m: float = field(metadata={"min": 0})  # paper: motors off below 15 cm
     # What touchdown does: "cut" the motors (paper, section 4.4) or "land" (the drone's own).
     touchdown: Literal["cut", "land"]
-    # Command to effect (sheet, section 3); the predictive strategy looks this far ahead.
+    # Command to effect (docs/protocol.md, section 3); the predictive strategy looks this far ahead.
     command_delay_s: float = field(metadata={"min": 0})
     yaw_target_rad: float  # eq. 25 psi_d: nose along the marker's x_G axis
     descent_target_m: float  # height setpoint of eq. 28 for slicing and pid

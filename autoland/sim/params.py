@@ -131,7 +131,7 @@ class ScenarioParams:
 
 @dataclass(frozen=True)
 class SimParams:
-    # Drone configuration values the world honours (protocol sheet, section 1); AT*CONFIG
+    # Drone configuration values the world honours (docs/protocol.md, section 1); AT*CONFIG
     # changes them in flight.
     euler_angle_max_rad: float = field(metadata=POSITIVE)
     control_vz_max_m_s: float = field(metadata=POSITIVE)

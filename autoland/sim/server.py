@@ -1,7 +1,7 @@
 """SimDroneServer: the simulated AR.Drone 2.0 on the network, a thin real-time adapter over SimWorld.
 
 The world is pure and knows nothing of time passing; this adapter steps it with the wall clock on
-its own thread and speaks the drone's protocol (protocol sheet) on three sockets:
+its own thread and speaks the drone's protocol (docs/protocol.md) on three sockets:
 
 - AT (UDP): commands parsed one by one with the sequence rules (a seq not above the last is
   ignored, seq 1 resets); REF, PCMD, PCMD_MAG, FTRIM, CONFIG (+ command ACK bit, CTRL 5),
@@ -499,7 +499,7 @@ class SimDroneServer:
         rising = emergency and not self._ref_emergency_level
         self._ref_emergency_level = emergency
         if rising:
-            # Bit 8 toggles on its rising edge (the sheet: hold it until bit 31 changes).
+            # Bit 8 toggles on its rising edge (docs/protocol.md: hold it until bit 31 changes).
             self._act(FlightAction.RESET_EMERGENCY if in_emergency else FlightAction.EMERGENCY, force=True)
             self._takeoff_armed = False
             return
@@ -702,7 +702,7 @@ class SimDroneServer:
                     return
                 continue
             if 0 < len(data) <= MAX_WAKE_UP_BYTES:
-                # Any short datagram wakes the drone up; it answers to its source (sheet, section 2).
+                # Any short datagram wakes the drone up; it answers to its source (docs/protocol.md, section 2).
                 with self._lock:
                     self._nav_client = address
                 self._bump("navdata_wakeups")

@@ -2,7 +2,7 @@
 
 Demo and time options carry the world's values; every other option the client selects through
 general:navdata_options is sent with its firmware-2.x size and zero contents, so a client sees
-the layout it asked for (option sizes: protocol sheet, section 2).
+the layout it asked for (option sizes: docs/protocol.md, section 2).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from autoland.ardrone.navdata import (
 from autoland.ardrone.states import DroneState
 
 VISION_FLAG = 1  # as real demo packets carry it
-# Firmware 2.x sizes for tags with more than one known layout (sheet: "27 zimmu/gps").
+# Firmware 2.x sizes for tags with more than one known layout (docs/protocol.md, section 2: tag 27, gps).
 _PREFERRED_SIZE = {int(OptionTag.GPS): 216}
 
 

@@ -153,7 +153,7 @@ class ArDroneLink:
         return not (navdata.state & DroneState.NAVDATA_BOOTSTRAP) and (navdata.state & DroneState.NAVDATA_DEMO) == want
 
     def _bootstrap_seen(self) -> None:
-        """The drone rebooted into bootstrap mid-session: configure navdata again, off the navdata thread."""
+        """The drone rebooted into bootstrap while connected: configure navdata again, off the navdata thread."""
         if self._rebootstrapping:
             return
         self._rebootstrapping = True
