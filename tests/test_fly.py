@@ -112,6 +112,7 @@ def test_check_reports_a_ready_simulated_drone():
     assert "ready to fly" in run.stdout
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "text, expected",
     [

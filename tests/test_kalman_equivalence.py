@@ -511,6 +511,7 @@ def _flight(params, seed, disturb=None, **timing):
     return twins
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1])
 def test_seeded_landing_flight_matches_the_reference(seed):
     twins = _flight(CONFIG.estimator, seed)
@@ -518,6 +519,7 @@ def test_seeded_landing_flight_matches_the_reference(seed):
     assert c.replays > 200 and c.fixes_fused > 500  # late fixes inserted and the history re-applied
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("height_mode", ["paper_eq23", "fused"])
 def test_gates_rejections_and_resnaps_match_the_reference(height_mode):
     params = dataclasses.replace(CONFIG.estimator, height_mode=height_mode)
@@ -526,12 +528,14 @@ def test_gates_rejections_and_resnaps_match_the_reference(height_mode):
     assert c.rejected_navdata > 0 and c.rejected_fixes > 5 and c.rejected_yaw > 0 and c.snaps >= 2
 
 
+@pytest.mark.slow
 def test_fusing_on_arrival_matches_the_reference():
     params = dataclasses.replace(CONFIG.estimator, delay_compensation=False)
     twins = _flight(params, 4, disturb=_outliers)
     assert twins.new.counters.replays == 0 and twins.new.counters.fixes_fused > 300
 
 
+@pytest.mark.slow
 def test_short_history_too_late_and_trimmed_match_the_reference():
     """Delays beyond the history: fixes dropped as too late; the history trimmed by count."""
     params = dataclasses.replace(CONFIG.estimator, history_s=0.12, history_max_entries=8)

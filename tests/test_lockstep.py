@@ -132,6 +132,7 @@ def test_predictive_is_faster_than_slicing_at_equal_accuracy(trials):
     assert np.mean(predictive) < 0.7 * np.mean(slicing)
 
 
+@pytest.mark.slow
 def test_a_seed_flies_the_same_flight_twice():
     config = _config()
 
