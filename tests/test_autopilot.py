@@ -345,13 +345,14 @@ def _hide_high_in_descend(for_s: float | None):
     finds it lost at ~0.5 m: under the precision height (0.55 m), above predictive's
     lost_high_height_m (0.42 m)."""
 
-    def hidden(t, pilot):
-        if hidden.start is None and pilot.state == "DESCEND" and pilot.estimate is not None \
-                and pilot.estimate.position_g_m[2] < 0.68:
-            hidden.start = t
-        return hidden.start is not None and (for_s is None or t < hidden.start + for_s)
+    started: list[float] = []  # when the marker was first hidden
 
-    hidden.start = None
+    def hidden(t, pilot):
+        if not started and pilot.state == "DESCEND" and pilot.estimate is not None \
+                and pilot.estimate.position_g_m[2] < 0.68:
+            started.append(t)
+        return bool(started) and (for_s is None or t < started[0] + for_s)
+
     return hidden
 
 
