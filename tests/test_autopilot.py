@@ -339,21 +339,21 @@ def test_wind_trim_removes_the_steady_offset_and_lands_without_stalling(config):
 # ---------------------------------------------------------------- marker lost high in DESCEND
 
 
-def _hide_high_in_descend(for_s: float | None):
+class _HideHighInDescend:
     """Hide the marker from the first DESCEND step below 0.68 m, for `for_s` seconds (None: for
     good): the stand-in sinks ~0.2 m in the 0.5 s until it counts as lost, so the autopilot
     finds it lost at ~0.5 m: under the precision height (0.55 m), above predictive's
     lost_high_height_m (0.42 m)."""
 
-    started: list[float] = []  # when the marker was first hidden
+    def __init__(self, for_s: float | None):
+        self.for_s = for_s
+        self.start: float | None = None  # when the marker was first hidden
 
-    def hidden(t, pilot):
-        if not started and pilot.state == "DESCEND" and pilot.estimate is not None \
+    def __call__(self, t, pilot) -> bool:
+        if self.start is None and pilot.state == "DESCEND" and pilot.estimate is not None \
                 and pilot.estimate.position_g_m[2] < 0.68:
-            started.append(t)
-        return bool(started) and (for_s is None or t < started[0] + for_s)
-
-    return hidden
+            self.start = t
+        return self.start is not None and (self.for_s is None or t < self.start + self.for_s)
 
 
 def _gaz_between(log, t0, t1):
@@ -361,7 +361,7 @@ def _gaz_between(log, t0, t1):
 
 
 def test_predictive_climbs_back_to_a_marker_lost_high_then_lands_on_it(config):
-    hidden = _hide_high_in_descend(for_s=1.3)
+    hidden = _HideHighInDescend(for_s=1.3)
     pilot, drone, log = fly(config, "predictive", hide_marker=hidden)
     lost_s = config.control.failsafe.marker_lost_s
     recovering = _gaz_between(log, hidden.start + lost_s + 0.1, hidden.start + 1.3)
@@ -371,7 +371,7 @@ def test_predictive_climbs_back_to_a_marker_lost_high_then_lands_on_it(config):
 
 
 def test_predictive_descends_blind_when_a_marker_lost_high_stays_away(config):
-    hidden = _hide_high_in_descend(for_s=None)
+    hidden = _HideHighInDescend(for_s=None)
     pilot, drone, log = fly(config, "predictive", hide_marker=hidden)
     p, lost_s = config.control.predictive, config.control.failsafe.marker_lost_s
     recovering = _gaz_between(log, hidden.start + lost_s + 0.1, hidden.start + lost_s + p.lost_high_recover_s)
@@ -382,7 +382,7 @@ def test_predictive_descends_blind_when_a_marker_lost_high_stays_away(config):
 
 
 def test_other_strategies_descend_blind_from_a_marker_lost_high(config):
-    hidden = _hide_high_in_descend(for_s=1.3)
+    hidden = _HideHighInDescend(for_s=1.3)
     pilot, drone, log = fly(config, "pid", hide_marker=hidden)
     blind = _gaz_between(log, hidden.start + config.control.failsafe.marker_lost_s + 0.1, hidden.start + 1.3)
     assert blind and all(gaz == -config.control.phases.blind_descent_command for gaz in blind)
