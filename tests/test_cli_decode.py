@@ -34,7 +34,7 @@ def assert_one_line_error(result, *fragments: str) -> None:
     assert "Traceback" not in result.output + result.stderr
 
 
-def test_navdata_json_has_exactly_the_issue_fields():
+def test_navdata_json_has_exactly_the_documented_fields():
     result = run("decode", "navdata", "--json", str(fixture_file(FULL)))
     assert result.exit_code == 0
     (line,) = result.stdout.strip().splitlines()

@@ -244,7 +244,7 @@ def test_unknown_strategy_is_refused(config):
         make_strategy("teleport", config.control)
 
 
-# ---------------------------------------------------------------- config (issue 5, item 5)
+# ---------------------------------------------------------------- config
 
 
 @pytest.mark.parametrize(

@@ -56,7 +56,7 @@ def test_a_tty_gets_one_line_rewritten_in_place():
     assert stream.getvalue().endswith("CENTRE: still\n")
 
 
-def test_the_status_shows_what_the_issue_lists():
+def test_the_status_shows_height_marker_error_battery_rates():
     text = format_status("DESCEND", 0.734, True, 0.0123, 76.0, 29.9, 23.4)
     for part in ("DESCEND", "h 0.73 m", "marker yes", "err 0.012 m", "batt 76%", "vision 29.9 Hz", "lat 23 ms"):
         assert part in text
@@ -90,7 +90,7 @@ def test_percentiles_interpolate():
     assert percentile(range(101), 95) == pytest.approx(95)
 
 
-def test_summary_has_exactly_the_issues_fields_and_relative_state_times():
+def test_summary_has_exactly_the_documented_fields_and_relative_state_times():
     pilot = SimpleNamespace(outcome=_outcome("landed"), frames_processed=321,
                             transitions=[Transition("IDLE", 100.0, "start"),
                                          Transition("TAKEOFF", 100.5, "on the ground")])

@@ -1,4 +1,4 @@
-"""`autoland trials`: config errors, randomisation, determinism across workers, outputs (issue 7)."""
+"""`autoland trials`: config errors, randomisation, determinism across workers, outputs."""
 
 from __future__ import annotations
 
@@ -217,7 +217,7 @@ def _record(strategy, index, *, success, error, yaw, time_s, failure=None, ignor
     }
 
 
-def test_report_has_exactly_issue_7_keys_and_paper_definitions():
+def test_report_has_exactly_the_documented_keys_and_paper_definitions():
     records = [
         _record("slicing", 0, success=True, error=0.02, yaw=1.0, time_s=10.0),
         _record("slicing", 1, success=True, error=0.04, yaw=3.0, time_s=14.0),

@@ -36,7 +36,7 @@ HINT_MODES = ("none", "imu", "imu_tilt")
 # Frames whose two planar solutions differ by less than this cannot meaningfully flip.
 FLIP_MIN_SEPARATION_RAD = math.radians(2.0)
 
-# The issue's acceptance figures at the default settings (median |height error| % per band).
+# The acceptance figures at the default settings (median |height error| % per band).
 ACCEPT_DETECTION = 0.99
 ACCEPT_MEDIAN_HEIGHT_PCT = (0.6, 1.2, 2.5, 4.5)
 ACCEPT_FLIP_RATE = 0.01
@@ -322,7 +322,7 @@ def _row(result: dict, band_index: int, refinement: str, solver: str, hint: str)
 
 
 def acceptance(result: dict, config) -> dict:
-    """The issue's acceptance figures at the default settings, each with pass/fail."""
+    """The acceptance figures at the default settings, each with pass/fail."""
     solver, refinement, mode = config.vision.pose_solver, config.vision.corner_refinement, default_hint_mode(config)
     checks = []
     for i, band in enumerate(result["bands"]):

@@ -41,7 +41,7 @@ def _finite(value: Any) -> Any:
 
 
 def navdata_record(navdata) -> dict[str, Any]:
-    """The JSON object of one datagram (issue 2's field list)."""
+    """The JSON object of one datagram (every decoded field)."""
 
     demo = navdata.demo
     return {

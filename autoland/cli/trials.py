@@ -1,4 +1,4 @@
-"""`autoland trials`: seeded lock-step landings per strategy, aggregated (issue 7). Thin: options, files."""
+"""`autoland trials`: seeded lock-step landings per strategy, aggregated. Thin: options, files."""
 
 from __future__ import annotations
 

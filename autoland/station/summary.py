@@ -64,7 +64,7 @@ def _round(value: float | None, digits: int) -> float | None:
 
 
 def flight_summary(autopilot, *, t0_s: float, vision_hz: float | None, latencies_s: Iterable[float]) -> dict:
-    """Exactly the fields issue 5 lists; times of `states` are seconds since `t0_s`."""
+    """The fields README.md documents; times of `states` are seconds since `t0_s`."""
     outcome = autopilot.outcome
     latencies_ms = [1000.0 * v for v in latencies_s]
     p50, p95 = percentile(latencies_ms, 50), percentile(latencies_ms, 95)

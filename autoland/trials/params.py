@@ -1,4 +1,4 @@
-"""Config section `trials:` of `autoland trials` (issue 7): what is randomised per trial, and how much.
+"""Config section `trials:` of `autoland trials`: what is randomised per trial, and how much.
 
 Each profile is a set of ranges [low, high]; every trial draws each value uniformly inside its
 range (a range with low == high fixes the value). Sources are in config/default.yaml.
@@ -59,7 +59,7 @@ class TrialProfile:
 @dataclass(frozen=True)
 class TrialsParams:
     strategies: tuple[str, ...]  # the ones `autoland trials` flies when --strategy is not given
-    # Issue 7's success: landed on the marker with final error <= this and yaw error <= that.
+    # A trial's success: landed on the marker with final error <= this and yaw error <= that.
     success_error_m: float = field(metadata=POSITIVE)
     success_yaw_deg: float = field(metadata=POSITIVE)
     profiles: dict[str, TrialProfile] = field(default_factory=dict)

@@ -1,6 +1,6 @@
 """Per-trial conditions drawn from a `trials:` profile, and the configs and world they make. Pure.
 
-Seeds (issue 7: deterministic for a seed whatever the worker count):
+Seeds (deterministic for a seed whatever the worker count):
 - a trial's *conditions* come from (seed, index) only, so trial i flies the same start, delays,
   wind and calibration errors with every strategy: the strategies are compared pairwise;
 - the trial's *seed* (the world's sensor noise and biases, the message jitter) comes from

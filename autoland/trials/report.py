@@ -1,4 +1,4 @@
-"""Trials aggregated per strategy: issue 7's JSON, a Markdown table like the paper's Table 1, a plot.
+"""Trials aggregated per strategy: the JSON records, a Markdown table like the paper's Table 1, a plot.
 
 Landing time, final error and yaw error are averaged over the *successful* landings, as the
 paper's Table 1 does (rows 4 and 5: "average ... of successful landings"); the same figures over
@@ -37,7 +37,7 @@ def _r(value, digits):
 
 
 def aggregate_strategy(records: list[dict]) -> tuple[dict, dict]:
-    """(issue 7's per-strategy figures, further details) over one strategy's trial records."""
+    """(the per-strategy figures, further details) over one strategy's trial records."""
     outcomes = [r["outcome"] for r in records]
     n = len(records)
     good = [o for o in outcomes if o["success"]]
@@ -76,7 +76,7 @@ def aggregate_strategy(records: list[dict]) -> tuple[dict, dict]:
 
 
 def build_report(records: list[dict], strategies: tuple[str, ...], run: dict) -> dict:
-    """The JSON document: `strategies`, `trials` (issue 7), plus `details` and `run`."""
+    """The JSON document: `strategies`, `trials`, plus `details` and `run`."""
     by_strategy = {name: [r for r in records if r["strategy"] == name] for name in strategies}
     main, details = {}, {}
     for name, rs in by_strategy.items():
@@ -173,8 +173,8 @@ def markdown_table(report: dict) -> str:
     note = (
         f"\nSimulated lock-step landings, profile `{run.get('profile', '?')}`, seed {run.get('seed', '?')}; "
         "success = landed by the landing sequence with final error ≤ "
-        f"{100 * run.get('success_error_m', 0.05):g} cm and yaw error ≤ {run.get('success_yaw_deg', 5.0):g}° "
-        "(issue 7). The paper's landings started 1 m and 90° from the marker at 1.3 m height.\n"
+        f"{100 * run.get('success_error_m', 0.05):g} cm and yaw error ≤ {run.get('success_yaw_deg', 5.0):g}°. "
+        "The paper's landings started 1 m and 90° from the marker at 1.3 m height.\n"
     )
     return "\n".join(lines) + "\n" + note
 

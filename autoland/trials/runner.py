@@ -52,7 +52,7 @@ def _round(value, digits: int = 4):
 
 
 def judge(outcome, touchdown, camera_xy, trials_params) -> tuple[bool, bool, str | None]:
-    """(success, success_ignoring_yaw, failure_reason) on the world's truth (issue 7's success)."""
+    """(success, success_ignoring_yaw, failure_reason) on the world's truth (trials.success_*)."""
     if outcome is None:
         return False, False, "no outcome (run time limit)"
     if outcome.result != "landed":
@@ -71,7 +71,7 @@ def judge(outcome, touchdown, camera_xy, trials_params) -> tuple[bool, bool, str
 
 
 def run_trial(config, profile_name: str, task: TrialTask, max_sim_time_s: float | None = None) -> dict:
-    """One landing; the record of issue 7 (seed, parameters, outcome) plus its wall time."""
+    """One landing; its record (seed, parameters, outcome) plus its wall time."""
     profile = config.trials.profiles[profile_name]
     conditions = draw_conditions(profile, task.seed, task.index)
     seed = trial_seed(task.seed, task.strategy, task.index)
