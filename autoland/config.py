@@ -16,6 +16,7 @@ live in autoland/params.py, which imports every package's section.
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from collections.abc import Mapping
@@ -128,9 +129,7 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{where}: expected a number, got {value!r}")
-        if value != value:  # NaN
-            raise ConfigError(f"{where}: expected a number, got NaN")
-        return float(value)
+        return float(value)  # NaN and infinities are refused by _check_range, which names the range
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{where}: expected an integer, got {value!r}")
@@ -148,6 +147,16 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
     raise TypeError(f"{where}: unsupported annotation {tp!r}")  # a bug in a params.py, not user error
 
 
+def range_text(meta: Mapping) -> str:
+    """The declared range of a field as an interval: "[0, 1]", "(0, 3600]", "" when it has none."""
+    lo, hi = meta.get("min"), meta.get("max")
+    if lo is None and hi is None:
+        return ""
+    left = "(" if lo is None or meta.get("min_exclusive") else "["
+    right = ")" if hi is None else "]"
+    return f"{left}{'-inf' if lo is None else lo}, {'inf' if hi is None else hi}{right}"
+
+
 def _check_range(value: Any, meta: Mapping, where: str) -> None:
     if "choices" in meta and value not in meta["choices"]:
         raise ConfigError(f"{where}: expected one of {', '.join(map(repr, meta['choices']))}, got {value!r}")
@@ -155,6 +164,9 @@ def _check_range(value: Any, meta: Mapping, where: str) -> None:
     for v in values:
         if not isinstance(v, (int, float)) or isinstance(v, bool):
             continue
+        if isinstance(v, float) and not math.isfinite(v):
+            declared = range_text(meta)
+            raise ConfigError(f"{where}: must be a finite number{' in ' + declared if declared else ''}, got {v!r}")
         lo, hi = meta.get("min"), meta.get("max")
         if lo is not None:
             if meta.get("min_exclusive") and not v > lo:

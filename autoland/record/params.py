@@ -20,5 +20,5 @@ class RecordParams:
     # An MCAP chunk is compressed and written once it holds this many bytes ...
     chunk_size_bytes: int = field(metadata={"min": 1024})
     # ... or once its oldest message is this old: a killed process loses at most this much.
-    flush_interval_s: float = field(metadata=POSITIVE)
+    flush_interval_s: float = field(metadata={**POSITIVE, "max": 3600})
     compression: Literal["zstd", "lz4", "none"]

@@ -16,14 +16,15 @@ _GRAY = {"min": 0, "max": 255}
 class DynamicsParams:
     """The identified AR.Drone model of tum_ardrone (Engel, Sturm & Cremers), first-order lags."""
 
-    tilt_time_constant_s: float = field(metadata=POSITIVE)  # roll/pitch follow the command
-    velocity_time_constant_s: float = field(metadata=POSITIVE)  # horizontal speed follows the tilt force
-    velocity_per_sin_tilt_m_s: float = field(metadata=POSITIVE)  # steady speed per unit sin(tilt)
-    yaw_rate_time_constant_s: float = field(metadata=POSITIVE)
-    vertical_time_constant_s: float = field(metadata=POSITIVE)  # vertical speed follows gaz
+    tilt_time_constant_s: float = field(metadata={**POSITIVE, "max": 3600})  # roll/pitch follow the command
+    # horizontal speed follows the tilt force
+    velocity_time_constant_s: float = field(metadata={**POSITIVE, "max": 3600})
+    velocity_per_sin_tilt_m_s: float = field(metadata={**POSITIVE, "max": 100})  # steady speed per unit sin(tilt)
+    yaw_rate_time_constant_s: float = field(metadata={**POSITIVE, "max": 3600})
+    vertical_time_constant_s: float = field(metadata={**POSITIVE, "max": 3600})  # vertical speed follows gaz
     # The firmware's own hover (PCMD flag 0): tilt against the optical-flow velocity, expressed as
     # the braking force in units of the drag at that speed (closed loop tau = tau_v / (1 + gain)).
-    hover_brake_gain: float = field(metadata=NON_NEGATIVE)
+    hover_brake_gain: float = field(metadata={**NON_NEGATIVE, "max": 1000})
     # Internal integration step; a caller's step is split into pieces no longer than this.
     max_substep_s: float = field(metadata={"min": 0.0005, "max": 0.02})
 
@@ -32,19 +33,19 @@ class DynamicsParams:
 class FlightParams:
     """Takeoff, landing, the ground and the firmware's altitude limits."""
 
-    takeoff_spinup_s: float = field(metadata=NON_NEGATIVE)  # motors start before the climb
-    takeoff_height_m: float = field(metadata=POSITIVE)
-    takeoff_climb_speed_m_s: float = field(metadata=POSITIVE)
-    land_descent_speed_m_s: float = field(metadata=POSITIVE)
-    altitude_min_m: float = field(metadata=NON_NEGATIVE)  # gaz < 0 descends no lower
-    altitude_max_m: float = field(metadata=POSITIVE)  # control:altitude_max
+    takeoff_spinup_s: float = field(metadata={**NON_NEGATIVE, "max": 3600})  # motors start before the climb
+    takeoff_height_m: float = field(metadata={**POSITIVE, "max": 100})
+    takeoff_climb_speed_m_s: float = field(metadata={**POSITIVE, "max": 100})
+    land_descent_speed_m_s: float = field(metadata={**POSITIVE, "max": 100})
+    altitude_min_m: float = field(metadata={**NON_NEGATIVE, "max": 100})  # gaz < 0 descends no lower
+    altitude_max_m: float = field(metadata={**POSITIVE, "max": 100})  # control:altitude_max
     # The firmware's altitude loop (own hover, end of takeoff, altitude limits): climb rate per
     # metre of height error.
-    altitude_hold_gain_1_s: float = field(metadata=POSITIVE)
-    ground_effect_height_m: float = field(metadata=NON_NEGATIVE)
-    ground_effect_lift_m_s: float = field(metadata=NON_NEGATIVE)  # cushion on the floor itself
-    ground_effect_turbulence_m_s_sqrt_s: float = field(metadata=NON_NEGATIVE)  # on the floor itself
-    gravity_m_s2: float = field(metadata=POSITIVE)
+    altitude_hold_gain_1_s: float = field(metadata={**POSITIVE, "max": 1000})
+    ground_effect_height_m: float = field(metadata={**NON_NEGATIVE, "max": 100})
+    ground_effect_lift_m_s: float = field(metadata={**NON_NEGATIVE, "max": 100})  # cushion on the floor itself
+    ground_effect_turbulence_m_s_sqrt_s: float = field(metadata={**NON_NEGATIVE, "max": 10})  # on the floor itself
+    gravity_m_s2: float = field(metadata={**POSITIVE, "max": 100})
 
     def validate(self) -> str | None:
         if self.altitude_max_m <= max(self.altitude_min_m, self.takeoff_height_m):
@@ -56,18 +57,18 @@ class FlightParams:
 class SensorParams:
     """What the firmware measures and reports; every noise here is multiplied by scenario.noise_scale."""
 
-    flow_noise_m_s: float = field(metadata=NON_NEGATIVE)  # white, per sample and axis
-    flow_bias_m_s: float = field(metadata=NON_NEGATIVE)  # std of the per-flight bias per axis
-    flow_bias_walk_m_s_sqrt_s: float = field(metadata=NON_NEGATIVE)  # its random walk
-    flow_scale_error: float = field(metadata=NON_NEGATIVE)  # std of the per-flight scale error
-    height_noise_m: float = field(metadata=NON_NEGATIVE)  # ultrasound, white
-    ground_effect_noise_factor: float = field(metadata={"min": 1})  # sensor noise on the floor itself
-    attitude_noise_rad: float = field(metadata=NON_NEGATIVE)  # reported roll/pitch, white
-    yaw_noise_rad: float = field(metadata=NON_NEGATIVE)
-    yaw_drift_rad_s: float = field(metadata=NON_NEGATIVE)  # std of the per-flight gyro drift rate
-    trim_error_rad: float = field(metadata=NON_NEGATIVE)  # std of the level error FTRIM removes
-    battery_flying_drain_pct_s: float = field(metadata=NON_NEGATIVE)
-    battery_idle_drain_pct_s: float = field(metadata=NON_NEGATIVE)
+    flow_noise_m_s: float = field(metadata={**NON_NEGATIVE, "max": 100})  # white, per sample and axis
+    flow_bias_m_s: float = field(metadata={**NON_NEGATIVE, "max": 100})  # std of the per-flight bias per axis
+    flow_bias_walk_m_s_sqrt_s: float = field(metadata={**NON_NEGATIVE, "max": 10})  # its random walk
+    flow_scale_error: float = field(metadata={**NON_NEGATIVE, "max": 1})  # std of the per-flight scale error
+    height_noise_m: float = field(metadata={**NON_NEGATIVE, "max": 100})  # ultrasound, white
+    ground_effect_noise_factor: float = field(metadata={"min": 1, "max": 100})  # sensor noise on the floor itself
+    attitude_noise_rad: float = field(metadata={**NON_NEGATIVE, "max": 3.1416})  # reported roll/pitch, white
+    yaw_noise_rad: float = field(metadata={**NON_NEGATIVE, "max": 3.1416})
+    yaw_drift_rad_s: float = field(metadata={**NON_NEGATIVE, "max": 10})  # std of the per-flight gyro drift rate
+    trim_error_rad: float = field(metadata={**NON_NEGATIVE, "max": 3.1416})  # std of the level error FTRIM removes
+    battery_flying_drain_pct_s: float = field(metadata={**NON_NEGATIVE, "max": 100})
+    battery_idle_drain_pct_s: float = field(metadata={**NON_NEGATIVE, "max": 100})
     battery_low_pct: float = field(metadata=_PERCENT)  # state bit 15 below this; takeoff refused
 
 
@@ -78,15 +79,15 @@ class RenderParams:
     # "sensor": render at the 320-pixel-wide sensor's detail and upscale x2 to the stream, as the
     # firmware does; "stream": render every stream pixel.
     detail: Literal["sensor", "stream"]
-    blur_sigma_px: float = field(metadata=NON_NEGATIVE)  # optics, in rendered pixels
-    noise_std: float = field(metadata=NON_NEGATIVE)  # gray levels, in rendered pixels
+    blur_sigma_px: float = field(metadata={**NON_NEGATIVE, "max": 100})  # optics, in rendered pixels
+    noise_std: float = field(metadata={**NON_NEGATIVE, "max": 255})  # gray levels, in rendered pixels
     vignetting: float = field(metadata=FRACTION)  # brightness lost in the image corners
     floor_mean: float = field(metadata=_GRAY)
     floor_contrast: float = field(metadata={"min": 0, "max": 64})  # std of the floor texture
     floor_texel_m: float = field(metadata={"min": 0.0005, "max": 0.05})
     floor_tile_px: Literal[256, 512, 1024, 2048]  # periodic tile
     floor_seed: int = field(metadata=NON_NEGATIVE)  # the same floor in every world
-    marker_border_m: float = field(metadata=NON_NEGATIVE)  # white paper around the black square
+    marker_border_m: float = field(metadata={**NON_NEGATIVE, "max": 100})  # white paper around the black square
     marker_white: float = field(metadata=_GRAY)
     marker_black: float = field(metadata=_GRAY)
 
@@ -100,17 +101,19 @@ class RenderParams:
 class ScenarioParams:
     """One flight's starting conditions, delays, noise and wind. `SimWorld` takes it as `Scenario`."""
 
-    start_position_g_m: tuple[float, float, float]  # body origin in G (z = 0: on the floor)
-    start_yaw_rad: float  # true heading in G
-    reported_yaw_at_start_rad: float  # the drone's own (arbitrary) heading reference, frame B sign
+    # body origin in G (z = 0: on the floor)
+    start_position_g_m: tuple[float, float, float] = field(metadata={"min": -100, "max": 100})
+    start_yaw_rad: float = field(metadata={"min": -6.2832, "max": 6.2832})  # true heading in G
+    # the drone's own (arbitrary) heading reference, frame B sign
+    reported_yaw_at_start_rad: float = field(metadata={"min": -6.2832, "max": 6.2832})
     start_battery_pct: float = field(metadata=_PERCENT)
     command_delay_s: float = field(metadata={"min": 0, "max": 1})  # AT command to effect
     navdata_delay_s: float = field(metadata={"min": 0, "max": 1})  # capture to report
     video_delay_s: float = field(metadata={"min": 0, "max": 1})  # capture to frame
-    noise_scale: float = field(metadata=NON_NEGATIVE)  # multiplies every sensor noise and bias
-    wind_mean_g_m_s: tuple[float, float]
-    gust_std_m_s: float = field(metadata=NON_NEGATIVE)
-    gust_time_constant_s: float = field(metadata=POSITIVE)
+    noise_scale: float = field(metadata={**NON_NEGATIVE, "max": 100})  # multiplies every sensor noise and bias
+    wind_mean_g_m_s: tuple[float, float] = field(metadata={"min": -100, "max": 100})
+    gust_std_m_s: float = field(metadata={**NON_NEGATIVE, "max": 100})
+    gust_time_constant_s: float = field(metadata={**POSITIVE, "max": 3600})
 
     def validate(self) -> str | None:
         if self.start_position_g_m[2] < 0:
@@ -133,10 +136,10 @@ class ScenarioParams:
 class SimParams:
     # Drone configuration values the world honours (docs/protocol.md, section 1); AT*CONFIG
     # changes them in flight.
-    euler_angle_max_rad: float = field(metadata=POSITIVE)
-    control_vz_max_m_s: float = field(metadata=POSITIVE)
-    control_yaw_rad_s: float = field(metadata=POSITIVE)
-    camera_fps: float = field(metadata=POSITIVE)
+    euler_angle_max_rad: float = field(metadata={**POSITIVE, "max": 1.5708})
+    control_vz_max_m_s: float = field(metadata={**POSITIVE, "max": 100})
+    control_yaw_rad_s: float = field(metadata={**POSITIVE, "max": 10})
+    camera_fps: float = field(metadata={**POSITIVE, "max": 1000})
     dynamics: DynamicsParams
     flight: FlightParams
     sensors: SensorParams

@@ -17,13 +17,13 @@ class SimFaults:
     seed: int
     navdata_loss: float = field(metadata=FRACTION)  # fraction of navdata datagrams not sent
     at_loss: float = field(metadata=FRACTION)  # fraction of AT datagrams discarded on arrival
-    navdata_latency_s: float = field(metadata=NON_NEGATIVE)  # extra, on top of the world's own delay
-    navdata_jitter_s: float = field(metadata=NON_NEGATIVE)  # uniform in [0, jitter] added to each
-    video_latency_s: float = field(metadata=NON_NEGATIVE)
-    video_jitter_s: float = field(metadata=NON_NEGATIVE)
-    video_stall_every_s: float = field(metadata=NON_NEGATIVE)  # 0 = never; a stall sends no frames
-    video_stall_s: float = field(metadata=NON_NEGATIVE)
-    video_drop_every_s: float = field(metadata=NON_NEGATIVE)  # 0 = never; closes video connections
+    navdata_latency_s: float = field(metadata={**NON_NEGATIVE, "max": 3600})  # extra, on top of the world's own delay
+    navdata_jitter_s: float = field(metadata={**NON_NEGATIVE, "max": 3600})  # uniform in [0, jitter] added to each
+    video_latency_s: float = field(metadata={**NON_NEGATIVE, "max": 3600})
+    video_jitter_s: float = field(metadata={**NON_NEGATIVE, "max": 3600})
+    video_stall_every_s: float = field(metadata={**NON_NEGATIVE, "max": 3600})  # 0 = never; a stall sends no frames
+    video_stall_s: float = field(metadata={**NON_NEGATIVE, "max": 3600})
+    video_drop_every_s: float = field(metadata={**NON_NEGATIVE, "max": 3600})  # 0 = never; closes video connections
 
 
 @dataclass(frozen=True)
@@ -36,16 +36,16 @@ class ServerParams:
     # The world is stepped in fixed steps catching up with the wall clock; a longer stall of the
     # stepping thread is not caught up (simulated time then runs behind the wall clock).
     world_step_s: float = field(metadata={"min": 0.001, "max": 0.05})
-    max_catch_up_s: float = field(metadata=POSITIVE)
-    navdata_bootstrap_hz: float = field(metadata=POSITIVE)
-    navdata_demo_hz: float = field(metadata=POSITIVE)
-    navdata_full_hz: float = field(metadata=POSITIVE)
+    max_catch_up_s: float = field(metadata={**POSITIVE, "max": 3600})
+    navdata_bootstrap_hz: float = field(metadata={**POSITIVE, "max": 1000})
+    navdata_demo_hz: float = field(metadata={**POSITIVE, "max": 1000})
+    navdata_full_hz: float = field(metadata={**POSITIVE, "max": 1000})
     navdata_options_default: int = field(metadata={"min": 0, "max": 0xFFFFFFFF})
-    com_watchdog_flag_after_s: float = field(metadata=POSITIVE)  # state bit 30
-    com_watchdog_s: float = field(metadata=POSITIVE)  # general:com_watchdog: hover
-    lost_com_land_after_s: float = field(metadata=NON_NEGATIVE)  # then land this much later
+    com_watchdog_flag_after_s: float = field(metadata={**POSITIVE, "max": 3600})  # state bit 30
+    com_watchdog_s: float = field(metadata={**POSITIVE, "max": 3600})  # general:com_watchdog: hover
+    lost_com_land_after_s: float = field(metadata={**NON_NEGATIVE, "max": 3600})  # then land this much later
     video_channel_default: Literal[0, 1]  # 0 front, 1 bottom
-    video_fps: float = field(metadata=POSITIVE)
+    video_fps: float = field(metadata={**POSITIVE, "max": 1000})
     video_gop: int = field(metadata={"min": 1})
     video_client_queue_frames: int = field(metadata={"min": 1})
     faults: SimFaults

@@ -16,20 +16,20 @@ class StationParams:
     control_period_s: float = field(metadata={"min": 0.005, "max": 0.5})
     control_trigger: Literal["frame", "period"]
     # Live status: rewritten in place this often on a TTY, a plain line this often otherwise.
-    status_tty_period_s: float = field(metadata=POSITIVE)
-    status_plain_period_s: float = field(metadata=POSITIVE)
+    status_tty_period_s: float = field(metadata={**POSITIVE, "max": 3600})
+    status_plain_period_s: float = field(metadata={**POSITIVE, "max": 3600})
     # Preflight (`autoland check`, and `autoland fly` before takeoff).
     preflight_min_battery_pct: float = field(metadata={"min": 0, "max": 100})
-    preflight_video_timeout_s: float = field(metadata=POSITIVE)
-    dry_run_s: float = field(metadata=POSITIVE)  # --dry-run: how long to run everything but takeoff
+    preflight_video_timeout_s: float = field(metadata={**POSITIVE, "max": 3600})
+    dry_run_s: float = field(metadata={**POSITIVE, "max": 3600})  # --dry-run: how long to run everything but takeoff
     # After the mission's own timeout, the runtime gives up this much later whatever happens.
-    run_margin_s: float = field(metadata=NON_NEGATIVE)
+    run_margin_s: float = field(metadata={**NON_NEGATIVE, "max": 3600})
     # Lock-step: the world's step, the vision every n-th camera frame (1 = all, like real time),
     # and the optional H.264 round trip of every frame (the real codec, as the link decodes it).
     lockstep_world_step_s: float = field(metadata={"min": 0.001, "max": 0.05})
     lockstep_frame_stride: int = field(metadata={"min": 1})
     lockstep_h264: bool
-    lockstep_vision_latency_s: float = field(metadata=NON_NEGATIVE)  # detect + pose time, simulated
+    lockstep_vision_latency_s: float = field(metadata={**NON_NEGATIVE, "max": 3600})  # detect + pose time, simulated
 
     def validate(self) -> str | None:
         if self.lockstep_world_step_s > self.control_period_s:

@@ -20,7 +20,7 @@ class TrialProfile:
 
     # Start offset and heading: the marker lies `start_distance_m` from the takeoff point, at
     # `start_bearing_rad` from the nose (0 = straight ahead, counter-clockwise positive).
-    start_distance_m: tuple[float, float] = field(metadata=NON_NEGATIVE)
+    start_distance_m: tuple[float, float] = field(metadata={**NON_NEGATIVE, "max": 100})
     start_bearing_rad: tuple[float, float] = field(metadata={"min": -3.1416, "max": 3.1416})
     # The drone's own heading reading at takeoff (its arbitrary IMU reference).
     start_heading_rad: tuple[float, float] = field(metadata={"min": -3.1416, "max": 3.1416})
@@ -28,8 +28,8 @@ class TrialProfile:
     marker_yaw_rad: tuple[float, float] = field(metadata={"min": -3.1416, "max": 3.1416})
     # Sensor noise and bias: multiplies every `sim.sensors` noise and per-flight bias std (the
     # world draws the biases themselves from the trial's seed), and the camera image noise.
-    noise_scale: tuple[float, float] = field(metadata=NON_NEGATIVE)
-    image_noise_scale: tuple[float, float] = field(metadata=NON_NEGATIVE)
+    noise_scale: tuple[float, float] = field(metadata={**NON_NEGATIVE, "max": 100})
+    image_noise_scale: tuple[float, float] = field(metadata={**NON_NEGATIVE, "max": 100})
     # True delays of this flight (the station keeps assuming the configured ones) ...
     command_delay_s: tuple[float, float] = field(metadata=_DELAY)
     navdata_delay_s: tuple[float, float] = field(metadata=_DELAY)
@@ -39,8 +39,8 @@ class TrialProfile:
     navdata_jitter_s: tuple[float, float] = field(metadata=_DELAY)
     video_jitter_s: tuple[float, float] = field(metadata=_DELAY)
     # Wind: mean speed in a uniformly random direction, and the gusts' std (sim Ornstein-Uhlenbeck).
-    wind_speed_m_s: tuple[float, float] = field(metadata=NON_NEGATIVE)
-    gust_std_m_s: tuple[float, float] = field(metadata=NON_NEGATIVE)
+    wind_speed_m_s: tuple[float, float] = field(metadata={**NON_NEGATIVE, "max": 100})
+    gust_std_m_s: tuple[float, float] = field(metadata={**NON_NEGATIVE, "max": 100})
     # Camera calibration error: the true camera differs from the configured one by these.
     focal_error: tuple[float, float] = field(metadata={"min": -0.5, "max": 0.5})  # fx and fy, each
     principal_point_error_px: tuple[float, float] = field(metadata={"min": -100, "max": 100})  # cx and cy, each
@@ -60,8 +60,8 @@ class TrialProfile:
 class TrialsParams:
     strategies: tuple[str, ...]  # the ones `autoland trials` flies when --strategy is not given
     # A trial's success: landed on the marker with final error <= this and yaw error <= that.
-    success_error_m: float = field(metadata=POSITIVE)
-    success_yaw_deg: float = field(metadata=POSITIVE)
+    success_error_m: float = field(metadata={**POSITIVE, "max": 100})
+    success_yaw_deg: float = field(metadata={**POSITIVE, "max": 180})
     profiles: dict[str, TrialProfile] = field(default_factory=dict)
 
     def validate(self) -> str | None:
