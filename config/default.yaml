@@ -347,6 +347,7 @@ record:
   chunk_size_bytes: 262144         # MCAP chunk; zstd compresses per chunk
   flush_interval_s: 1.0            # a killed process loses at most ~1 s of flight
   compression: zstd                # zstd | lz4 | none (mcap's own choices)
+  max_chunk_bytes: 33554432        # reading: 32 MiB, 128 times chunk_size_bytes; a chunk declaring more is skipped
 
 trials:
   # `autoland trials` (issue 7): seeded lock-step landings; each trial draws every value below

@@ -22,3 +22,6 @@ class RecordParams:
     # ... or once its oldest message is this old: a killed process loses at most this much.
     flush_interval_s: float = field(metadata={**POSITIVE, "max": 3600})
     compression: Literal["zstd", "lz4", "none"]
+    # Reading: a chunk declaring more than this uncompressed is skipped (autoland/record/reader.py),
+    # so a small hostile file cannot make the reader allocate gigabytes.
+    max_chunk_bytes: int = field(metadata={"min": 1024, "max": 2**32})

@@ -5,29 +5,37 @@ damaged chunk is skipped; messages on undefined channels or that don't decode ar
 of that lands in `Recording.problems` as one line each, instead of exceptions. Only a file that
 is not MCAP at all (or cannot be read) raises RecordingError, again with a one-line message.
 
-The whole file is read into memory: a flight is megabytes, not gigabytes.
+The file is read one record at a time; a chunk is decompressed as a stream, at most the size it
+declares and never more than `max_chunk_bytes` (config `record.max_chunk_bytes`), so a small
+hostile file cannot make the reader allocate gigabytes. The messages read are kept in memory.
 """
 
 from __future__ import annotations
 
 import io
 import json
+import os
 import struct
 import zlib
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, Metadata, Schema
+from mcap.records import Channel, Chunk, Footer, Metadata, Schema
 from mcap.records import Message as McapMessage
 
 from autoland.errors import AutolandError
 from autoland.record.schemas import KNOWN_TOPICS, RAW_ENCODING, RAW_PREFIX, derived_topic, raw_topic, topic_name
 
 MAGIC = bytes([137, 77, 67, 65, 80, 48, 13, 10])
+DEFAULT_MAX_CHUNK_BYTES = 32 * 1024 * 1024  # config record.max_chunk_bytes: 128 times the recorder's chunks
+_CHUNK_OPCODES = (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE)  # all a chunk may hold (MCAP spec)
+_SKIPPED_OPCODES = (Opcode.ATTACHMENT, Opcode.MESSAGE_INDEX, Opcode.CHUNK_INDEX, Opcode.ATTACHMENT_INDEX,
+                    Opcode.STATISTICS, Opcode.METADATA_INDEX, Opcode.SUMMARY_OFFSET)  # not read, skipped over
+_DECOMPRESS_STEP_BYTES = 1024 * 1024
 
 
 class RecordingError(AutolandError, ValueError):
@@ -150,24 +158,46 @@ def _stream(body: memoryview) -> ReadDataStream:
     return ReadDataStream(io.BytesIO(bytes(body)))
 
 
+class _ChunkTooLarge(Exception):
+    pass
+
+
 def _decompress(chunk: Chunk) -> bytes:
+    """The chunk's records, decompressed as a stream: never more than the size the chunk declares."""
+    declared = chunk.uncompressed_size
     # The codecs come with mcap's optional extras; each is imported when a chunk needs it.
     if chunk.compression == "":
-        return chunk.data
-    if chunk.compression == "zstd":
+        data = bytes(chunk.data)
+    elif chunk.compression == "zstd":
         import zstandard
 
-        return zstandard.ZstdDecompressor().decompress(chunk.data, max_output_size=chunk.uncompressed_size)
-    if chunk.compression == "lz4":
+        parts = []
+        total = 0
+        with zstandard.ZstdDecompressor().stream_reader(io.BytesIO(chunk.data)) as reader:
+            while total <= declared:
+                part = reader.read(min(_DECOMPRESS_STEP_BYTES, declared + 1 - total))
+                if not part:
+                    break
+                parts.append(part)
+                total += len(part)
+        data = b"".join(parts)
+    elif chunk.compression == "lz4":
         import lz4.frame
 
-        return lz4.frame.decompress(chunk.data)
-    raise ValueError(f"unsupported compression {chunk.compression!r}")
+        data = lz4.frame.LZ4FrameDecompressor().decompress(chunk.data, max_length=declared + 1)
+    else:
+        raise ValueError(f"unsupported compression {chunk.compression!r}")
+    if len(data) > declared:
+        raise _ChunkTooLarge(f"decompresses to more than the {declared} bytes it declares")
+    if len(data) < declared:
+        raise _ChunkTooLarge(f"decompresses to {len(data)} bytes, not the {declared} it declares")
+    return data
 
 
 class _Parser:
-    def __init__(self, recording: Recording) -> None:
+    def __init__(self, recording: Recording, max_chunk_bytes: int = DEFAULT_MAX_CHUNK_BYTES) -> None:
         self.rec = recording
+        self.max_chunk_bytes = max_chunk_bytes
         self.schemas: dict[int, Schema] = {}
         self.channels: dict[int, Channel] = {}
         self.undefined: dict[int, int] = {}
@@ -205,8 +235,17 @@ class _Parser:
         )
 
     def chunk(self, chunk: Chunk, offset: int) -> None:
+        if chunk.uncompressed_size > self.max_chunk_bytes:
+            self.rec.problems.append(
+                f"chunk at byte {offset}: declares {chunk.uncompressed_size} bytes uncompressed, more than the "
+                f"{self.max_chunk_bytes} allowed (record.max_chunk_bytes); skipped"
+            )
+            return
         try:
             data = _decompress(chunk)
+        except _ChunkTooLarge as exc:
+            self.rec.problems.append(f"chunk at byte {offset}: {exc}; skipped")
+            return
         except Exception as exc:  # noqa: BLE001 - any codec failure means "this chunk is damaged"
             self.rec.problems.append(f"chunk at byte {offset}: cannot decompress ({exc}); skipped")
             return
@@ -216,6 +255,8 @@ class _Parser:
         view = memoryview(data)
         try:
             for _, opcode, _, body in _records(view, 0, len(view)):
+                if opcode not in _CHUNK_OPCODES:
+                    raise ValueError(f"opcode {opcode:#x} inside a chunk")
                 self.record(opcode, body, offset)
         except (_Truncated, struct.error, ValueError, UnicodeDecodeError) as exc:
             self.rec.problems.append(
@@ -256,48 +297,99 @@ class _Parser:
                 self.rec.problems.append(f"{topic}: unexpected encoding {info.message_encoding!r}")
 
 
-def read_recording(path: str | Path) -> Recording:
-    """Everything that can be read from `path`; RecordingError only if it is not MCAP at all."""
+def _file_records(file: IO[bytes], start: int, size: int) -> Iterator[tuple[int, int, int, memoryview | None]]:
+    """(offset, opcode, end offset, body) of each whole record from `start`, read one at a time; the
+    body of a record nothing here reads (indexes, attachments, statistics) is skipped over: None."""
+    pos = start
+    while pos < size:
+        header = file.read(9)
+        if len(header) < 9:
+            raise _Truncated(pos)
+        opcode, length = struct.unpack("<BQ", header)
+        body_start = pos + 9
+        if length > size - body_start:
+            raise _Truncated(pos)
+        if opcode in _SKIPPED_OPCODES:
+            file.seek(length, os.SEEK_CUR)
+            body = None
+        else:
+            data = file.read(length)
+            if len(data) < length:
+                raise _Truncated(pos)
+            body = memoryview(data)
+        yield pos, opcode, body_start + length, body
+        pos = body_start + length
+
+
+def read_recording(path: str | Path, *, max_chunk_bytes: int = DEFAULT_MAX_CHUNK_BYTES) -> Recording:
+    """Everything that can be read from `path`; RecordingError only if it is not MCAP at all.
+
+    A chunk declaring more than `max_chunk_bytes` uncompressed (config `record.max_chunk_bytes`) is
+    skipped, one line in `problems`."""
     path = Path(path)
     try:
-        data = path.read_bytes()
+        file = open(path, "rb")  # noqa: SIM115 - closed below, after the records are read
     except IsADirectoryError:
         raise RecordingError(f"{path}: is a directory, not a recording") from None
     except OSError as exc:
         raise RecordingError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    if len(data) < len(MAGIC) or data[: len(MAGIC)] != MAGIC:
-        raise RecordingError(f"{path}: not an MCAP recording (no MCAP magic at the start)")
-    recording = Recording(path=path, file_size=len(data))
-    parser = _Parser(recording)
-    view = memoryview(data)
+    with file:
+        try:
+            size = os.fstat(file.fileno()).st_size
+            head = file.read(len(MAGIC))
+        except OSError as exc:
+            raise RecordingError(f"{path}: cannot read: {exc.strerror or exc}") from None
+        if len(head) < len(MAGIC) or head != MAGIC:
+            raise RecordingError(f"{path}: not an MCAP recording (no MCAP magic at the start)")
+        recording = Recording(path=path, file_size=size)
+        _read_records(file, recording, _Parser(recording, max_chunk_bytes))
+    return recording
+
+
+def _read_records(file: IO[bytes], recording: Recording, parser: _Parser) -> None:
+    size = recording.file_size
     recording.bytes_read = len(MAGIC)
     try:
-        for offset, opcode, end, body in _records(view, len(MAGIC), len(view)):
-            try:
-                parser.record(opcode, body, offset)
-            except (struct.error, ValueError, UnicodeDecodeError, EOFError) as exc:
-                recording.problems.append(
-                    f"record at byte {offset} (opcode {opcode:#x}) is damaged ({type(exc).__name__}); skipped"
-                )
-            except Exception as exc:  # noqa: BLE001 - mcap's EndOfFile and friends: same as damaged
-                recording.problems.append(
-                    f"record at byte {offset} (opcode {opcode:#x}) is damaged ({type(exc).__name__}); skipped"
-                )
+        for offset, opcode, end, body in _file_records(file, len(MAGIC), size):
+            if body is not None:
+                try:
+                    parser.record(opcode, body, offset)
+                except Exception as exc:  # noqa: BLE001 - struct, codec, mcap's EndOfFile ...: all "damaged"
+                    recording.problems.append(
+                        f"record at byte {offset} (opcode {opcode:#x}) is damaged ({type(exc).__name__}); skipped"
+                    )
             recording.bytes_read = end
             if opcode == Opcode.FOOTER:
-                recording.complete = view[end:].tobytes() == MAGIC
-                if not recording.complete:
+                closed = file.read(len(MAGIC) + 1) == MAGIC
+                if not closed:
                     recording.problems.append("footer present but the closing MCAP magic is missing or damaged")
+                elif _summary_start(body) == 0:
+                    # What the recorder leaves after every chunk (autoland/record/recorder.py): readable by
+                    # any MCAP reader, but the recorder did not get to write its summary.
+                    recording.problems.append(
+                        "footer without a summary: the recorder was not closed (killed, or still writing); "
+                        "read what was written"
+                    )
+                else:
+                    recording.complete = True
                 break
     except _Truncated as cut:
         recording.problems.append(
-            f"file ends inside a record at byte {cut.args[0]} of {len(data)}: recording was cut short "
+            f"file ends inside a record at byte {cut.args[0]} of {size}: recording was cut short "
             "(killed or still being written); read what came before"
         )
+    except OSError as exc:
+        recording.problems.append(f"cannot read past byte {recording.bytes_read}: {exc.strerror or exc}")
     if not recording.complete and not recording.problems:
         recording.problems.append("no footer: the recorder was not closed; read what was written")
     parser.finish()
-    return recording
+
+
+def _summary_start(body: memoryview | None) -> int | None:
+    try:
+        return Footer.read(_stream(body)).summary_start if body is not None else None
+    except Exception:  # noqa: BLE001 - a damaged footer: treated as one with a summary
+        return None
 
 
 def iter_time_ordered(messages: Iterable[RecordedMessage]) -> list[RecordedMessage]:

@@ -3,9 +3,11 @@
 Callers (the link's threads, the control loop) only put tuples on a bounded queue; one writer
 thread owns the mcap Writer, so nothing here ever blocks them. A full queue drops the message and
 counts it (`.dropped`). The writer closes a chunk at least every `flush_interval_s`, so a process
-killed mid-flight leaves a file readable up to its last written chunk (autoland.record.reader
-reads such files). `close()` (or leaving the `with` block, including on Ctrl-C) drains the queue
-and writes the summary and footer.
+killed mid-flight leaves a file readable up to its last written chunk. After every record it
+writes, the writer seals the file (a data end, a footer without a summary and the closing magic)
+and steps back over the seal, which the next record overwrites: a killed file is a valid MCAP
+file that the `mcap` package's readers read too, not only autoland.record.reader. `close()` (or
+leaving the `with` block, including on Ctrl-C) drains the queue and writes the summary and footer.
 
 Channels (see docs/recording.md):
 - raw, schema-less, encoding "application/octet-stream": /raw/navdata_in (one UDP datagram per
@@ -23,6 +25,7 @@ import enum
 import json
 import math
 import queue
+import struct
 import threading
 import time
 from collections.abc import Mapping
@@ -30,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from mcap.opcode import Opcode
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
@@ -38,6 +42,10 @@ from autoland.record.schemas import RAW_CHANNELS, RAW_ENCODING, derived_schema, 
 
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 _STOP = object()
+_MAGIC = bytes([137, 77, 67, 65, 80, 48, 13, 10])
+# DataEnd (data section CRC 0: not computed) and a Footer without a summary (summary start 0), then
+# the closing magic: what the file ends with between records, so that a killed file is a whole MCAP.
+_SEAL = struct.pack("<BQI", Opcode.DATA_END, 4, 0) + struct.pack("<BQQQI", Opcode.FOOTER, 20, 0, 0, 0) + _MAGIC
 
 
 def _json_default(value: Any) -> Any:
@@ -120,7 +128,8 @@ class FlightRecorder:
         self._writer.start(profile="", library="autoland-recorder")
 
         self._writer.add_metadata("autoland", metadata_strings({**software_versions(), **(metadata or {})}))
-        self._file.flush()
+        self._sealed_at = -1
+        self._seal()
         self._queue: queue.Queue = queue.Queue(maxsize=queue_max_messages)
         self._flush_interval_s = flush_interval_s
         self._lock = threading.Lock()
@@ -235,6 +244,19 @@ class FlightRecorder:
             self._channels[key] = channel_id
         return channel_id
 
+    def _seal(self) -> None:
+        """End the file with _SEAL and step back over it, if anything was written since the last seal.
+
+        The file then always ends in a footer: a process killed between two records leaves a file that
+        any MCAP reader reads (a kill in the middle of writing one leaves it cut inside that record)."""
+        end = self._file.tell()
+        if end == self._sealed_at or not self._file.seekable():
+            return
+        self._file.write(_SEAL)
+        self._file.flush()  # chunk and seal handed to the OS together: what a SIGKILL cannot take away
+        self._file.seek(end)
+        self._sealed_at = end
+
     def _write(self, item: tuple) -> None:
         kind, name, t_s, payload = item
         if kind == "meta":
@@ -264,6 +286,7 @@ class FlightRecorder:
                     started = time.perf_counter()
                     try:
                         self._write(item)
+                        self._seal()  # when the message closed a full chunk, or was metadata
                         pending = True
                     except (TypeError, ValueError) as exc:  # one unencodable message, not the flight
                         with self._lock:
@@ -273,7 +296,8 @@ class FlightRecorder:
                     with self._lock:
                         self._stats.writer_busy_s += time.perf_counter() - started
                 if pending and time.monotonic() - last_flush >= self._flush_interval_s:
-                    self._writer.flush()  # ends the chunk: what a SIGKILL cannot take away
+                    self._writer.flush()  # ends the chunk
+                    self._seal()
                     with self._lock:
                         self._stats.chunks_flushed += 1
                     last_flush = time.monotonic()
@@ -281,6 +305,7 @@ class FlightRecorder:
             stats = self.stats
             self._writer.add_metadata("recorder", metadata_strings(dataclasses.asdict(stats)))
             self._writer.finish()
+            self._file.truncate()  # the summary and footer are longer than the seal; never leave its end
         except BaseException as exc:  # disk full, closed file ...: surface it from close()
             self._error = exc
             with self._lock:

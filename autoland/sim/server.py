@@ -63,6 +63,8 @@ _PROTOCOL_BITS = (
     | DroneState.COM_WATCHDOG
 )
 _ACTION_REPEAT_S = 1.0
+_MALFORMED_LOG_INTERVAL_S = 1.0  # at most one log line per second for malformed AT commands
+_MALFORMED_LOG_BYTES = 60  # of the offending command, in that line
 MAX_WAKE_UP_BYTES = 8  # longer datagrams to the navdata port are garbage, not wake-ups
 
 
@@ -257,6 +259,8 @@ class SimDroneServer:
         self._stall_until = 0.0
         self._frames_encoded = 0
         self._last_action: tuple[FlightAction, float] = (FlightAction.NONE, -math.inf)
+        self._malformed_logged_t = -math.inf  # AT thread only
+        self._malformed_suppressed = 0
 
         self._at_sock: socket.socket | None = None
         self._nav_sock: socket.socket | None = None
@@ -457,14 +461,27 @@ class SimDroneServer:
                 continue
             try:
                 (command,) = at.parse_at_datagram(piece + b"\r")
-            except (at.AtError, ValueError):
+            except (at.AtError, ValueError) as exc:
                 self._bump("at_malformed")
+                self._log_malformed(piece, exc)
                 continue
             try:
                 self._handle_command(command)
-            except Exception:
+            except Exception as exc:  # a bad argument, whatever the handler made of it: one line, not a traceback
                 self._bump("at_malformed")
-                log.exception("AT command %r failed", command)
+                self._log_malformed(piece, exc)
+
+    def _log_malformed(self, piece: bytes, exc: Exception) -> None:
+        """One line per malformed command, at most one a second; the line counts the ones left out."""
+        now = self._clock()
+        if now - self._malformed_logged_t < _MALFORMED_LOG_INTERVAL_S:
+            self._malformed_suppressed += 1
+            return
+        suppressed, self._malformed_suppressed = self._malformed_suppressed, 0
+        self._malformed_logged_t = now
+        shown = piece[:_MALFORMED_LOG_BYTES] + (b"..." if len(piece) > _MALFORMED_LOG_BYTES else b"")
+        since = f" ({suppressed} more since the last line)" if suppressed else ""
+        log.warning("malformed AT command %r ignored: %s: %s%s", shown, type(exc).__name__, exc, since)
 
     def _handle_command(self, command: at.ParsedAtCommand) -> None:
         now = self._clock()
