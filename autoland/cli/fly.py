@@ -207,6 +207,8 @@ def fly(sim, host, config_path, strategy, marker_id, marker_size, dry_run, summa
                 except OSError as exc:  # disk full ...: the flight itself went on
                     status.message(f"warning: {exc}")
         truth = _sim_truth_line(server)
+        if server is not None:
+            result.summary["sim_truth"] = codes.sim_truth(server.touchdown)
     if truth:
         status.message(truth)
     for error in result.action_errors:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 
 import click
@@ -11,6 +12,36 @@ from autoland.config import ConfigError
 
 # The runtime stack (OpenCV, PyAV, the simulator, the config's sections) is imported by the
 # command when it runs, so that the command line starts without it.
+
+_POLL_S = 0.2  # how often the takeoffs and touchdowns of the world are looked at
+
+
+def takeoff_line(t_s: float) -> str:
+    return f"takeoff at t={t_s:.2f} s"
+
+
+def touchdown_line(touchdown) -> str:
+    """One line from the world's Touchdown: what the simulated drone knows and the station does not."""
+    return (
+        f"touchdown at t={touchdown.t_s:.2f} s ({touchdown.cause}): descent {touchdown.descent_speed_m_s:.2f} m/s, "
+        f"{touchdown.distance_to_marker_m * 100:.1f} cm from the marker, "
+        f"yaw {abs(math.degrees(touchdown.yaw_error_rad)):.1f} deg"
+    )
+
+
+class FlightEvents:
+    """Turns the server's takeoff and touchdown lists into lines, each event once, in time order."""
+
+    def __init__(self) -> None:
+        self._takeoffs = 0
+        self._touchdowns = 0
+
+    def new_lines(self, server) -> list[str]:
+        takeoffs, touchdowns = server.takeoffs, server.touchdowns
+        events = [(t, takeoff_line(t)) for t in takeoffs[self._takeoffs :]]
+        events += [(td.t_s, touchdown_line(td)) for td in touchdowns[self._touchdowns :]]
+        self._takeoffs, self._touchdowns = len(takeoffs), len(touchdowns)
+        return [line for _, line in sorted(events, key=lambda event: event[0])]
 
 
 @click.command("sim")
@@ -67,9 +98,12 @@ def sim_command(
         f"simulated AR.Drone 2.0 on {host}: AT udp/{bound['at']}, navdata udp/{bound['navdata']}, "
         f"video tcp/{bound['video']} (Ctrl-C to stop)"
     )
+    events = FlightEvents()
     try:
         while True:
-            time.sleep(0.5)
+            time.sleep(_POLL_S)
+            for line in events.new_lines(server):
+                click.echo(line)
     except KeyboardInterrupt:
         pass
     finally:

@@ -14,7 +14,8 @@ its own thread and speaks the drone's protocol (docs/protocol.md) on three socke
   zero latency, an IDR every `video_gop` frames) behind 64-byte PaVE headers.
 
 Faults (`SimFaults`, seeded): navdata and AT loss, extra navdata and video latency with jitter,
-video stalls and dropped video connections. Nothing received can stop a thread.
+video stalls and dropped video connections, ultrasound glitches (handed to the world's sensor
+model) and a drone restart (`restart()` or `restart_at_s`). Nothing received can stop a thread.
 """
 
 from __future__ import annotations
@@ -93,6 +94,8 @@ class ServerStats:
     com_watchdog_landings: int = 0
     world_steps: int = 0
     thread_restarts: int = 0  # a thread's loop raised (a bug) and was started again
+    drone_restarts: int = 0  # the simulated firmware rebooted (restart() or the restart_at_s fault)
+    at_while_restarting: int = 0  # AT datagrams that arrived while it was rebooting: ignored
     world_behind_s: float = 0.0  # simulated time not caught up after stalls of the stepping thread
 
 
@@ -231,6 +234,9 @@ class SimDroneServer:
         self._camera_height_px = getattr(getattr(config, "camera", None), "height_px", 360)
         self._faults = params.faults if faults is None else faults
         self._seed_faults(self._faults)
+        self.world.set_sensor_faults(self._faults.altitude_glitch_every_s, self._faults.altitude_glitch_m)
+        self._restart_due = math.inf  # clock time of the restart_at_s fault
+        self._down_until = -math.inf  # rebooting until then: no navdata, AT ignored
 
         self._lock = threading.RLock()  # the world and the protocol state below
         self._stop = threading.Event()
@@ -239,7 +245,22 @@ class SimDroneServer:
         self._stats_lock = threading.Lock()
         self._started = False
 
-        # Protocol state.
+        self._reset_protocol()
+        self._nav_client = None
+        self._malformed_logged_t = -math.inf  # AT thread only
+        self._malformed_suppressed = 0
+        self._stall_until = 0.0
+        self._frames_encoded = 0
+        self._at_sock: socket.socket | None = None
+        self._nav_sock: socket.socket | None = None
+        self._video_sock: socket.socket | None = None
+        self._video_clients: list[_VideoClient] = []
+        self._clients_lock = threading.Lock()
+        self._nav_delay: _DelayLine | None = None
+
+    def _reset_protocol(self) -> None:
+        """The firmware's protocol state as it boots (the server's start and a drone restart)."""
+        params = self.params
         self._last_at_seq = 0
         self._last_command_t: float | None = None
         self._command_ack = False
@@ -254,20 +275,8 @@ class SimDroneServer:
         self._com_watchdog = True  # state bit 30: latched by silence, cleared by COMWDG
         self._lost_com_since: float | None = None
         self._lost_com_landing = False
-        self._nav_client = None
         self._nav_sequence = 0
-        self._stall_until = 0.0
-        self._frames_encoded = 0
         self._last_action: tuple[FlightAction, float] = (FlightAction.NONE, -math.inf)
-        self._malformed_logged_t = -math.inf  # AT thread only
-        self._malformed_suppressed = 0
-
-        self._at_sock: socket.socket | None = None
-        self._nav_sock: socket.socket | None = None
-        self._video_sock: socket.socket | None = None
-        self._video_clients: list[_VideoClient] = []
-        self._clients_lock = threading.Lock()
-        self._nav_delay: _DelayLine | None = None
 
     # ---------------------------------------------------------------- lifecycle
 
@@ -298,6 +307,7 @@ class SimDroneServer:
         if self._video_enabled:
             _ = self.world.renderer  # built now (~0.3 s), not under the lock when a client picks the bottom camera
         self._nav_delay = _DelayLine("sim-navdata-delay", self._clock)
+        self._restart_due = self._schedule(self._faults.restart_at_s)
         workers = [("at", self._at_loop), ("navdata-rx", self._navdata_rx_loop), ("world", self._world_loop)]
         if self._video_enabled:
             workers += [("video-accept", self._accept_loop), ("video", self._video_loop)]
@@ -376,10 +386,37 @@ class SimDroneServer:
         return self._faults
 
     def set_faults(self, faults: SimFaults) -> None:
-        """Change the fault knobs while serving (the draws restart from the new seed)."""
+        """Change the fault knobs while serving (the draws restart from the new seed; restart_at_s
+        and the glitch period count from now)."""
         with self._lock:
             self._faults = faults
             self._seed_faults(faults)
+            self.world.set_sensor_faults(faults.altitude_glitch_every_s, faults.altitude_glitch_m)
+            if self._started:
+                self._restart_due = self._schedule(faults.restart_at_s)
+
+    def restart(self, downtime_s: float | None = None) -> None:
+        """The drone reboots, as after a brown-out: the motors stop at once (in the air it falls), no
+        navdata and no AT handling for `downtime_s` (default: the restart_downtime_s fault), then it
+        is back landed, in bootstrap navdata, with its sequence numbers, config and navdata client
+        reset: a wake-up is needed again, and a REF with the takeoff bit set takes it off."""
+        downtime_s = self._faults.restart_downtime_s if downtime_s is None else downtime_s
+        if not (math.isfinite(downtime_s) and downtime_s >= 0.0):
+            raise ValueError(f"restart: downtime_s must be a finite number >= 0, got {downtime_s!r}")
+        with self._lock:
+            self.world.reboot()
+            self._reset_protocol()
+            self._nav_client = None
+            self._down_until = self._clock() + downtime_s
+            self._stall_until = max(self._stall_until, self._down_until)
+        self._bump("drone_restarts")
+        self.drop_video_connections()
+        log.info("simulated drone restarting: silent for %.1f s", downtime_s)
+
+    @property
+    def restarting(self) -> bool:
+        """True while the simulated firmware reboots."""
+        return self._clock() < self._down_until
 
     def stall_video(self, duration_s: float) -> None:
         """Send no video for `duration_s` (the connection stays open)."""
@@ -423,6 +460,18 @@ class SimDroneServer:
             return self.world.touchdown
 
     @property
+    def takeoffs(self) -> list[float]:
+        """World times at which the motors started for a takeoff."""
+        with self._lock:
+            return list(self.world.takeoffs)
+
+    @property
+    def touchdowns(self) -> list:
+        """Every Touchdown of the world so far, oldest first."""
+        with self._lock:
+            return list(self.world.touchdowns)
+
+    @property
     def config_values(self) -> dict[str, str]:
         """Every CONFIG received, last value per key."""
         with self._lock:
@@ -442,6 +491,9 @@ class SimDroneServer:
                     return
                 continue
             self._bump("at_datagrams")
+            if self.restarting:
+                self._bump("at_while_restarting")
+                continue
             with self._lock:
                 lost = self._faults.at_loss > 0 and self._rng_at.random() < self._faults.at_loss
             if lost:
@@ -598,6 +650,9 @@ class SimDroneServer:
         next_navdata = wall_anchor
         while not self._stop.is_set():
             now = self._clock()
+            if now >= self._restart_due:  # the restart_at_s fault
+                self._restart_due = math.inf
+                self.restart()
             with self._lock:
                 target = sim_anchor + (now - wall_anchor)
                 behind = target - self.world.t_s
@@ -612,9 +667,11 @@ class SimDroneServer:
                 while self.world.t_s + dt <= target + 1e-9:
                     self.world.step(dt)
                     steps += 1
-                self._check_com_watchdog(now)
+                down = now < self._down_until
+                if not down:
+                    self._check_com_watchdog(now)
                 packet = None
-                if now >= next_navdata:
+                if now >= next_navdata and not down:
                     rate = self._navdata_rate_hz()
                     next_navdata += 1.0 / rate
                     if next_navdata < now - 1.0 / rate:
@@ -719,6 +776,8 @@ class SimDroneServer:
                     return
                 continue
             if 0 < len(data) <= MAX_WAKE_UP_BYTES:
+                if self.restarting:
+                    continue  # nobody listens while the firmware boots
                 # Any short datagram wakes the drone up; it answers to its source (docs/protocol.md, section 2).
                 with self._lock:
                     self._nav_client = address

@@ -49,6 +49,9 @@ _PENDING_MAX = 1024  # commands in flight; at the 30 ms AT cadence a 0.1 s delay
 _CONFIG_MAX_KEYS = 256
 _TAKEOFF_DONE_M = 0.05  # takeoff hands over to the hover's altitude hold this close to the top
 _N_NORMALS = 13  # per substep, always the same count: the random stream stays aligned
+# An ultrasound glitch lasts one reading of the sensor, which measures at 25 Hz (Bristeau et al.
+# 2011, "The navigation and control technology inside the AR.Drone micro UAV").
+_GLITCH_HOLD_S = 0.04
 
 
 class Mode(Enum):
@@ -152,7 +155,9 @@ class Touchdown:
     yaw_rad: float  # true heading in G
     descent_speed_m_s: float  # vertical speed at contact, > 0 downwards
     horizontal_speed_m_s: float
-    cause: str  # "land" (the firmware's landing), "emergency" (motors cut), "contact" (flown into it)
+    # "land" (the firmware's landing), "emergency" (motors cut), "contact" (flown into it), "restart"
+    # (the firmware rebooted in the air: a fall)
+    cause: str
 
     @property
     def distance_to_marker_m(self) -> float:
@@ -234,6 +239,16 @@ class SimWorld:
         self._pending: deque = deque()
         self.commands_dropped = 0
         self.touchdowns: list[Touchdown] = []
+        self.takeoffs: list[float] = []  # times the motors started for a takeoff
+        self.reboots = 0
+        self._unpowered_cause = "emergency"  # what a fall with the motors off is reported as
+        # Sensor faults (config server.faults; the server changes them with set_sensor_faults). No
+        # random draws: with them off the flight is the same, draw for draw.
+        faults = getattr(getattr(config, "server", None), "faults", None)
+        self.altitude_glitches = 0
+        self.set_sensor_faults(
+            getattr(faults, "altitude_glitch_every_s", 0.0), getattr(faults, "altitude_glitch_m", 0.0)
+        )
         longest = max(sc.command_delay_s, sc.navdata_delay_s, sc.video_delay_s)
         self._history_s = longest + _HISTORY_MARGIN_S
         self._history: deque[_Sample] = deque(maxlen=_HISTORY_MAX_SAMPLES)
@@ -335,6 +350,31 @@ class SimWorld:
         self.config_values[key] = text
         return True
 
+    def set_sensor_faults(self, altitude_glitch_every_s: float, altitude_glitch_m: float) -> None:
+        """Ultrasound glitches: from now on, every `altitude_glitch_every_s` of simulated time (0 = never)
+        one ultrasound reading (40 ms of samples) reports the altitude `altitude_glitch_m` off (clamped
+        at 0), while airborne."""
+        if not (math.isfinite(altitude_glitch_every_s) and altitude_glitch_every_s >= 0.0
+                and math.isfinite(altitude_glitch_m)):
+            raise ValueError(f"set_sensor_faults: got {altitude_glitch_every_s!r} s, {altitude_glitch_m!r} m")
+        self._glitch_every_s = float(altitude_glitch_every_s)
+        self._glitch_m = float(altitude_glitch_m)
+        self._next_glitch_t = self._t + self._glitch_every_s if self._glitch_every_s > 0.0 else math.inf
+        self._glitch_until_t = -math.inf
+
+    def reboot(self) -> None:
+        """The firmware restarts: motors off at once (airborne, the drone falls), commands in flight
+        lost, the emergency cleared; it comes back landed. The flight model and sensors go on."""
+        self._pending.clear()
+        self._pcmd = PilotCommand.hovering()
+        self._motors = False
+        self._emergency = False
+        self._mode = Mode.LANDED
+        self._yaw_rate = 0.0
+        self._unpowered_cause = "restart"
+        self.video_channel = 0
+        self.reboots += 1
+
     def _queue(self, kind: str, payload) -> None:
         if len(self._pending) >= _PENDING_MAX:
             self._pending.popleft()
@@ -366,8 +406,9 @@ class SimWorld:
     def _apply_action(self, action: FlightAction) -> None:
         mode = self._mode
         if action is FlightAction.TAKEOFF:
-            if mode is Mode.LANDED and self._battery >= self._sensors.battery_low_pct:
+            if mode is Mode.LANDED and self._z <= 0.0 and self._battery >= self._sensors.battery_low_pct:
                 self._mode, self._motors, self._takeoff_t = Mode.TAKING_OFF, True, self._t
+                self.takeoffs.append(self._t)
             elif mode is Mode.LANDING:
                 self._enter(Mode.HOVERING)  # the start bit set again while landing: stay up
         elif action is FlightAction.LAND:
@@ -379,6 +420,7 @@ class SimWorld:
         elif action is FlightAction.EMERGENCY:
             if mode is not Mode.EMERGENCY:
                 self._mode, self._motors, self._emergency = Mode.EMERGENCY, False, True
+                self._unpowered_cause = "emergency"
         elif action is FlightAction.RESET_EMERGENCY:
             if mode is Mode.EMERGENCY and self._z <= 0.0:
                 self._mode, self._emergency = Mode.LANDED, False
@@ -489,7 +531,7 @@ class SimWorld:
         self._y += 0.5 * (vy0 + self._vy) * h
         self._z += 0.5 * (vz0 + self._vz) * h
         if self._z <= 0.0:
-            self._touch_down("emergency", h)
+            self._touch_down(self._unpowered_cause, h)
 
     def _touch_down(self, cause: str, h: float) -> None:
         # Back up to the contact point along the last step's velocity (linear, the step is short).
@@ -546,6 +588,14 @@ class SimWorld:
         else:
             fx = fy = fz = 0.0
             height = 0.0
+        if self._t >= self._next_glitch_t:
+            periods_missed = math.floor((self._t - self._next_glitch_t) / self._glitch_every_s)
+            self._next_glitch_t += (periods_missed + 1) * self._glitch_every_s
+            if airborne:
+                self._glitch_until_t = self._t + _GLITCH_HOLD_S
+                self.altitude_glitches += 1
+        if airborne and self._t < self._glitch_until_t:
+            height = max(0.0, height + self._glitch_m)  # one reading of a spurious echo
         self._flow_meas = (fx, fy, fz)
         # The IMU's attitude is off by the trim error (it believes level when it is not).
         roll_m = self._roll - self._trim[0] + k * s.attitude_noise_rad * n[6]

@@ -82,3 +82,16 @@ def flight_summary(autopilot, *, t0_s: float, vision_hz: float | None, latencies
         "latency_ms_p50": _round(p50, 2),
         "latency_ms_p95": _round(p95, 2),
     }
+
+
+def sim_truth(touchdown) -> dict:
+    """`sim_truth` of `autoland fly --sim`'s summary: the simulated world's own scoring of the last
+    touchdown (a sim.world.Touchdown; None before one: every value null)."""
+    if touchdown is None:
+        return {"distance_m": None, "yaw_deg": None, "descent_speed_m_s": None, "cause": None}
+    return {
+        "distance_m": _round(touchdown.distance_to_marker_m, 4),
+        "yaw_deg": _round(abs(math.degrees(touchdown.yaw_error_rad)), 2),
+        "descent_speed_m_s": _round(touchdown.descent_speed_m_s, 3),
+        "cause": touchdown.cause,
+    }
