@@ -16,7 +16,7 @@ from autoland.params import AutolandConfig, load_config
 HOSTILE_YAML = (".inf", "-.inf", ".nan", "1.0e+308")
 
 
-def _dataclass_of(tp: typing.Any) -> type | None:
+def _dataclass_of(tp: typing.Any) -> typing.Any:
     if dataclasses.is_dataclass(tp):
         return tp
     if typing.get_origin(tp) in (typing.Union, types.UnionType):

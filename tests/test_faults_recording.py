@@ -157,6 +157,7 @@ class _Unseekable(io.RawIOBase):
 def killed_recording(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("killed") / "killed.mcap"
     child = subprocess.Popen([sys.executable, "-c", _WRITER, str(path)], stdout=subprocess.PIPE, text=True)
+    assert child.stdout is not None
     try:
         assert child.stdout.readline().strip() == "flying"
         time.sleep(0.5)
@@ -196,8 +197,9 @@ def test_a_killed_recording_is_read_by_autoland_and_by_both_mcap_readers(killed_
 def _mcap_prefix(data: bytes) -> list[int]:
     """docs/recording.md's recipe for a file cut inside a record: file order, stop at the cut."""
     seqs: list[int] = []
+    reader = NonSeekingReader(io.BufferedReader(_Unseekable(data)))
     try:
-        for _, channel, message in NonSeekingReader(_Unseekable(data)).iter_messages(log_time_order=False):
+        for _, channel, message in reader.iter_messages(log_time_order=False):
             if channel.topic == "/raw/navdata_in":
                 seqs.append(int.from_bytes(message.data[:4], "little"))
     except (EndOfFile, struct.error):  # the cut: a record ends early
@@ -213,7 +215,7 @@ def test_a_recording_cut_inside_a_record_reads_with_mcap_as_documented(killed_re
     ours = [int.from_bytes(m.data[:4], "little") for m in read_recording(cut).topic("navdata_in")]
     assert len(ours) > 300
     with pytest.raises((EndOfFile, struct.error)):
-        list(NonSeekingReader(_Unseekable(data)).iter_messages())  # sorting by time needs the end
+        list(NonSeekingReader(io.BufferedReader(_Unseekable(data))).iter_messages())  # sorting by time needs the end
     assert _mcap_prefix(data) == ours
 
 
