@@ -1,4 +1,4 @@
-"""Every float key of the config is finite and inside a range its schema declares (issue 19, item 5)."""
+"""Every float key of the config is finite and inside a range its schema declares."""
 
 from __future__ import annotations
 

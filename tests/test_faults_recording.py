@@ -1,4 +1,4 @@
-"""Hostile and killed recordings (issue 19, item 7): bounded chunks, and files the mcap package reads too."""
+"""Hostile and killed recordings: bounded chunks, and files the mcap package reads too."""
 
 from __future__ import annotations
 
@@ -72,7 +72,7 @@ def gigabyte_of_zeros() -> bytes:
 
 def test_a_small_file_declaring_a_huge_chunk_fails_fast_with_bounded_memory(tmp_path, gigabyte_of_zeros):
     bomb = _chunk_file(tmp_path / "bomb.mcap", "zstd", gigabyte_of_zeros, declared=GIB)
-    assert bomb.stat().st_size < 64 * 1024  # the issue's "32 KB file"
+    assert bomb.stat().st_size < 64 * 1024  # about 32 KB of zstd frames
     recording, elapsed, peak = _read_bounded(bomb)
     assert elapsed < 5.0 and peak < 16 * 1024 * 1024
     assert recording.messages == []

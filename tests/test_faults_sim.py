@@ -1,4 +1,4 @@
-"""Fault knobs of the simulated drone (issue 19, item 8): ultrasound glitches, a restart, the lines
+"""Fault knobs of the simulated drone: ultrasound glitches, a restart, the lines
 `autoland sim` prints and the truth `autoland fly --sim` reports."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The simulated drone logs malformed AT commands in one rate-limited line each (issue 19, item 7)."""
+"""The simulated drone logs malformed AT commands in one rate-limited line each."""
 
 from __future__ import annotations
 
