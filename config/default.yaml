@@ -339,8 +339,8 @@ server:
     video_stall_every_s: 0.0
     video_stall_s: 0.0
     video_drop_every_s: 0.0
-    altitude_glitch_every_s: 0.0   # ultrasound: one sample every this many s reads altitude_glitch_m off
-    altitude_glitch_m: 0.0
+    altitude_glitch_every_s: 0.0   # ultrasound: one reading every this many s (0 = never) ...
+    altitude_glitch_m: 0.0         # ... reports this altitude instead (a spurious echo)
     restart_at_s: 0.0              # the drone reboots this long after the server started (0 = never) ...
     restart_downtime_s: 3.0        # ... and is silent this long (chosen; a real reboot takes longer)
 

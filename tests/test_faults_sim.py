@@ -42,7 +42,7 @@ def hovering_world(config=CONFIG, seed: int = 7, height_m: float = 1.0) -> SimWo
 
 def test_a_glitch_is_one_ultrasound_reading_at_the_set_period_and_size():
     clean = hovering_world()
-    glitchy = hovering_world(with_faults(altitude_glitch_every_s=2.0, altitude_glitch_m=-0.5))
+    glitchy = hovering_world(with_faults(altitude_glitch_every_s=2.0, altitude_glitch_m=0.05))
     glitched_at = []
     for _ in range(int(7.0 / STEP_S)):
         clean.step(STEP_S)
@@ -50,7 +50,7 @@ def test_a_glitch_is_one_ultrasound_reading_at_the_set_period_and_size():
         a, b = clean.navdata_report(), glitchy.navdata_report()
         assert dataclasses.replace(b, altitude_m=a.altitude_m) == a  # nothing else differs, draw for draw
         if b.altitude_m != a.altitude_m:
-            assert b.altitude_m == pytest.approx(a.altitude_m - 0.5, abs=1e-9)
+            assert b.altitude_m == 0.05
             glitched_at.append(b.t_capture_s)
         assert clean.truth.position_g_m.tolist() == glitchy.truth.position_g_m.tolist()
     episodes = [t for i, t in enumerate(glitched_at) if i == 0 or t - glitched_at[i - 1] > 0.1]
@@ -60,9 +60,9 @@ def test_a_glitch_is_one_ultrasound_reading_at_the_set_period_and_size():
     assert glitchy.altitude_glitches == 3
 
 
-def test_glitches_off_by_default_and_never_below_the_floor():
+def test_glitches_off_by_default_and_only_in_the_air():
     assert CONFIG.server.faults.altitude_glitch_every_s == 0.0
-    world = hovering_world(with_faults(altitude_glitch_every_s=0.5, altitude_glitch_m=-5.0))
+    world = hovering_world(with_faults(altitude_glitch_every_s=0.5, altitude_glitch_m=0.0))
     lowest = math.inf
     for _ in range(int(1.2 / STEP_S)):
         world.step(STEP_S)
@@ -112,7 +112,7 @@ class Client:
 
 
 def test_glitches_reach_full_navdata_at_their_period():
-    config = with_faults(altitude_glitch_every_s=1.0, altitude_glitch_m=-0.4)
+    config = with_faults(altitude_glitch_every_s=1.0, altitude_glitch_m=0.6)
     with SimDroneServer(hovering_world(config), params=config.server, video=False) as server:
         client = Client(server)
         try:
@@ -125,7 +125,7 @@ def test_glitches_reach_full_navdata_at_their_period():
     demo = [(t, p.demo.altitude_mm / 1000.0) for t, p in packets if p.demo is not None]
     assert len(demo) > 400  # full navdata, ~200 Hz
     low = [t for t, altitude in demo if altitude < 0.8]
-    assert all(0.5 < altitude < 0.7 for _, altitude in demo if altitude < 0.8)  # 1 m - 0.4 m, with noise
+    assert all(altitude == 0.6 for _, altitude in demo if altitude < 0.8)  # the glitch's reading, in mm
     episodes = [t for i, t in enumerate(low) if i == 0 or t - low[i - 1] > 0.3]
     assert len(episodes) in (3, 4)
     assert all(0.8 < b - a < 1.2 for a, b in zip(episodes[:-1], episodes[1:], strict=True))

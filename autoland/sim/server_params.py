@@ -26,10 +26,10 @@ class SimFaults:
     video_drop_every_s: float = field(metadata={**NON_NEGATIVE, "max": 3600})  # 0 = never; closes video connections
     # Ultrasound glitches, in the world's sensor model (autoland/sim/world.py), so lock-step flights
     # have them too: every `altitude_glitch_every_s` of simulated time (0 = never) one ultrasound
-    # reading (40 ms) reports the altitude `altitude_glitch_m` off (negative: lower; never below 0)
-    # while airborne. Demo navdata (15 Hz) may fall between the glitch's samples, full (200 Hz) not.
+    # reading (40 ms) reports `altitude_glitch_m` instead of the altitude (a spurious echo) while
+    # airborne. Demo navdata (15 Hz) may fall between the glitch's samples, full (200 Hz) not.
     altitude_glitch_every_s: float = field(metadata={**NON_NEGATIVE, "max": 3600})
-    altitude_glitch_m: float = field(metadata={"min": -100, "max": 100})
+    altitude_glitch_m: float = field(metadata={**NON_NEGATIVE, "max": 10})
     # The drone reboots `restart_at_s` after the server started (0 = never): motors off, navdata and
     # AT silent for `restart_downtime_s`, then back landed in bootstrap with its sequence reset.
     restart_at_s: float = field(metadata={**NON_NEGATIVE, "max": 3600})

@@ -352,10 +352,10 @@ class SimWorld:
 
     def set_sensor_faults(self, altitude_glitch_every_s: float, altitude_glitch_m: float) -> None:
         """Ultrasound glitches: from now on, every `altitude_glitch_every_s` of simulated time (0 = never)
-        one ultrasound reading (40 ms of samples) reports the altitude `altitude_glitch_m` off (clamped
-        at 0), while airborne."""
+        one ultrasound reading (40 ms of samples) reports `altitude_glitch_m` instead of the altitude
+        (a spurious echo, e.g. 0.05 m at 1.3 m), while airborne."""
         if not (math.isfinite(altitude_glitch_every_s) and altitude_glitch_every_s >= 0.0
-                and math.isfinite(altitude_glitch_m)):
+                and math.isfinite(altitude_glitch_m) and altitude_glitch_m >= 0.0):
             raise ValueError(f"set_sensor_faults: got {altitude_glitch_every_s!r} s, {altitude_glitch_m!r} m")
         self._glitch_every_s = float(altitude_glitch_every_s)
         self._glitch_m = float(altitude_glitch_m)
@@ -595,7 +595,7 @@ class SimWorld:
                 self._glitch_until_t = self._t + _GLITCH_HOLD_S
                 self.altitude_glitches += 1
         if airborne and self._t < self._glitch_until_t:
-            height = max(0.0, height + self._glitch_m)  # one reading of a spurious echo
+            height = self._glitch_m  # one reading of a spurious echo
         self._flow_meas = (fx, fy, fz)
         # The IMU's attitude is off by the trim error (it believes level when it is not).
         roll_m = self._roll - self._trim[0] + k * s.attitude_noise_rad * n[6]
