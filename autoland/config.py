@@ -37,6 +37,7 @@ class ConfigError(AutolandError, ValueError):
 POSITIVE: Mapping[str, Any] = MappingProxyType({"min": 0, "min_exclusive": True})
 NON_NEGATIVE: Mapping[str, Any] = MappingProxyType({"min": 0})
 FRACTION: Mapping[str, Any] = MappingProxyType({"min": 0, "max": 1})
+PORT: Mapping[str, Any] = MappingProxyType({"min": 0, "max": 65535})  # 0 = any free port
 
 
 def _default_config_path() -> Path:

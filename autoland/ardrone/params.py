@@ -4,39 +4,38 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-_POSITIVE = {"min": 0, "min_exclusive": True}
-_PORT = {"min": 0, "max": 65535}
+from autoland.config import PORT, POSITIVE
 
 
 @dataclass(frozen=True)
 class LinkParams:
     host: str  # the drone is the Wi-Fi access point
-    at_port: int = field(metadata=_PORT)
-    navdata_port: int = field(metadata=_PORT)
-    video_port: int = field(metadata=_PORT)
+    at_port: int = field(metadata=PORT)
+    navdata_port: int = field(metadata=PORT)
+    video_port: int = field(metadata=PORT)
     # AT sender: the full control state (REF + PCMD) goes out this often.
     at_interval_s: float = field(metadata={"min": 0.005, "max": 0.1})
     # Navdata: the wake-up is re-sent after this long without a datagram.
-    navdata_wake_after_s: float = field(metadata={**_POSITIVE, "max": 3600})
+    navdata_wake_after_s: float = field(metadata={**POSITIVE, "max": 3600})
     # After this many stale datagrams in a row the drone has restarted its sequence: accept it.
     navdata_stale_restart_count: int = field(metadata={"min": 1})
     # Exit bootstrap into demo navdata (~15 Hz) or full navdata (~200 Hz).
     navdata_demo: bool
     # Config ACK handshake: wait this long for bit 6 after each CONFIG, resend up to `retries`.
-    config_ack_timeout_s: float = field(metadata={**_POSITIVE, "max": 3600})
+    config_ack_timeout_s: float = field(metadata={**POSITIVE, "max": 3600})
     config_retries: int = field(metadata={"min": 1})
-    ctrl_ack_interval_s: float = field(metadata={**_POSITIVE, "max": 3600})
+    ctrl_ack_interval_s: float = field(metadata={**POSITIVE, "max": 3600})
     # CONFIG_IDS sent in front of every CONFIG; null = the default session (no CONFIG_IDS).
     config_ids: tuple[str, str, str] | None
     # Blocking calls give up after these.
-    connect_timeout_s: float = field(metadata={**_POSITIVE, "max": 3600})
-    takeoff_timeout_s: float = field(metadata={**_POSITIVE, "max": 3600})
-    land_timeout_s: float = field(metadata={**_POSITIVE, "max": 3600})
-    emergency_timeout_s: float = field(metadata={**_POSITIVE, "max": 3600})
+    connect_timeout_s: float = field(metadata={**POSITIVE, "max": 3600})
+    takeoff_timeout_s: float = field(metadata={**POSITIVE, "max": 3600})
+    land_timeout_s: float = field(metadata={**POSITIVE, "max": 3600})
+    emergency_timeout_s: float = field(metadata={**POSITIVE, "max": 3600})
     # Video: reconnect delay, silence that counts as a dead connection, decoder backlog bound.
-    video_connect_timeout_s: float = field(metadata={**_POSITIVE, "max": 3600})
+    video_connect_timeout_s: float = field(metadata={**POSITIVE, "max": 3600})
     video_reconnect_delay_s: float = field(metadata={"min": 0, "max": 3600})
-    video_silence_timeout_s: float = field(metadata={**_POSITIVE, "max": 3600})
+    video_silence_timeout_s: float = field(metadata={**POSITIVE, "max": 3600})
     video_max_pending_frames: int = field(metadata={"min": 1})
     video_max_payload_bytes: int = field(metadata={"min": 1024})
 

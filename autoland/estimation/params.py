@@ -5,51 +5,50 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
-_POSITIVE = {"min": 0, "min_exclusive": True}
-_NON_NEGATIVE = {"min": 0}
+from autoland.config import NON_NEGATIVE, POSITIVE
 
 
 @dataclass(frozen=True)
 class EstimatorParams:
     # Eq. 7: Q = diag(q_position I3, q_velocity I3) per step of eq. 4's dt; scaled by the real
     # interval / q_reference_dt_s so that one long step and many short ones agree.
-    q_position: float = field(metadata={**_NON_NEGATIVE, "max": 1000})
-    q_velocity: float = field(metadata={**_NON_NEGATIVE, "max": 1000})
-    q_reference_dt_s: float = field(metadata={**_POSITIVE, "max": 3600})
+    q_position: float = field(metadata={**NON_NEGATIVE, "max": 1000})
+    q_velocity: float = field(metadata={**NON_NEGATIVE, "max": 1000})
+    q_reference_dt_s: float = field(metadata={**POSITIVE, "max": 3600})
     # Eq. 7: R = diag(0.1 I2, 0.05 I2) over the measurement [z vx vy vz] of eq. 10.
-    r_navdata: tuple[float, float, float, float] = field(metadata={**_POSITIVE, "max": 1000})
+    r_navdata: tuple[float, float, float, float] = field(metadata={**POSITIVE, "max": 1000})
     # Vision position noise (std) grows with height: max(min, per_m * height) (docs/vision.md).
-    vision_lateral_std_per_m: float = field(metadata={**_POSITIVE, "max": 1})
-    vision_height_std_per_m: float = field(metadata={**_POSITIVE, "max": 1})
-    vision_min_std_m: float = field(metadata={**_POSITIVE, "max": 100})
+    vision_lateral_std_per_m: float = field(metadata={**POSITIVE, "max": 1})
+    vision_height_std_per_m: float = field(metadata={**POSITIVE, "max": 1})
+    vision_min_std_m: float = field(metadata={**POSITIVE, "max": 100})
     # "paper_eq23": the navdata height is z = w1 z_ultrasound + w2 z_vision (eq. 23), vision
     # updates x, y; "fused": ultrasound and vision heights are separate updates with their variances.
     height_mode: Literal["paper_eq23", "fused"]
     # Eq. 23: z = w_ultrasound * z_sensor + w_vision * z_vision.
     height_weight_ultrasound: float = field(metadata={"min": 0, "max": 1})
     height_weight_vision: float = field(metadata={"min": 0, "max": 1})
-    eq23_max_vision_age_s: float = field(metadata={**_POSITIVE, "max": 3600})  # older vision heights: ultrasound alone
+    eq23_max_vision_age_s: float = field(metadata={**POSITIVE, "max": 3600})  # older vision heights: ultrasound alone
     # Capture-to-arrival delays (the runtime subtracts them from receive times) and the
     # command-to-effect delay the controller's prediction looks ahead by.
-    video_delay_s: float = field(metadata={**_NON_NEGATIVE, "max": 3600})
-    navdata_delay_s: float = field(metadata={**_NON_NEGATIVE, "max": 3600})
-    command_delay_s: float = field(metadata={**_NON_NEGATIVE, "max": 3600})
+    video_delay_s: float = field(metadata={**NON_NEGATIVE, "max": 3600})
+    navdata_delay_s: float = field(metadata={**NON_NEGATIVE, "max": 3600})
+    command_delay_s: float = field(metadata={**NON_NEGATIVE, "max": 3600})
     # True: a late measurement is fused at its capture time and the filter re-propagated;
     # False: fused when it arrives, as if it were current (the baseline it is measured against).
     delay_compensation: bool
-    history_s: float = field(metadata={**_POSITIVE, "max": 3600})  # how late a measurement may be
+    history_s: float = field(metadata={**POSITIVE, "max": 3600})  # how late a measurement may be
     history_max_entries: int = field(metadata={"min": 8})
     # Innovation gates (chi-square of the normalised innovation); rejections are counted.
-    gate_chi2_navdata: float = field(metadata={**_POSITIVE, "max": 10000})
-    gate_chi2_vision: float = field(metadata={**_POSITIVE, "max": 10000})
+    gate_chi2_navdata: float = field(metadata={**POSITIVE, "max": 10000})
+    gate_chi2_vision: float = field(metadata={**POSITIVE, "max": 10000})
     # So many rejected fixes in a row: dead reckoning drifted, snap to vision again.
     resnap_after_rejections: int = field(metadata={"min": 1})
     # Yaw in G = navdata yaw + offset; each fix pulls the offset by this fraction (first fix: all).
     yaw_offset_gain: float = field(metadata={"min": 0, "max": 1, "min_exclusive": True})
-    yaw_gate_rad: float = field(metadata={**_POSITIVE, "max": 3.1416})
-    marker_timeout_s: float = field(metadata={**_POSITIVE, "max": 3600})  # marker_visible turns false after this
-    initial_position_std_m: float = field(metadata={**_POSITIVE, "max": 100})  # at takeoff, around the guess
-    initial_velocity_std_m_s: float = field(metadata={**_POSITIVE, "max": 100})
+    yaw_gate_rad: float = field(metadata={**POSITIVE, "max": 3.1416})
+    marker_timeout_s: float = field(metadata={**POSITIVE, "max": 3600})  # marker_visible turns false after this
+    initial_position_std_m: float = field(metadata={**POSITIVE, "max": 100})  # at takeoff, around the guess
+    initial_velocity_std_m_s: float = field(metadata={**POSITIVE, "max": 100})
 
     def validate(self) -> str | None:
         total = self.height_weight_ultrasound + self.height_weight_vision

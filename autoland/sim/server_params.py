@@ -5,9 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
-from autoland.config import FRACTION, NON_NEGATIVE, POSITIVE
-
-_PORT = {"min": 0, "max": 65535}
+from autoland.config import FRACTION, NON_NEGATIVE, PORT, POSITIVE
 
 
 @dataclass(frozen=True)
@@ -40,9 +38,9 @@ class SimFaults:
 class ServerParams:
     # Where `autoland sim` listens by default (a library user passes 0 for ephemeral ports).
     host: str
-    at_port: int = field(metadata=_PORT)
-    navdata_port: int = field(metadata=_PORT)
-    video_port: int = field(metadata=_PORT)
+    at_port: int = field(metadata=PORT)
+    navdata_port: int = field(metadata=PORT)
+    video_port: int = field(metadata=PORT)
     # The world is stepped in fixed steps catching up with the wall clock; a longer stall of the
     # stepping thread is not caught up (simulated time then runs behind the wall clock).
     world_step_s: float = field(metadata={"min": 0.001, "max": 0.05})
