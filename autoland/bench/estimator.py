@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -20,6 +21,9 @@ from autoland.bench.flight_script import FixSource, NavdataModel, dead_reckoning
 from autoland.estimation.kalman import LandingEstimator
 from autoland.frames import wrap_angle
 from autoland.types import MarkerFix
+
+if TYPE_CHECKING:
+    from autoland.params import AutolandConfig
 
 
 def _summary(record, command_delay_s: float) -> dict:
@@ -40,7 +44,8 @@ def _summary(record, command_delay_s: float) -> dict:
     }
 
 
-def run_estimator_bench(config, fix_source_factory: Callable[[int], FixSource], seeds=(0, 1, 2)) -> dict:
+def run_estimator_bench(config: AutolandConfig, fix_source_factory: Callable[[int], FixSource],
+                        seeds=(0, 1, 2)) -> dict:
     """RMSEs per (height mode, delay handling), averaged over seeds, and the drift figures."""
     est = config.estimator
     s = config.sim.sensors  # the simulator's sensor figures, so both benches see the same drone

@@ -21,7 +21,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import cast
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 
@@ -31,6 +31,9 @@ from autoland.sim.world import SimWorld
 from autoland.station.preflight import run_preflight
 from autoland.station.realtime import RealtimeStation
 from autoland.vision.pipeline import VisionPipeline
+
+if TYPE_CHECKING:
+    from autoland.params import AutolandConfig
 
 PARTS = ("decode_handoff", "vision", "wait_tick", "step_send")
 
@@ -71,7 +74,7 @@ class _TimedVision:
         return fix
 
 
-def fly_once(config, *, strategy: str | None, seed: int, max_s: float | None = None,
+def fly_once(config: AutolandConfig, *, strategy: str | None, seed: int, max_s: float | None = None,
              dry_run_s: float | None = None) -> FlightLatency:
     """One real-time flight of the station against a SimDroneServer on loopback ephemeral ports
     (`dry_run_s`: the station's dry run instead, everything but the takeoff, for this long)."""
@@ -140,7 +143,7 @@ def _ms_stats(values_s: list[float]) -> dict:
     }
 
 
-def run_latency_bench(config, *, flights: int = 1, strategy: str | None = None, seed: int = 0,
+def run_latency_bench(config: AutolandConfig, *, flights: int = 1, strategy: str | None = None, seed: int = 0,
                       dry_run_s: float | None = None, progress: Callable[[str], None] = lambda message: None) -> dict:
     totals: list[float] = []
     parts: dict[str, list[float]] = {name: [] for name in PARTS}

@@ -28,7 +28,7 @@ import time
 from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import cast
+from typing import TYPE_CHECKING, cast
 
 import cv2
 import numpy as np
@@ -45,6 +45,9 @@ from autoland.sim.world import SimWorld
 from autoland.station.inputs import nav_sample_from_navdata
 from autoland.vision.detector import MarkerDetector
 from autoland.vision.pipeline import VisionPipeline
+
+if TYPE_CHECKING:
+    from autoland.params import AutolandConfig
 
 STAGES = ("pave", "decode", "gray", "detect", "pose", "estimator", "controller")
 SIZES = ((320, 240), (640, 360))
@@ -85,7 +88,7 @@ def _script(t: float, truth, duration_s: float):
     )
 
 
-def make_stream(config, width: int, height: int, frames: int, seed: int = 0) -> SyntheticStream:
+def make_stream(config: AutolandConfig, width: int, height: int, frames: int, seed: int = 0) -> SyntheticStream:
     sim = config.sim
     scenario = dataclasses.replace(sim.scenario, start_position_g_m=(0.12, -0.08, 1.3), start_yaw_rad=0.6,
                                    reported_yaw_at_start_rad=0.0)
@@ -269,7 +272,7 @@ def run_whole_untimed(
     return totals
 
 
-def run_floor(config, stream: SyntheticStream, clock=time.thread_time_ns) -> np.ndarray:
+def run_floor(config: AutolandConfig, stream: SyntheticStream, clock=time.thread_time_ns) -> np.ndarray:
     """Per-frame ns of the bare floor: H.264 decode + marker detection, nothing else."""
     decoder = H264Decoder()
     detector = MarkerDetector(config.marker, config.vision)
@@ -353,7 +356,7 @@ def bench_size(
     }
 
 
-def run_pipeline_bench(config, sizes=SIZES, frames: int = 300, rounds: int = 3, seed: int = 0,
+def run_pipeline_bench(config: AutolandConfig, sizes=SIZES, frames: int = 300, rounds: int = 3, seed: int = 0,
                        progress: Callable[[str], None] = lambda message: None) -> dict:
     cv2.setNumThreads(1)
     results = [bench_size(config, w, h, frames, rounds, seed, progress) for w, h in sizes]

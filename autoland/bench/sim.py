@@ -13,19 +13,24 @@ import dataclasses
 import math
 import statistics
 import time
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from autoland.frames import ground_from_body
 from autoland.params import load_config
+from autoland.sim.params import RenderDetail
 from autoland.sim.render import FloorRenderer
 from autoland.sim.world import SimWorld
 from autoland.types import FlightAction, PilotCommand
 from autoland.vision.camera import CameraModel
 
+if TYPE_CHECKING:
+    from autoland.params import AutolandConfig
 
-def render_times_ms(config, detail: str, frames: int = 300) -> dict[str, float]:
+
+def render_times_ms(config: AutolandConfig, detail: RenderDetail, frames: int = 300) -> dict[str, float]:
     camera = CameraModel.from_params(config.camera)
     renderer = FloorRenderer(camera, config.marker, dataclasses.replace(config.sim.render, detail=detail))
     rng = np.random.default_rng(0)
@@ -46,7 +51,7 @@ def render_times_ms(config, detail: str, frames: int = 300) -> dict[str, float]:
     return out
 
 
-def lockstep_flight(config, seconds: float, render: bool) -> tuple[float, int]:
+def lockstep_flight(config: AutolandConfig, seconds: float, render: bool) -> tuple[float, int]:
     """Wall seconds to fly `seconds` of simulated time: 5 ms world steps, PCMD every 30 ms,
     demo navdata at 15 Hz, and (if `render`) every 30 fps camera frame."""
     world = SimWorld(config, seed=1)

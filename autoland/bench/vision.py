@@ -17,6 +17,7 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, get_args
 
 import cv2
 import numpy as np
@@ -26,12 +27,16 @@ from autoland.frames import ground_from_body
 from autoland.sim.render import FloorRenderer
 from autoland.vision.camera import CameraModel
 from autoland.vision.detector import MarkerDetector
+from autoland.vision.params import CornerRefinement, PoseSolver
 from autoland.vision.pipeline import VisionPipeline
 from autoland.vision.pose import PoseError, PoseEstimator, _mirrored, ground_pose, marker_object_points
 
+if TYPE_CHECKING:
+    from autoland.params import AutolandConfig
+
 BANDS_M: tuple[tuple[float, float], ...] = ((0.2, 0.5), (0.5, 1.0), (1.0, 1.5), (1.5, 2.0))
-SOLVERS = ("epnp", "ippe_square")
-REFINEMENTS = ("none", "subpix", "contour", "apriltag")
+SOLVERS: tuple[PoseSolver, ...] = get_args(PoseSolver)
+REFINEMENTS: tuple[CornerRefinement, ...] = get_args(CornerRefinement)
 HINT_MODES = ("none", "imu", "imu_tilt")
 # Frames whose two planar solutions differ by less than this cannot meaningfully flip.
 FLIP_MIN_SEPARATION_RAD = math.radians(2.0)
@@ -46,8 +51,8 @@ ACCEPT_FLIP_RATE = 0.01
 class BenchSettings:
     frames_per_band: int = 400
     seed: int = 0
-    solvers: tuple[str, ...] = SOLVERS
-    refinements: tuple[str, ...] = REFINEMENTS
+    solvers: tuple[PoseSolver, ...] = SOLVERS
+    refinements: tuple[CornerRefinement, ...] = REFINEMENTS
     tilt_std_rad: float = math.radians(4.0)  # roll and pitch of a drone moving in slices
     tilt_max_rad: float = 0.2094  # control:euler_angle_max default (12 deg)
     hint_noise_rad: float = math.radians(0.5)  # navdata roll/pitch error
@@ -192,7 +197,7 @@ def _score(cell: _Cell, truth: TruePose, position: np.ndarray, chosen, other) ->
         cell.flipped += int(margin > separation / 2)
 
 
-def run_vision_bench(config, settings: BenchSettings = BenchSettings(), progress=None) -> dict:
+def run_vision_bench(config: AutolandConfig, settings: BenchSettings = BenchSettings(), progress=None) -> dict:
     """The whole benchmark; returns a JSON-ready dict (see `markdown_report`)."""
     camera = CameraModel.from_params(config.camera)
     renderer = FloorRenderer(camera, config.marker, config.sim.render)
@@ -296,7 +301,7 @@ def run_vision_bench(config, settings: BenchSettings = BenchSettings(), progress
     return result
 
 
-def _marker_free(config, renderer, settings: BenchSettings, rng, noise_rng) -> dict:
+def _marker_free(config: AutolandConfig, renderer, settings: BenchSettings, rng, noise_rng) -> dict:
     """Frames of the floor alone: the drone far from the marker, any height, tilt and yaw."""
     detector = MarkerDetector(config.marker, config.vision)
     frames: list[np.ndarray] = []
@@ -321,7 +326,7 @@ def _row(result: dict, band_index: int, refinement: str, solver: str, hint: str)
     return None
 
 
-def acceptance(result: dict, config) -> dict:
+def acceptance(result: dict, config: AutolandConfig) -> dict:
     """The acceptance figures at the default settings, each with pass/fail."""
     solver, refinement, mode = config.vision.pose_solver, config.vision.corner_refinement, default_hint_mode(config)
     checks = []
@@ -364,7 +369,7 @@ def acceptance(result: dict, config) -> dict:
     }
 
 
-def default_hint_mode(config) -> str:
+def default_hint_mode(config: AutolandConfig) -> str:
     if not config.vision.use_attitude_hint:
         return "none"
     return "imu_tilt" if config.vision.position_tilt == "imu" else "imu"
@@ -449,7 +454,7 @@ def markdown_report(result: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def sweep(config, key: str, values: list, settings: BenchSettings, progress=None) -> dict:
+def sweep(config: AutolandConfig, key: str, values: list, settings: BenchSettings, progress=None) -> dict:
     """One vision parameter varied at the default solver and refinement (how defaults were chosen)."""
     rows = []
     for value in values:
@@ -493,7 +498,7 @@ def sweep_markdown(result: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def rendered_fix_source(config, seed: int, h264: bool = True):
+def rendered_fix_source(config: AutolandConfig, seed: int, h264: bool = True):
     """A fix source for autoland.bench.flight_script.fly: each frame rendered at the truth
     of its capture time, streamed through H.264, processed by the vision pipeline with the latest
     navdata roll/pitch as the hint (as the station does)."""

@@ -5,17 +5,21 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from typing import TYPE_CHECKING
 
 import click
 
 from autoland.cli.output import UserFacingError
 from autoland.config import ConfigError, build_section, section_to_dict
 
+if TYPE_CHECKING:
+    from autoland.params import AutolandConfig
+
 # The runtime stack (OpenCV, PyAV, the simulator, the config's sections) is imported by the
 # command when it runs, so that the command line starts without it.
 
 
-def _marker_params(config, marker_size: float | None, dictionary: str | None):
+def _marker_params(config: AutolandConfig, marker_size: float | None, dictionary: str | None):
     from autoland.vision.params import MarkerParams
 
     data = section_to_dict(config.marker)

@@ -16,11 +16,15 @@ import json
 import signal
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
 from autoland.control.params import STRATEGY_NAMES
 from autoland.station import summary as codes
+
+if TYPE_CHECKING:
+    from autoland.params import AutolandConfig
 
 _EPILOG = "\b\nExit codes: " + "; ".join(f"{k} {v}" for k, v in codes.EXIT_CODE_TEXT.items())
 
@@ -47,7 +51,7 @@ LINK_SCHEMES = ("udp", "sim", "replay")
 
 
 @contextlib.contextmanager
-def open_link(uri: str, config, *, sim_seed: int = 0):
+def open_link(uri: str, config: AutolandConfig, *, sim_seed: int = 0):
     """(link, server or None) for a drone named by a URI, started; closed on exit.
 
       udp://HOST            the drone at HOST on its standard ports (udp:// alone: link.host)
@@ -105,12 +109,12 @@ def open_link(uri: str, config, *, sim_seed: int = 0):
             server.stop()
 
 
-def _drone(config, sim: bool, host: str | None, sim_seed: int):
+def _drone(config: AutolandConfig, sim: bool, host: str | None, sim_seed: int):
     """(link, server or None): the real drone at `host`, or a simulated one started here."""
     return open_link("sim://" if sim else f"udp://{host or config.link.host}", config, sim_seed=sim_seed)
 
 
-def _open_recorder(config, options: dict):
+def _open_recorder(config: AutolandConfig, options: dict):
     """The flight recorder (autoland/record/recorder.py), or None with --no-record (or config
     record.enabled false): a timestamped file in --record-dir (default record.directory, flights/)."""
     from autoland.cli import UserFacingError

@@ -30,7 +30,7 @@ import threading
 import time
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from mcap.opcode import Opcode
@@ -39,6 +39,9 @@ from mcap.writer import CompressionType, Writer
 
 from autoland.record.metadata import flight_metadata, software_versions
 from autoland.record.schemas import RAW_CHANNELS, RAW_ENCODING, derived_schema, derived_topic, raw_topic
+
+if TYPE_CHECKING:
+    from autoland.params import AutolandConfig
 
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 _STOP = object()
@@ -329,7 +332,7 @@ def flight_file_path(directory: str | Path, when: float | None = None) -> Path:
     return path
 
 
-def open_flight_recorder(config, *, record_dir: str | Path | None = None, enabled: bool | None = None,
+def open_flight_recorder(config: AutolandConfig, *, record_dir: str | Path | None = None, enabled: bool | None = None,
                          drone: Mapping[str, Any] | None = None, **metadata: Any) -> FlightRecorder | None:
     """The recorder `autoland fly` uses: None when recording is off (--no-record or config
     record.enabled false), else a FlightRecorder on a new timestamped file in record_dir (default

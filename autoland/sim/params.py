@@ -12,6 +12,8 @@ _PERCENT = {"min": 0, "max": 100}
 _GRAY = {"min": 0, "max": 255}
 
 
+RenderDetail = Literal["sensor", "stream"]
+
 @dataclass(frozen=True)
 class DynamicsParams:
     """The identified AR.Drone model of tum_ardrone (Engel, Sturm & Cremers), first-order lags."""
@@ -78,7 +80,7 @@ class RenderParams:
 
     # "sensor": render at the 320-pixel-wide sensor's detail and upscale x2 to the stream, as the
     # firmware does; "stream": render every stream pixel.
-    detail: Literal["sensor", "stream"]
+    detail: RenderDetail
     blur_sigma_px: float = field(metadata={**NON_NEGATIVE, "max": 100})  # optics, in rendered pixels
     noise_std: float = field(metadata={**NON_NEGATIVE, "max": 255})  # gray levels, in rendered pixels
     vignetting: float = field(metadata=FRACTION)  # brightness lost in the image corners

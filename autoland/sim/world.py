@@ -15,6 +15,7 @@ import math
 from collections import deque
 from dataclasses import dataclass, replace
 from enum import Enum
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -24,6 +25,9 @@ from autoland.sim.params import ScenarioParams, SimParams
 from autoland.sim.render import FloorRenderer
 from autoland.types import FlightAction, PilotCommand
 from autoland.vision.camera import CameraModel
+
+if TYPE_CHECKING:
+    from autoland.params import AutolandConfig
 
 # The contract's name for one flight's starting conditions (config `sim.scenario`).
 Scenario = ScenarioParams
@@ -183,7 +187,7 @@ class _Sample:
 class SimWorld:
     """One simulated AR.Drone 2.0 over a floor with the landing marker at G's origin."""
 
-    def __init__(self, config, seed: int, scenario: Scenario | None = None):
+    def __init__(self, config: AutolandConfig, seed: int, scenario: Scenario | None = None):
         self.config = config
         self.params: SimParams = config.sim
         self.scenario: Scenario = scenario if scenario is not None else self.params.scenario

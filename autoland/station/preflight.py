@@ -4,9 +4,13 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from autoland.ardrone.drone_link import DroneLink
 from autoland.ardrone.states import CtrlState, DroneState, ctrl_state_of, is_emergency
+
+if TYPE_CHECKING:
+    from autoland.params import AutolandConfig
 
 
 @dataclass
@@ -45,7 +49,7 @@ class PreflightReport:
 _STARTABLE = frozenset({CtrlState.LANDED, CtrlState.FLYING, CtrlState.HOVERING})
 
 
-def run_preflight(link: DroneLink, config, *, select_camera: bool = True) -> PreflightReport:
+def run_preflight(link: DroneLink, config: AutolandConfig, *, select_camera: bool = True) -> PreflightReport:
     """Navdata, video from the bottom camera, battery, emergency, ctrl state; never raises for a
     drone-side problem (those become `problems`)."""
     report = PreflightReport()

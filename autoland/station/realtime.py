@@ -24,6 +24,7 @@ import logging
 import threading
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from autoland.ardrone.drone_link import DroneLink, VideoFrame
 from autoland.ardrone.navdata import Navdata
@@ -43,6 +44,9 @@ from autoland.station.summary import flight_summary
 from autoland.types import FlightAction, NavSample, PilotCommand
 from autoland.vision.pipeline import VisionPipeline
 
+if TYPE_CHECKING:
+    from autoland.params import AutolandConfig
+
 log = logging.getLogger(__name__)
 
 # A received sample waiting for its hand-over: (sample, t_recv_s, sequence, ctrl_state_minor).
@@ -59,8 +63,8 @@ class RealtimeResult:
 
 
 class RealtimeStation:
-    def __init__(self, config, link: DroneLink, *, autopilot=None, strategy: str | None = None, recorder=None,
-                 status=None, clock=None, dry_run: bool = False):
+    def __init__(self, config: AutolandConfig, link: DroneLink, *, autopilot=None, strategy: str | None = None,
+                 recorder=None, status=None, clock=None, dry_run: bool = False):
         self.config = config
         self.link = link
         if autopilot is None:

@@ -16,12 +16,15 @@ import dataclasses
 import math
 import zlib
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from autoland.trials.params import TrialProfile
 from autoland.vision.camera import CameraModel
+
+if TYPE_CHECKING:
+    from autoland.params import AutolandConfig
 
 _CONDITIONS_STREAM = 0x7C0D  # SeedSequence keys: distinct streams from one user seed
 _TRIAL_STREAM = 0x7E1A
@@ -127,7 +130,7 @@ def start_pose_g(conditions: TrialConditions) -> tuple[tuple[float, float, float
     return (-d * math.cos(towards_marker), -d * math.sin(towards_marker), 0.0), heading_g
 
 
-def trial_configs(config, conditions: TrialConditions):
+def trial_configs(config: AutolandConfig, conditions: TrialConditions):
     """(world_config, station_config) for one trial.
 
     The world's config carries the true camera, marker and scenario; the station's is the

@@ -14,6 +14,7 @@ import os
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import cv2
 
@@ -22,6 +23,9 @@ from autoland.control.strategies import strategy_names
 from autoland.sim.world import SimWorld
 from autoland.station.lockstep import LockstepRuntime
 from autoland.trials.randomise import JitteredWorld, draw_conditions, trial_configs, trial_seed
+
+if TYPE_CHECKING:
+    from autoland.params import AutolandConfig
 
 
 @dataclass(frozen=True)
@@ -35,7 +39,7 @@ def known_strategies() -> tuple[str, ...]:
     return strategy_names()
 
 
-def make_autopilot(config, strategy: str) -> Autopilot:
+def make_autopilot(config: AutolandConfig, strategy: str) -> Autopilot:
     return Autopilot(config, strategy)
 
 
@@ -70,7 +74,7 @@ def judge(outcome, touchdown, camera_xy, trials_params) -> tuple[bool, bool, str
     return False, False, f"final error > {100 * trials_params.success_error_m:g} cm"
 
 
-def run_trial(config, profile_name: str, task: TrialTask, max_sim_time_s: float | None = None) -> dict:
+def run_trial(config: AutolandConfig, profile_name: str, task: TrialTask, max_sim_time_s: float | None = None) -> dict:
     """One landing; its record (seed, parameters, outcome) plus its wall time."""
     profile = config.trials.profiles[profile_name]
     conditions = draw_conditions(profile, task.seed, task.index)
@@ -131,7 +135,7 @@ def run_trial(config, profile_name: str, task: TrialTask, max_sim_time_s: float 
 _worker_state: dict = {}
 
 
-def _init_worker(config, profile_name: str, max_sim_time_s: float | None) -> None:
+def _init_worker(config: AutolandConfig, profile_name: str, max_sim_time_s: float | None) -> None:
     cv2.setNumThreads(1)  # one trial per core; OpenCV's own threads would only fight the others
     _worker_state.update(config=config, profile=profile_name, max_sim_time_s=max_sim_time_s)
 

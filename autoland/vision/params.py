@@ -9,6 +9,8 @@ import cv2
 
 from autoland.config import FRACTION, NON_NEGATIVE, POSITIVE
 
+PoseSolver = Literal["epnp", "ippe_square"]
+CornerRefinement = Literal["none", "subpix", "contour", "apriltag"]
 
 @dataclass(frozen=True)
 class CameraParams:
@@ -57,8 +59,8 @@ class MarkerParams:
 class VisionParams:
     """Detector and pose solver choices (see docs/vision.md for the measurements behind them)."""
 
-    pose_solver: Literal["epnp", "ippe_square"]
-    corner_refinement: Literal["none", "subpix", "contour", "apriltag"]
+    pose_solver: PoseSolver
+    corner_refinement: CornerRefinement
     min_marker_distance_rate: float = field(metadata={**NON_NEGATIVE, "max": 1})
     # cv2.aruco.DetectorParameters, same names in snake case (docs/vision.md: how each was chosen).
     adaptive_thresh_win_size_min: int = field(metadata={"min": 3})

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -10,6 +11,9 @@ from autoland.types import MarkerFix
 from autoland.vision.camera import CameraModel
 from autoland.vision.detector import MarkerDetector
 from autoland.vision.pose import PoseError, PoseEstimator
+
+if TYPE_CHECKING:
+    from autoland.params import AutolandConfig
 
 
 @dataclass
@@ -27,7 +31,7 @@ class VisionCounters:
 class VisionPipeline:
     """Marker detection and pose for the bottom camera, configured by `config` (AutolandConfig)."""
 
-    def __init__(self, config, camera: CameraModel | None = None):
+    def __init__(self, config: AutolandConfig, camera: CameraModel | None = None):
         self.camera = camera if camera is not None else CameraModel.from_params(config.camera)
         self.marker = config.marker
         self.vision = config.vision
