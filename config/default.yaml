@@ -294,7 +294,9 @@ link:
   video_port: 5555
   at_interval_s: 0.03              # protocol, section 1: every 20-30 ms (most drivers 30 ms)
   navdata_wake_after_s: 0.1        # protocol, section 2: re-send the wake-up after ~100 ms of silence
-  navdata_stale_restart_count: 30  # chosen: 2 s of demo navdata all "stale" = the drone restarted
+  navdata_sequence_window: 10000   # chosen: 50 s of full navdata lost at once; beyond it a packet is suspicious
+  navdata_resync_count: 3          # chosen: 3 suspicious packets in a row, in order = a new numbering
+  link_lost_s: 1.0                 # chosen: no navdata for 1 s = link lost, REF takeoff bit cleared (land)
   navdata_demo: true               # protocol, section 2: demo mode ~15 Hz
   config_ack_timeout_s: 0.5        # protocol, section 1: time out ~0.5-1 s and retry
   config_retries: 4                # chosen

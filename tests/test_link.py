@@ -351,7 +351,7 @@ def test_blocking_call_from_a_callback_is_refused_not_a_deadlock(drone, params):
 
 
 def test_acceptor_drops_an_equal_sequence_number_as_stale():
-    acceptor = NavdataAcceptor(stale_restart_count=5)
+    acceptor = NavdataAcceptor(resync_count=5, window=10000)
     assert acceptor.accept(7, com_watchdog=False).accepted
     assert not acceptor.accept(7, com_watchdog=False).accepted, "equal is not newer"
     assert not acceptor.accept(6, com_watchdog=False).accepted
@@ -359,7 +359,7 @@ def test_acceptor_drops_an_equal_sequence_number_as_stale():
 
 
 def test_acceptor_counts_losses_against_the_last_accepted_number_across_com_watchdog():
-    acceptor = NavdataAcceptor(stale_restart_count=5)
+    acceptor = NavdataAcceptor(resync_count=5, window=10000)
     acceptor.accept(10, com_watchdog=False)
     assert acceptor.accept(14, com_watchdog=False).lost == 3
     restarted = acceptor.accept(1, com_watchdog=True)  # the drone restarted its numbering
@@ -367,10 +367,135 @@ def test_acceptor_counts_losses_against_the_last_accepted_number_across_com_watc
     assert acceptor.accept(3, com_watchdog=False).lost == 1
 
 
-def test_acceptor_takes_a_silent_restart_after_enough_stale_packets():
-    acceptor = NavdataAcceptor(stale_restart_count=3)
+def test_acceptor_takes_a_silent_restart_after_enough_packets_in_order():
+    acceptor = NavdataAcceptor(resync_count=3, window=10000)
     acceptor.accept(500, com_watchdog=False)
     assert [acceptor.accept(s, com_watchdog=False).accepted for s in (1, 2)] == [False, False]
     third = acceptor.accept(3, com_watchdog=False)
     assert third.accepted and third.restart and third.lost == 0
     assert acceptor.accept(4, com_watchdog=False) == Verdict(accepted=True, lost=0)
+
+
+def test_acceptor_one_far_ahead_sequence_blanks_nothing():
+    acceptor = NavdataAcceptor(resync_count=3, window=10000)
+    assert acceptor.accept(500, com_watchdog=False).accepted
+    assert not acceptor.accept(0xFFFFFFFF, com_watchdog=False).accepted
+    assert acceptor.accept(501, com_watchdog=False) == Verdict(accepted=True, lost=0)
+    # Six of them among good packets: each dropped, every good one taken.
+    verdicts = []
+    for good in range(502, 508):
+        verdicts.append(acceptor.accept(0xFFFFFFFF, com_watchdog=True).accepted)
+        verdicts.append(acceptor.accept(good, com_watchdog=False).accepted)
+    assert verdicts == [False, True] * 6
+    # Within the window a jump is a loss, not a suspicion; beyond it, suspicious.
+    assert acceptor.accept(507 + 10000, com_watchdog=False) == Verdict(accepted=True, lost=1000)  # capped
+    assert not acceptor.accept(507 + 10000 + 10001, com_watchdog=False).accepted
+
+
+def test_acceptor_suspicious_packets_must_follow_each_other_to_resync():
+    acceptor = NavdataAcceptor(resync_count=3, window=10000)
+    acceptor.accept(50_000, com_watchdog=False)
+    # Scattered numbers far behind and far ahead never add up to a resync.
+    scattered = [7, 900_000, 3, 2_000_000, 5, 1]
+    assert not any(acceptor.accept(s, com_watchdog=False).accepted for s in scattered)
+    assert acceptor.accept(50_001, com_watchdog=False).accepted
+
+
+def test_acceptor_takes_a_restart_the_drone_announces_at_once():
+    acceptor = NavdataAcceptor(resync_count=3, window=10000)
+    acceptor.accept(123_456, com_watchdog=False)
+    booted = acceptor.accept(1, com_watchdog=False, bootstrap=True)
+    assert booted.accepted and not booted.restart and booted.lost == 0
+    assert acceptor.accept(2, com_watchdog=False).accepted
+    # A bootstrap or COM_WATCHDOG packet far from the start is no announcement.
+    assert not acceptor.accept(0xFFFFFFFF, com_watchdog=True, bootstrap=True).accepted
+
+
+# -- hostile senders and lost drones -----------------------------------------------------------
+
+
+FLYING = int(HEALTHY | DroneState.FLYING)
+
+
+def test_navdata_from_another_port_of_the_drone_is_ignored_and_counted(drone, params):
+    with open_link(drone, params) as link:
+        drone.send_demo(sequence=100)
+        assert wait_until(lambda: link.latest_navdata()[0].sequence == 100)
+        spoofer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        spoofer.bind(("127.0.0.1", 0))  # the drone's address, not its navdata port
+        try:
+            spoofer.sendto(demo_packet(FLYING, 101, major=3), ("127.0.0.1", link.navdata_local_port))
+            assert wait_until(lambda: link.health.navdata_foreign == 1)
+        finally:
+            spoofer.close()
+        assert link.latest_navdata()[0].sequence == 100
+        drone.send_demo(sequence=101)  # the drone's own 101 is still new
+        assert wait_until(lambda: link.latest_navdata()[0].sequence == 101)
+
+
+def test_one_datagram_with_sequence_0xffffffff_blanks_nothing(drone, params):
+    with open_link(drone, params) as link:
+        drone.send_demo(sequence=200)
+        assert wait_until(lambda: link.latest_navdata()[0].sequence == 200)
+        drone.send_demo(sequence=0xFFFFFFFF)
+        assert wait_until(lambda: link.health.navdata_stale == 1)
+        for sequence in range(201, 206):
+            drone.send_demo(sequence=sequence)
+            time.sleep(0.005)
+        assert wait_until(lambda: link.latest_navdata()[0].sequence == 205)
+        assert link.health.navdata_stale == 1 and link.health.navdata_sequence_restarts == 0
+
+
+def take_off(link: ArDroneLink, drone: ScriptedDrone) -> None:
+    """link.takeoff() against the scripted drone: it reports flying once bit 9 arrives."""
+    done = threading.Event()
+
+    def take_off_now() -> None:
+        link.takeoff(timeout_s=2.0)
+        done.set()
+
+    thread = threading.Thread(target=take_off_now, daemon=True)
+    thread.start()
+    assert wait_until(lambda: link.health.ref_takeoff)
+    while not done.is_set():
+        drone.send_demo(state=FLYING, major=3)
+        time.sleep(0.02)
+    thread.join()
+
+
+def last_ref(drone: ScriptedDrone) -> at.ParsedAtCommand:
+    with drone.lock:
+        return [c for c in drone.commands if c.name == "REF"][-1]
+
+
+def test_link_loss_clears_the_takeoff_bit(drone, params):
+    params = type(params)(**{**params.__dict__, "link_lost_s": 0.3})
+    with open_link(drone, params) as link:
+        take_off(link, drone)
+        drone.answer_wakeups = False  # silent from now on
+        silent_since = time.monotonic()
+        assert last_ref(drone).args[0] & at.REF_TAKEOFF_BIT
+        assert wait_until(lambda: not link.health.ref_takeoff, 2.0)
+        assert time.monotonic() - silent_since < 0.3 + 0.3
+        assert wait_until(lambda: not last_ref(drone).args[0] & at.REF_TAKEOFF_BIT)
+        assert link.health.navdata_link_losses >= 1 and link.health.takeoff_disarms == 1
+
+
+def test_close_sends_a_ref_without_the_takeoff_bit(drone, params):
+    with open_link(drone, params) as link:
+        take_off(link, drone)
+        assert last_ref(drone).args[0] & at.REF_TAKEOFF_BIT
+    assert not last_ref(drone).args[0] & at.REF_TAKEOFF_BIT
+
+
+def test_a_drone_seen_landed_or_restarting_is_not_re_armed(drone, params):
+    with open_link(drone, params) as link:
+        take_off(link, drone)
+        drone.send_demo(state=int(HEALTHY), major=2)  # landed by itself (its watchdog)
+        assert wait_until(lambda: not link.health.ref_takeoff)
+        take_off(link, drone)
+        drone.send(bootstrap_navdata_bytes(int(DroneState.NAVDATA_BOOTSTRAP | DroneState.COM_WATCHDOG), 1))
+        assert wait_until(lambda: not link.health.ref_takeoff)
+        assert link.health.drone_restarts_seen == 1 and link.health.takeoff_disarms == 2
+        time.sleep(0.2)
+        assert not last_ref(drone).args[0] & at.REF_TAKEOFF_BIT

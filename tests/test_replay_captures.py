@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import random
 
 import pytest
@@ -56,7 +57,9 @@ def test_real_navdata_replays_as_the_link_would_decode_it(tmp_path):
     path = tmp_path / "nav.mcap"
     _record_capture(path, NAVDATA, None)
     recording = read_recording(path)
-    drone = ReplayDrone(recording, params=load_config(base=recording.config()).link, realtime=False)
+    link = load_config(base=recording.config()).link
+    # The captures come from different drones: a window wide enough for their numbers to follow.
+    drone = ReplayDrone(recording, params=dataclasses.replace(link, navdata_sequence_window=2**31), realtime=False)
     samples = []
     drone.on_navdata(lambda navdata, t: samples.append(nav_sample_from_navdata(navdata, t, 0.04)))
     drone.start()
@@ -97,7 +100,9 @@ def test_replay_command_reports_what_a_raw_only_capture_holds(tmp_path):
     path = tmp_path / "both.mcap"
     _record_capture(path, NAVDATA, "felixge_node-ar-drone__pave-68.bin")
     report = replay_recording(read_recording(path))
-    assert report.counters.navdata_accepted == 4 and report.counters.frames_decoded == 5
+    # The last capture is 294 642 numbers ahead of the one before: outside the sequence window.
+    assert report.counters.navdata_accepted == 3 and report.counters.navdata_stale == 1
+    assert report.counters.frames_decoded == 5
     assert report.frames_processed == 5  # no /marker recorded: every decoded frame goes to vision
     text = "\n".join(report.lines())
-    assert "4 accepted" in text and "5 decoded" in text and "nothing recorded to compare with" in text
+    assert "3 accepted" in text and "5 decoded" in text and "nothing recorded to compare with" in text

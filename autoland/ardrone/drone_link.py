@@ -55,10 +55,13 @@ class LinkCounters:
     navdata_stale: int = 0  # sequence not greater than the last: dropped
     navdata_checksum_failures: int = 0
     navdata_malformed: int = 0
-    navdata_foreign: int = 0  # datagrams from another address than the drone's: ignored
+    navdata_foreign: int = 0  # datagrams from another address or port than the drone's navdata port: ignored
     navdata_wakeups: int = 0  # wake-ups sent (the first one included)
     navdata_sequence_restarts: int = 0  # the drone restarted its numbering without COM_WATCHDOG
     navdata_rebootstraps: int = 0  # the drone fell back to bootstrap mid-flight and was configured again
+    navdata_link_losses: int = 0  # times no navdata was accepted for link.link_lost_s
+    drone_restarts_seen: int = 0  # bootstrap or a new numbering while connected: the drone restarted
+    takeoff_disarms: int = 0  # the REF takeoff bit cleared by the link itself (link lost, restart, landed, close)
     at_datagrams: int = 0
     at_commands: int = 0
     at_send_errors: int = 0
@@ -85,6 +88,8 @@ class LinkHealth(LinkCounters):
     video_latency_s: float | None = None  # mean receive-to-decoded of the last frames
     video_latency_max_s: float | None = None
     video_fps: float | None = None  # published frames per second over the last frames
+    ref_takeoff: bool = False  # the REF the link repeats carries the takeoff bit
+    at_last_sequence: int = 0  # the sequence number of the last AT command sent
 
 
 def navdata_ctrl_state(navdata: Navdata) -> CtrlState | None:

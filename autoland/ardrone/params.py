@@ -17,8 +17,13 @@ class LinkParams:
     at_interval_s: float = field(metadata={"min": 0.005, "max": 0.1})
     # Navdata: the wake-up is re-sent after this long without a datagram.
     navdata_wake_after_s: float = field(metadata={**POSITIVE, "max": 3600})
-    # After this many stale datagrams in a row the drone has restarted its sequence: accept it.
-    navdata_stale_restart_count: int = field(metadata={"min": 1})
+    # Sequence rules (autoland.ardrone.acceptor): a packet is accepted within this many numbers
+    # ahead of the last one; this many suspicious packets in a row, following each other, are a
+    # restart of the numbering the drone did not announce.
+    navdata_sequence_window: int = field(metadata={"min": 1, "max": 2**31})
+    navdata_resync_count: int = field(metadata={"min": 1, "max": 1000})
+    # No navdata accepted for this long: the link clears the REF takeoff bit (the drone lands).
+    link_lost_s: float = field(metadata={**POSITIVE, "max": 3600})
     # Exit bootstrap into demo navdata (~15 Hz) or full navdata (~200 Hz).
     navdata_demo: bool
     # Config ACK handshake: wait this long for bit 6 after each CONFIG, resend up to `retries`.

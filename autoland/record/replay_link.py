@@ -80,7 +80,7 @@ class ReplayDrone:
         self.end_t_s = self._events[-1].t_s if self._events else 0.0
         self._index = 0
         self._now = self.start_t_s
-        self._acceptor = NavdataAcceptor(params.navdata_stale_restart_count)
+        self._acceptor = NavdataAcceptor(params.navdata_resync_count, params.navdata_sequence_window)
         self._video_stream = VideoStream(params.video_max_payload_bytes)  # one recorded connection
         self._navdata_taps: tuple[NavdataCallback, ...] = ()
         self._frame_taps: tuple[FrameCallback, ...] = ()
@@ -185,7 +185,8 @@ class ReplayDrone:
         except NavdataError:
             c.navdata_malformed += 1
             return
-        verdict = self._acceptor.accept(navdata.sequence, bool(navdata.state & DroneState.COM_WATCHDOG))
+        verdict = self._acceptor.accept(navdata.sequence, bool(navdata.state & DroneState.COM_WATCHDOG),
+                                        bool(navdata.state & DroneState.NAVDATA_BOOTSTRAP))
         if not verdict.accepted:
             c.navdata_stale += 1
             return

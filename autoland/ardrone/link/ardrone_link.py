@@ -12,6 +12,11 @@ This facade holds the protocol's handshakes: connect (navdata, then out of boots
 config ACK), takeoff, land, emergency and CONFIG, each waiting for navdata to confirm. Every time
 comes from the injected `clock` (monotonic by default). Nothing a drone (or anyone on its
 network) sends can raise out of a thread: malformed input is counted.
+
+The takeoff bit is set only by `takeoff()`. The link clears it by itself (the drone lands, and a
+drone that restarts stays on the floor) when no navdata is accepted for `link_lost_s`, when the
+drone is seen restarting (bootstrap navdata or a new numbering), when it is seen landed outside
+`takeoff()`, when `takeoff()` fails, and at `close()`.
 """
 
 from __future__ import annotations
@@ -65,8 +70,8 @@ class ArDroneLink:
     """Context-managed link to one drone; see the module docstring for its threads.
 
     `with ArDroneLink(params=...) as link:` connects and on exit stops the threads. Leaving the
-    block does not land a flying drone: its own 2 s com watchdog then hovers and lands it; call
-    land() first.
+    block clears the takeoff bit (one REF that tells a flying drone to land) but does not wait for
+    the landing: call land() first.
     """
 
     def __init__(
@@ -91,11 +96,14 @@ class ArDroneLink:
         self._threads: list[threading.Thread] = []
         self._started = False
         self._rebootstrapping = False
+        self._taking_off = False  # inside takeoff(): a landed drone with the takeoff bit set is expected
         self._tally = Tally()
         self._raw_taps = RawTaps(self._tally)
         self._at = AtSender(params.at_interval_s, clock, self._tally, self._raw_taps, self._stop)
         self._navdata = NavdataReceiver(params, clock, self._tally, self._raw_taps, self._stop,
-                                        on_com_watchdog=self._at.request_comwdg, on_bootstrap=self._bootstrap_seen)
+                                        on_com_watchdog=self._at.request_comwdg, on_bootstrap=self._bootstrap_seen,
+                                        on_link_lost=self._link_lost, on_restart=self._restart_seen)
+        self._navdata.subscribers = (self._watch_landed,)
         self._video = VideoReceiver(params, clock, self._tally, self._raw_taps, self._stop)
         self._config_lock = threading.Lock()  # one blocking CONFIG in flight (docs/protocol.md, section 1)
         self._config_ack_s: float | None = None
@@ -159,6 +167,24 @@ class ArDroneLink:
         self._rebootstrapping = True
         threading.Thread(target=self._leave_bootstrap_again, name="ardrone-rebootstrap", daemon=True).start()
 
+    def _link_lost(self) -> None:
+        """No navdata for link_lost_s (navdata thread): land, by REF without the takeoff bit."""
+        if self._at.disarm_takeoff():
+            log.warning("no navdata for %.1f s: takeoff bit cleared (the drone lands)", self.params.link_lost_s)
+
+    def _restart_seen(self) -> None:
+        """The drone restarted (navdata thread): it must not take off again unless takeoff() is called."""
+        with self._tally as c:
+            c.drone_restarts_seen += 1
+        if self._at.disarm_takeoff():
+            log.warning("the drone restarted: takeoff bit cleared")
+
+    def _watch_landed(self, navdata: Navdata, t_recv_s: float) -> None:
+        """A drone landed by itself (its watchdog, a restart) with our takeoff bit still set would
+        take off again when it re-arms: clear the bit."""
+        if not self._taking_off and navdata_landed(navdata) and self._at.disarm_takeoff():
+            log.warning("the drone is landed: takeoff bit cleared")
+
     def _leave_bootstrap_again(self) -> None:
         try:
             self.set_config("general:navdata_demo", self.params.navdata_demo)
@@ -170,7 +196,13 @@ class ArDroneLink:
             self._rebootstrapping = False
 
     def close(self) -> None:
-        """Stop the threads and close the sockets (idempotent)."""
+        """Clear the takeoff bit, stop the threads and close the sockets (idempotent)."""
+        if self._started and not self._stop.is_set():
+            self._at.disarm_takeoff()
+            try:
+                self._at.flush(wait=True)  # the REF without the takeoff bit leaves before the sender stops
+            except LinkError as exc:
+                log.debug("last REF not sent: %s", exc)
         self._stop.set()
         self._at.wake()
         self._video.wake()
@@ -227,6 +259,8 @@ class ArDroneLink:
             video_latency_s=latency,
             video_latency_max_s=latency_max,
             video_fps=fps,
+            ref_takeoff=self._at.takeoff_bit,
+            at_last_sequence=self._at.last_sequence,
         )
 
     # ---------------------------------------------------------------- guards and waits
@@ -274,13 +308,16 @@ class ArDroneLink:
             raise LinkError("takeoff: the drone is in emergency (navdata state bit 31); call reset_emergency() first")
         if navdata_airborne(navdata):
             return
-        self._set_control(takeoff=True, emergency=False, pilot=PilotCommand.hovering())
+        self._taking_off = True
         try:
+            self._set_control(takeoff=True, emergency=False, pilot=PilotCommand.hovering())
             self._expect(lambda nav: navdata_airborne(nav) or navdata_emergency(nav), timeout_s,
                          f"takeoff: not flying within {timeout_s} s")
-        except LinkTimeout:
-            self._set_control(takeoff=False)
+        except BaseException:
+            self._at.disarm_takeoff()
             raise
+        finally:
+            self._taking_off = False
         navdata = self._require_navdata("takeoff")
         if navdata_emergency(navdata):
             self._set_control(takeoff=False)

@@ -69,6 +69,28 @@ class AtSender:
                 self._pilot = pilot
         self.flush(wait=True)
 
+    def disarm_takeoff(self) -> bool:
+        """Clear the REF takeoff bit (the drone lands) without waiting for the datagram; whether it
+        was set. Safe from any thread, the navdata thread included."""
+        with self._cond:
+            was_set, self._ref_takeoff = self._ref_takeoff, False
+        if was_set:
+            with self._tally as c:
+                c.takeoff_disarms += 1
+            self.flush(wait=False)
+        return was_set
+
+    @property
+    def takeoff_bit(self) -> bool:
+        """Whether the repeated REF carries the takeoff bit."""
+        with self._cond:
+            return self._ref_takeoff
+
+    @property
+    def last_sequence(self) -> int:
+        """The sequence number of the last AT command sent (0: none yet)."""
+        return self._seq.last
+
     def send_queued(self, commands: list[at.AtCommand], wait: bool = True) -> None:
         with self._cond:
             if len(self._queued) > _MAX_QUEUED:

@@ -1,6 +1,7 @@
-"""The navdata receiver thread (UDP 5554): wake-up, foreign-address filter, the sequence rules of
-NavdataAcceptor, COM_WATCHDOG answers, re-wake after silence; keeps the latest packet, calls the
-subscribers, and lets the other threads wait for a packet that meets a condition."""
+"""The navdata receiver thread (UDP 5554): wake-up, the sender filter (the drone's address and
+navdata port only), the sequence rules of NavdataAcceptor, COM_WATCHDOG answers, re-wake after
+silence, the link-lost and restart signals; keeps the latest packet, calls the subscribers, and
+lets the other threads wait for a packet that meets a condition."""
 
 from __future__ import annotations
 
@@ -27,7 +28,8 @@ _WAIT_SLICE_S = 0.05  # waits re-check stop this often
 class NavdataReceiver:
     def __init__(self, params: LinkParams, clock: Callable[[], float], tally: Tally, taps: RawTaps,
                  stop: threading.Event, on_com_watchdog: Callable[[], None],
-                 on_bootstrap: Callable[[], None]) -> None:
+                 on_bootstrap: Callable[[], None], on_link_lost: Callable[[], None],
+                 on_restart: Callable[[], None]) -> None:
         self._params = params
         self._clock = clock
         self._tally = tally
@@ -35,19 +37,22 @@ class NavdataReceiver:
         self._stop = stop
         self._on_com_watchdog = on_com_watchdog
         self._on_bootstrap = on_bootstrap  # called for a bootstrap packet once `connected`
+        self._on_link_lost = on_link_lost  # no packet accepted for link_lost_s (once per silence)
+        self._on_restart = on_restart  # the drone restarted: bootstrap, or a new numbering
         self.connected = False
         self.subscribers: tuple[NavdataCallback, ...] = ()
         self._sock: socket.socket | None = None
         self._address: tuple[str, int] | None = None
         # Guarded by _cond.
         self._cond = threading.Condition()
-        self._acceptor = NavdataAcceptor(params.navdata_stale_restart_count)
+        self._acceptor = NavdataAcceptor(params.navdata_resync_count, params.navdata_sequence_window)
+        self._last_accepted_t: float | None = None
         self._latest: tuple[Navdata, float] | None = None
         self.index = 0  # accepted packets so far; waits compare against it
         self._intervals = RecentWindow()
 
     def open(self, address: tuple[str, int]) -> None:
-        """Bind the local socket; the drone answers the wake-up's source port."""
+        """Bind the local socket; the drone answers the wake-up's source port from `address`."""
         self._address = address
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.bind(("0.0.0.0", 0))
@@ -101,8 +106,10 @@ class NavdataReceiver:
     def run(self) -> None:
         sock = self._sock
         assert sock is not None and self._address is not None, "run() before open()"
-        drone_ip = self._address[0]
+        drone = self._address
         last_heard = self._send_wake_up()
+        started = self._clock()
+        link_lost = False
         while not self._stop.is_set():
             try:
                 data, address = sock.recvfrom(65536)
@@ -115,7 +122,7 @@ class NavdataReceiver:
                 time.sleep(0.01)
             now = self._clock()
             if data is not None:
-                if address[0] != drone_ip:
+                if address[:2] != drone:  # another host, or another port of the drone's
                     with self._tally as c:
                         c.navdata_foreign += 1
                 else:
@@ -128,6 +135,22 @@ class NavdataReceiver:
                         log.exception("navdata handling failed")
             if now - last_heard >= self._params.navdata_wake_after_s:
                 last_heard = self._send_wake_up()
+            with self._cond:
+                last_accepted = started if self._last_accepted_t is None else self._last_accepted_t
+            silent = now - last_accepted >= self._params.link_lost_s
+            if silent and not link_lost:
+                with self._tally as c:
+                    c.navdata_link_losses += 1
+                self._safe_call(self._on_link_lost, "link-lost handling")
+            link_lost = silent
+
+    def _safe_call(self, callback: Callable[[], None], what: str) -> None:
+        try:
+            callback()
+        except Exception:  # a bug there must not stop navdata
+            with self._tally as c:
+                c.callback_errors += 1
+            log.exception("%s failed", what)
 
     def _send_wake_up(self) -> float:
         assert self._sock is not None and self._address is not None
@@ -153,11 +176,11 @@ class NavdataReceiver:
                 c.navdata_malformed += 1
             return
         com_watchdog = bool(navdata.state & DroneState.COM_WATCHDOG)
-        if com_watchdog:
-            self._on_com_watchdog()  # the drone missed our commands: answer with COMWDG
+        bootstrap = bool(navdata.state & DroneState.NAVDATA_BOOTSTRAP)
         with self._cond:
-            verdict = self._acceptor.accept(navdata.sequence, com_watchdog)
+            verdict = self._acceptor.accept(navdata.sequence, com_watchdog, bootstrap)
             if verdict.accepted:
+                self._last_accepted_t = now
                 if self._latest is not None:
                     self._intervals.add(now - self._latest[1])
                 self._latest = (navdata, now)
@@ -170,6 +193,10 @@ class NavdataReceiver:
             c.navdata_lost += verdict.lost
             c.navdata_sequence_restarts += verdict.restart
             c.navdata_packets += 1
-        if self.connected and navdata.state & DroneState.NAVDATA_BOOTSTRAP:
+        if com_watchdog:
+            self._on_com_watchdog()  # the drone missed our commands: answer with COMWDG
+        if self.connected and (bootstrap or verdict.restart):
+            self._on_restart()
+        if self.connected and bootstrap:
             self._on_bootstrap()
         call_subscribers(self.subscribers, self._tally, "navdata", navdata, now)
