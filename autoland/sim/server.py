@@ -3,11 +3,14 @@
 The world is pure and knows nothing of time passing; this adapter steps it with the wall clock on
 its own thread and speaks the drone's protocol (docs/protocol.md) on three sockets:
 
-- AT (UDP): commands parsed one by one with the sequence rules (a seq not above the last is
-  ignored, seq 1 resets); REF, PCMD, PCMD_MAG, FTRIM, CONFIG (+ command ACK bit, CTRL 5),
+- AT (UDP): taken only from the first controller's IP address (as the real drone does; others
+  are counted and ignored); commands parsed one by one with the sequence rules (a seq not above
+  the last is ignored, seq 1 resets); REF, PCMD, PCMD_MAG, FTRIM, CONFIG (+ command ACK bit, CTRL 5),
   CONFIG_IDS, COMWDG. Silence sets state bit 30 after 50 ms and, after `com_watchdog_s`, the
   drone hovers and then lands by itself.
-- navdata (UDP): any short datagram is a wake-up and names the client; 24-byte bootstrap packets
+- navdata (UDP): a short datagram is a wake-up and names the client, which keeps the stream: a
+  wake-up from another address takes it over only while no controller is commanding the drone
+  (no AT for `com_watchdog_s`); 24-byte bootstrap packets
   until general:navdata_demo is configured, then demo (~15 Hz) or full (~200 Hz, honouring
   general:navdata_options) packets, each with the true state word and checksum.
 - video (TCP): the camera chosen by video:video_channel encoded as real H.264 (libx264 baseline,
@@ -81,6 +84,8 @@ class ServerStats:
     at_lost_fault: int = 0  # datagrams dropped by the at_loss fault
     configs: int = 0
     navdata_wakeups: int = 0
+    navdata_wakeups_refused: int = 0  # from another address than the client's while it is in control
+    at_foreign: int = 0  # AT datagrams from another IP than the first controller's: ignored
     navdata_garbage: int = 0
     navdata_sent: int = 0
     navdata_lost_fault: int = 0
@@ -247,6 +252,7 @@ class SimDroneServer:
 
         self._reset_protocol()
         self._nav_client = None
+        self._controller_ip: str | None = None  # the first AT sender's address; AT from others is ignored
         self._malformed_logged_t = -math.inf  # AT thread only
         self._malformed_suppressed = 0
         self._stall_until = 0.0
@@ -407,6 +413,7 @@ class SimDroneServer:
             self.world.reboot()
             self._reset_protocol()
             self._nav_client = None
+            self._controller_ip = None
             self._down_until = self._clock() + downtime_s
             self._stall_until = max(self._stall_until, self._down_until)
         self._bump("drone_restarts")
@@ -483,7 +490,7 @@ class SimDroneServer:
         sock = _started(self._at_sock)
         while not self._stop.is_set():
             try:
-                data, _ = sock.recvfrom(65536)
+                data, (sender_ip, _) = sock.recvfrom(65536)
             except TimeoutError:
                 continue
             except OSError:
@@ -493,6 +500,13 @@ class SimDroneServer:
             self._bump("at_datagrams")
             if self.restarting:
                 self._bump("at_while_restarting")
+                continue
+            with self._lock:
+                if self._controller_ip is None:
+                    self._controller_ip = sender_ip
+                foreign = sender_ip != self._controller_ip
+            if foreign:
+                self._bump("at_foreign")
                 continue
             with self._lock:
                 lost = self._faults.at_loss > 0 and self._rng_at.random() < self._faults.at_loss
@@ -554,6 +568,11 @@ class SimDroneServer:
                 self._bump("at_unknown")
                 return
             handler(command)
+
+    def _in_control(self) -> bool:
+        """Whether a controller is commanding the drone (an AT command within com_watchdog_s). Under _lock."""
+        last = self._last_command_t
+        return last is not None and self._clock() - last <= self.params.com_watchdog_s
 
     def _int_args(self, command: at.ParsedAtCommand, count: int) -> tuple[int, ...]:
         if len(command.args) < count or not all(isinstance(a, int) for a in command.args[:count]):
@@ -778,10 +797,12 @@ class SimDroneServer:
             if 0 < len(data) <= MAX_WAKE_UP_BYTES:
                 if self.restarting:
                     continue  # nobody listens while the firmware boots
-                # Any short datagram wakes the drone up; it answers to its source (docs/protocol.md, section 2).
+                # A short datagram wakes the drone up; it answers to its source (docs/protocol.md, section 2).
                 with self._lock:
-                    self._nav_client = address
-                self._bump("navdata_wakeups")
+                    taken = self._nav_client is not None and address != self._nav_client and self._in_control()
+                    if not taken:
+                        self._nav_client = address
+                self._bump("navdata_wakeups_refused" if taken else "navdata_wakeups")
             else:
                 self._bump("navdata_garbage")
 
