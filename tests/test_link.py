@@ -499,3 +499,58 @@ def test_a_drone_seen_landed_or_restarting_is_not_re_armed(drone, params):
         assert link.health.drone_restarts_seen == 1 and link.health.takeoff_disarms == 2
         time.sleep(0.2)
         assert not last_ref(drone).args[0] & at.REF_TAKEOFF_BIT
+
+
+class TricklingCamera:
+    """A TCP video port that sends one byte every `every_s` to each connection, never a frame."""
+
+    def __init__(self, every_s: float) -> None:
+        self.listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self.listener.bind(("127.0.0.1", 0))
+        self.listener.listen(4)
+        self.listener.settimeout(0.05)
+        self.every_s = every_s
+        self.connections = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    @property
+    def port(self) -> int:
+        return self.listener.getsockname()[1]
+
+    def _run(self) -> None:
+        clients: list[socket.socket] = []
+        next_byte = time.monotonic()
+        while not self._stop.is_set():
+            try:
+                client, _ = self.listener.accept()
+                clients.append(client)
+                self.connections += 1
+            except TimeoutError:
+                pass
+            if time.monotonic() >= next_byte:
+                next_byte += self.every_s
+                for client in list(clients):
+                    try:
+                        client.sendall(b"P")
+                    except OSError:
+                        clients.remove(client)
+        for client in clients:
+            client.close()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join()
+        self.listener.close()
+
+
+def test_video_reconnects_when_no_whole_frame_arrives_for_the_silence_timeout(drone, params):
+    params = type(params)(**{**params.__dict__, "video_silence_timeout_s": 0.6, "video_reconnect_delay_s": 0.05})
+    camera = TricklingCamera(every_s=0.2)  # a byte every third of the timeout: the stream never looks silent
+    try:
+        with ArDroneLink("127.0.0.1", drone.at_port, drone.navdata_port, camera.port, params=params) as link:
+            assert wait_until(lambda: link.health.video_silence_reconnects >= 2, 3.0)
+            assert wait_until(lambda: camera.connections >= 3, 1.0) and link.health.video_bytes > 0
+    finally:
+        camera.close()

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import dataclasses
 import struct
+import time
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from autoland.ardrone import pave
-from autoland.ardrone.pave import PaveError, PaveFrame, PaveSplitter, encode_pave
+from autoland.ardrone.pave import SIGNATURE, PaveError, PaveFrame, PaveSplitter, encode_pave
 from conftest import fixture_file
 
 # Deterministic (house rule): the same 200 examples every run, nothing stored between runs.
@@ -275,3 +276,19 @@ def test_bit_flips_and_truncations_of_real_captures_never_raise(name, draw):
         data[min(position, len(data) - 1)] ^= 1 << draw.draw(st.integers(0, 7))
     cut = draw.draw(st.integers(0, len(data)))
     _fuzz_split(bytes(data[:cut]), draw.draw(st.sampled_from([1000, 1460, 65536])))
+
+
+def test_a_flood_of_false_signatures_costs_bounded_cpu_and_the_stream_recovers():
+    false_header = SIGNATURE + b"\x02\x04" + struct.pack("<HI", 5, 0)  # header size 5: never a frame
+    floods = {"false headers": false_header * 5000, "signatures only": SIGNATURE * 16384}
+    frame = encode_pave(payload=b"\x00\x00\x00\x01" + bytes(200), frame_number=9)
+    for name, chunk in floods.items():
+        splitter = PaveSplitter()
+        started = time.process_time()
+        for _ in range(128):  # 5-8 MiB of garbage
+            assert splitter.feed(chunk[:65536]) == []
+        cpu_s = time.process_time() - started
+        assert cpu_s < 0.5, f"{name}: {cpu_s:.2f} s of CPU"  # ~10 ms; judged one by one it was ~2 s
+        assert splitter.flood_discards == 128 and splitter.buffered <= 3
+        frames = splitter.feed(frame)
+        assert [f.frame_number for f in frames] == [9], name

@@ -75,6 +75,8 @@ class LinkCounters:
     video_frames_dropped: int = 0  # never decoded: skipped to a newer IDR, or backlog overflow
     video_decode_errors: int = 0
     video_resyncs: int = 0
+    video_silence_reconnects: int = 0  # no whole frame for video_silence_timeout_s: reconnected
+    video_flood_discards: int = 0  # PaVE buffers dropped whole: too many false headers in one chunk
     callback_errors: int = 0
 
 

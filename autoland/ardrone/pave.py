@@ -38,6 +38,7 @@ CONTROL_LAST_FRAME = 1 << 1
 MIN_HEADER_BYTES = 64
 MAX_HEADER_BYTES = 128  # firmware sends 64 or 68; more is treated as corruption
 DEFAULT_MAX_PAYLOAD_BYTES = 1 << 20  # a 640x360 IDR is ~10-60 KiB
+MAX_CANDIDATES_PER_FEED = 64  # false "PaVE" signatures judged per chunk before it counts as a flood
 
 # Offsets 0..51; 46..47 are reserved (always zero on real streams); 52..header_size reserved.
 _FIXED = struct.Struct("<4sBBHIHHHHIIBBBBIIHBBBB2xI")
@@ -178,14 +179,23 @@ class PaveSplitter:
     """Whole frames out of arbitrary chunks of a PaVE byte stream. Never raises on the data.
 
     Memory is bounded: between calls it holds less than max_header_bytes + max_payload_bytes + 12
-    bytes (one frame in progress, plus the start of a header it cannot judge yet).
+    bytes (one frame in progress, plus the start of a header it cannot judge yet). So is the work
+    of one call: it judges at most `max_candidates_per_feed` "PaVE" signatures that turn out not to
+    start a frame; past that the data is a flood, and everything buffered is dropped
+    (`flood_discards`), a frame in progress included.
     """
 
-    def __init__(self, max_payload_bytes: int = DEFAULT_MAX_PAYLOAD_BYTES, max_header_bytes: int = MAX_HEADER_BYTES):
+    def __init__(self, max_payload_bytes: int = DEFAULT_MAX_PAYLOAD_BYTES, max_header_bytes: int = MAX_HEADER_BYTES,
+                 max_candidates_per_feed: int = MAX_CANDIDATES_PER_FEED):
         if max_payload_bytes < 0 or not MIN_HEADER_BYTES <= max_header_bytes <= 0xFFFF:
             raise ValueError(f"bad PaveSplitter bounds: payload {max_payload_bytes}, header {max_header_bytes}")
+        if max_candidates_per_feed < 1:
+            raise ValueError(f"max_candidates_per_feed must be >= 1, got {max_candidates_per_feed}")
         self.max_payload_bytes = max_payload_bytes
         self.max_header_bytes = max_header_bytes
+        self.max_candidates_per_feed = max_candidates_per_feed
+        self.flood_discards = 0
+        self._candidates_left = max_candidates_per_feed
         self.frames = 0
         self.bytes_skipped = 0
         self.resyncs = 0
@@ -203,6 +213,7 @@ class PaveSplitter:
         """Append a chunk; every frame completed by it, in stream order."""
         self._buffer += chunk
         self.bytes_fed += len(chunk)
+        self._candidates_left = self.max_candidates_per_feed
         frames = []
         while (frame := self._next_frame()) is not None:
             frames.append(frame)
@@ -215,6 +226,15 @@ class PaveSplitter:
         if not self._skipping:
             self.resyncs += 1
             self._skipping = True
+
+    def _false_header(self) -> bool:
+        """Count one signature that did not start a frame; True when this call's budget is spent."""
+        self._candidates_left -= 1
+        return self._candidates_left <= 0
+
+    def _discard_flood(self) -> None:
+        self._skip(len(self._buffer))
+        self.flood_discards += 1
 
     def _plausible(self, at: int) -> bool | None:
         """Whether a plausible header starts at `at` (None: not enough bytes yet to tell)."""
@@ -232,6 +252,8 @@ class PaveSplitter:
             verdict = self._plausible(at)
             if verdict is None or verdict:
                 return at, verdict
+            if self._false_header():
+                return -1, False  # a flood
             at = self._buffer.find(SIGNATURE, at + 1, stop)
         return None
 
@@ -254,6 +276,9 @@ class PaveSplitter:
             if plausible is None:
                 return None
             if not plausible:
+                if self._false_header():
+                    self._discard_flood()
+                    return None
                 self._skip(1)
                 continue
             header_size, payload_size = _SIZES.unpack_from(buf, 6)
@@ -266,6 +291,9 @@ class PaveSplitter:
             hit = self._embedded_header(max(header_size, self._scanned_to), search_to)
             if hit is not None:
                 at, verdict = hit
+                if at < 0:
+                    self._discard_flood()
+                    return None
                 if verdict:
                     self._skip(at)
                     continue

@@ -95,27 +95,31 @@ class VideoReceiver:
                 sock.close()
                 with self._tally as c:
                     c.video_resyncs += self._stream.splitter.resyncs
+                    c.video_flood_discards += self._stream.splitter.flood_discards
                     c.video_disconnects += 1
             self._stop.wait(params.video_reconnect_delay_s)
 
     def _receive(self, sock: socket.socket, generation: int) -> None:
+        """Until the connection ends, or no whole frame arrived for video_silence_timeout_s (bytes
+        that never complete a frame, a trickle or garbage, do not keep a dead stream alive)."""
         sock.settimeout(_RECEIVE_TIMEOUT_S)
         silence_s = self._params.video_silence_timeout_s
-        last_data = self._clock()
+        last_frame = self._clock()
         while not self._stop.is_set():
+            if self._clock() - last_frame > silence_s:
+                log.info("no whole video frame for %.1f s: reconnecting", silence_s)
+                with self._tally as c:
+                    c.video_silence_reconnects += 1
+                return
             try:
                 chunk = sock.recv(65536)
             except TimeoutError:
-                if self._clock() - last_data > silence_s:
-                    log.info("video silent for %.1f s: reconnecting", silence_s)
-                    return
                 continue
             except OSError:
                 return
             if not chunk:
                 return  # the drone closed the connection
             now = self._clock()
-            last_data = now
             with self._tally as c:
                 c.video_bytes += len(chunk)
             self._taps("video_in", now, chunk)
@@ -125,6 +129,7 @@ class VideoReceiver:
                 log.exception("PaVE splitter failed")
                 return
             if frames:
+                last_frame = now
                 self._queue(frames, now, generation)
 
     def _queue(self, frames: list[PaveFrame], t_recv_s: float, generation: int) -> None:
