@@ -35,7 +35,9 @@ def test_fly_sim_lands_on_the_marker_from_the_papers_start(tmp_path):
                                    "--record-dir", str(tmp_path)), capture_output=True, text=True, timeout=170)
     assert run.returncode == 0, run.stderr[-3000:]
     summary = json.loads(summary_path.read_text())
-    assert set(summary) == SUMMARY_FIELDS | {"sim_truth"}
+    assert set(summary) == SUMMARY_FIELDS | {"sim_truth", "recording"}
+    recording = summary["recording"]
+    assert recording["complete"] and recording["error"] is None and recording["path"].startswith(str(tmp_path))
     # The station's own belief: on the marker (within its 6.5 cm half-size, on_marker_radius_m).
     # Not held to 5 cm: below the blind height it dead-reckons on the flow, whose near-floor
     # spikes can move the estimate a few cm in the last 0.2 s (a CI flight: 3.4 -> 5.7 cm

@@ -199,17 +199,22 @@ def fly(sim, host, config_path, strategy, marker_id, marker_size, dry_run, summa
                            "abort: landing where it is (Ctrl-C again cuts the motors)")
 
         previous = signal.signal(signal.SIGINT, on_sigint)
+        recording: dict = {"path": None, "complete": False, "error": None}
         try:
             result = station.run()
         finally:
             signal.signal(signal.SIGINT, previous)
             if recorder is not None:
+                recording["path"] = str(recorder.path)
                 try:
                     stats = recorder.close()
+                    recording["complete"] = stats.dropped == 0
                     status.message(f"recorded {recorder.path} ({stats.written} messages"
                                    + (f", {stats.dropped} DROPPED)" if stats.dropped else ")"))
                 except OSError as exc:  # disk full ...: the flight itself went on
+                    recording["error"] = recorder.error or str(exc)
                     status.message(f"warning: {exc}")
+        result.summary["recording"] = recording
         truth = _sim_truth_line(server)
         if server is not None:
             result.summary["sim_truth"] = codes.sim_truth(server.touchdown)

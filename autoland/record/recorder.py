@@ -141,6 +141,7 @@ class FlightRecorder:
         self._schemas: dict[str, int] = {}
         self._closed = False
         self._error: BaseException | None = None
+        self._error_text: str | None = None  # kept after close() has raised _error
         self._thread = threading.Thread(target=self._run, name="flight-recorder", daemon=True)
         self._thread.start()
 
@@ -200,6 +201,12 @@ class FlightRecorder:
     @property
     def closed(self) -> bool:
         return self._closed
+
+    @property
+    def error(self) -> str | None:
+        """Why the writer stopped (disk full, ...) as soon as it did, in one line; None while it records.
+        The recording ends there; close() raises it as an OSError."""
+        return self._error_text
 
     def close(self, timeout_s: float = 10.0) -> RecorderStats:
         """Drain the queue, write the summary and footer, close the file. Idempotent."""
@@ -310,6 +317,7 @@ class FlightRecorder:
             self._writer.finish()
             self._file.truncate()  # the summary and footer are longer than the seal; never leave its end
         except BaseException as exc:  # disk full, closed file ...: surface it from close()
+            self._error_text = f"{type(exc).__name__}: {exc}"
             self._error = exc
             with self._lock:
                 self._closed = True

@@ -93,6 +93,7 @@ class RealtimeStation:
         self._latencies: list[float] = []
         self._subscribed = False
         self._failures = 0
+        self._recording_error: str | None = None  # the recorder's failure, once seen
 
     @property
     def vision(self) -> VisionPipeline:
@@ -263,6 +264,7 @@ class RealtimeStation:
                 sent = self.clock()
                 self._latencies.extend(sent - t for t in arrivals)
                 self._record(now, out, seen_transitions)
+                self._watch_recorder()
                 seen_transitions = len(self.autopilot.transitions)
                 self._show(now, out)
                 if self.autopilot.finished:
@@ -346,6 +348,17 @@ class RealtimeStation:
         for tr in new:
             self.recorder.derived("transition", tr.t_s, transition_message(tr.t_s, tr.state, tr.reason))
 
+    def _watch_recorder(self) -> None:
+        """A recorder that stopped (disk full ...) is shown at once; the flight goes on."""
+        if self.recorder is None or self._recording_error is not None:
+            return
+        error = getattr(self.recorder, "error", None)
+        if error is None:
+            return
+        self._recording_error = error
+        if self.status is not None:
+            self.status.message(f"warning: recording failed: {error} (the flight goes on)")
+
     def _show(self, now: float, out) -> None:
         if self.status is None:
             return
@@ -354,4 +367,6 @@ class RealtimeStation:
         latency_ms = 1000.0 * sum(recent) / len(recent) if recent else None
         text = format_status(out.state, out.height_m, out.marker_seen, out.error_m,
                              None if sample is None else sample.battery_pct, self.vision_hz(), latency_ms)
+        if self._recording_error is not None:
+            text += "  REC FAILED"
         self.status.update(now, out.state, text)
