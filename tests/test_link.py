@@ -494,8 +494,10 @@ def test_a_drone_seen_landed_or_restarting_is_not_re_armed(drone, params):
         drone.send_demo(state=int(HEALTHY), major=2)  # landed by itself (its watchdog)
         assert wait_until(lambda: not link.health.ref_takeoff)
         take_off(link, drone)
-        drone.send(bootstrap_navdata_bytes(int(DroneState.NAVDATA_BOOTSTRAP | DroneState.COM_WATCHDOG), 1))
+        for sequence in (1, 2, 3):  # booted: bootstrap packets, numbered from 1
+            drone.send(bootstrap_navdata_bytes(int(DroneState.NAVDATA_BOOTSTRAP | DroneState.COM_WATCHDOG), sequence))
         assert wait_until(lambda: not link.health.ref_takeoff)
+        assert wait_until(lambda: link.health.navdata_packets >= 3)
         assert link.health.drone_restarts_seen == 1 and link.health.takeoff_disarms == 2
         time.sleep(0.2)
         assert not last_ref(drone).args[0] & at.REF_TAKEOFF_BIT

@@ -47,6 +47,7 @@ class NavdataReceiver:
         self._cond = threading.Condition()
         self._acceptor = NavdataAcceptor(params.navdata_resync_count, params.navdata_sequence_window)
         self._last_accepted_t: float | None = None
+        self._last_bootstrap = False  # the last accepted packet was a bootstrap one
         self._latest: tuple[Navdata, float] | None = None
         self.index = 0  # accepted packets so far; waits compare against it
         self._intervals = RecentWindow()
@@ -195,7 +196,9 @@ class NavdataReceiver:
             c.navdata_packets += 1
         if com_watchdog:
             self._on_com_watchdog()  # the drone missed our commands: answer with COMWDG
-        if self.connected and (bootstrap or verdict.restart):
+        booted = bootstrap and not self._last_bootstrap  # a restart shows once, at its first bootstrap packet
+        self._last_bootstrap = bootstrap
+        if self.connected and (booted or verdict.restart):
             self._on_restart()
         if self.connected and bootstrap:
             self._on_bootstrap()
