@@ -176,6 +176,27 @@ control:
     battery_land_pct: 15.0         # below this: land where it is
     on_marker_radius_m: 0.065      # half the 13 cm marker: the camera centre is over it
     emergency_s: 1.0
+  evidence:                        # docs/control.md, "Evidence": navdata physics, touchdown, crash, obedience
+    max_vertical_accel_m_s2: 15.0  # chosen: free fall (9.81) plus the estimate's lag
+    height_noise_m: 0.15           # chosen: ultrasound 1 cm, x3 near the floor, x2.4 in the harsh profile, 2 samples
+    max_attitude_rate_rad_s: 10.0  # chosen: well above any tilt or turn the firmware flies
+    attitude_noise_rad: 0.1
+    max_accel_m_s2: 20.0           # chosen: 2 g of optical-flow velocity change
+    velocity_noise_m_s: 0.5        # chosen: flow noise 0.03 m/s, x3 near the floor, x2.4 harsh, many sigma
+    confirm_samples: 2             # one reading alone never cuts the motors
+    ground_effect_height_m: 0.3    # chosen: the zone the last readings must all lie in (paper 4.4: 20 cm)
+    ground_effect_window_s: 0.2
+    max_descent_speed_m_s: 1.0     # chosen: control_vz_max 0.7 m/s plus margin
+    vision_margin_m: 0.1           # chosen: vision's height error at 0.3 m is a few cm
+    fall_speed_m_s: 1.2            # chosen: faster than any commanded descent
+    fall_drop_m: 0.3               # chosen: twice the cut height: a cut at 15 cm drops 15 cm
+    crash_height_m: 0.4            # chosen: "landed" reported this high is no landing
+    disobey_s: 1.0                 # chosen: the vertical lag is 0.71 s
+    disobey_m: 0.3                 # chosen: an overshoot of the 1.3 m climb is ~8 cm
+    disobey_gaz: 0.1
+    land_follow_s: 1.5             # chosen: the firmware answers a LAND within a few navdata
+    takeoff_follow_s: 3.0          # chosen: spin-up included
+    lost_control_timeout_s: 10.0
   # Baselines beside ours (issue 7): the published precision landings, their defaults.
   px4:                             # PX4 navigator PrecLand (precland.cpp, precland_params.c)
     hacc_rad_m: 0.2                # PLD_HACC_RAD: descend once this close on each axis ...

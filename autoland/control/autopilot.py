@@ -5,7 +5,8 @@
                                                         v  | re-centre
                                                       DESCEND -> TOUCHDOWN -> LANDED
     failsafes: HOLD -> REACQUIRE (marker lost, retried), LAND_HERE (battery, abort, timeout,
-    retries exhausted), LINK_LOST (no navdata), EMERGENCY (second abort)
+    retries exhausted), LINK_LOST (no navdata), EMERGENCY (second abort), LOST_CONTROL
+    (the drone fell, went into an emergency not ordered, or stopped obeying: land, report it)
 
 Pure: inputs come in through `on_navdata` and `on_frame` with their capture times, `step(now_s)`
 returns what to send. What it knows each tick is perception.py's `Percept`; DESCEND is
@@ -56,7 +57,7 @@ class Autopilot:
         self._yaw_pid = Pid(traits.yaw_gains, angle=True)  # eq. 26
 
         self._p: Percept = self.perception.sense(0.0)  # this tick's knowledge
-        self.failsafes = Failsafes(self.failsafe, self.phases, dry_run)
+        self.failsafes = Failsafes(self.failsafe, self.phases, dry_run, config.control.evidence)
         self._retries = 0
         self._resume_state = State.CENTRE
         self._align_given_up = False
@@ -107,6 +108,15 @@ class Autopilot:
     def retries(self) -> int:
         return self._retries
 
+    @property
+    def counters(self) -> dict[str, int]:
+        """What the evidence rules dropped or refused this flight (for the station's summary)."""
+        counts = self.perception.plausibility.counts
+        return {
+            "navdata_rejected": counts.rejected,
+            "cuts_refused": self.descent.cuts_refused,
+        }
+
     def time_in_state(self, now_s: float) -> float:
         return self._machine.time_in_state(now_s)
 
@@ -116,6 +126,7 @@ class Autopilot:
         self._p = self.perception.sense(now_s)
         action, command = self._machine.step(now_s, self._failsafe_guard)
         assert self._machine.state is not None
+        self.failsafes.watch.sent(now_s, action, command)
         p = self._p
         return ControlOutput(action, command, self._machine.state, p.height_m, self._error_m(), p.marker_seen,
                              p.yaw_error_rad)
@@ -228,6 +239,10 @@ class Autopilot:
             State.LINK_LOST: StateSpec(
                 none, self._step_link_lost, fs.link_lost_timeout_s,
                 lambda now: finish("link_lost", f"navdata did not come back within {fs.link_lost_timeout_s:g} s"),
+            ),
+            State.LOST_CONTROL: StateSpec(
+                lambda now: FlightAction.LAND, self._step_lost_control, self.control.evidence.lost_control_timeout_s,
+                lambda now: finish(self._result(), "lost control: the drone not seen down"),
             ),
             State.EMERGENCY: StateSpec(
                 lambda now: FlightAction.EMERGENCY, hover, fs.emergency_s,
@@ -411,11 +426,17 @@ class Autopilot:
 
     def _step_touchdown(self, now_s: float) -> PilotCommand | Go:
         nav = self._p.nav
-        if self._cut_used and (nav is None or nav.emergency or not nav.airborne):
+        if self._cut_used and (nav is None or nav.emergency or not nav.airborne) and self._down():
             return Go(State.LANDED, "motors cut")
         if not self._cut_used and nav is not None and nav.landed:
             return Go(State.LANDED, "the drone reports landed")
         return PilotCommand.hovering()
+
+    def _down(self) -> bool:
+        """The last ultrasound reading is near the floor: a cut far above it has had the time to
+        show as the fall it is (failsafe.py's crash verdict) before the flight ends."""
+        received = self._p.received_heights
+        return not received or received[-1][1] < self.control.evidence.fall_drop_m
 
     def _enter_landed(self, now_s: float) -> FlightAction:
         if self._touchdown is None:
@@ -466,6 +487,12 @@ class Autopilot:
                 self._resume_state = State.CENTRE
                 return Go(State.HOLD, "navdata back; flying: holding to re-establish the marker")
             return self.failsafes.finish("link_lost", "navdata back, the drone is no longer flying")
+        return PilotCommand.hovering()
+
+    def _step_lost_control(self, now_s: float) -> PilotCommand | Go:
+        nav = self._p.nav
+        if nav is not None and (nav.landed or (nav.emergency and not nav.airborne)):
+            return self.failsafes.finish(self._result(), f"{self.failsafes.reason}: the drone is down")
         return PilotCommand.hovering()
 
     def _enter_done(self, now_s: float) -> FlightAction:

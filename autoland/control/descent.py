@@ -48,10 +48,15 @@ class DescentController:
         self.recovered = False  # one recovery per descent
         self.levelled = False  # below level_below_m in this descent: flown level to the cut
         self.progress = (0.0, math.inf)  # last time the descent sank descend_progress_m, and the height then
+        self.evidence = control.evidence
+        self.started = (0.0, math.inf)  # (time, height) this descent began
+        self.cuts_refused = 0  # ticks the height said "cut" but the rest of the evidence did not
+        self.refusal = ""  # why, the last time
 
     def enter(self, now_s: float, height_m: float | None) -> None:
         self.pid.reset()
         self.progress = (now_s, math.inf if height_m is None else height_m)
+        self.started = self.progress
         self.levelled = False
         self.recover_since = None
         self.recovered = False
@@ -78,13 +83,13 @@ class DescentController:
 
     def step(self, now_s: float, p: Percept) -> DescentCommand | Go | MarkerLost:
         ph, traits, strategy = self.phases, self.traits, self.strategy
-        cut_height = self.control.cut_height_m
         assert p.height_m is not None and p.nav is not None, "DESCEND needs an estimate"
         height = p.height_m
         own = strategy.descend(p.situation(self.blind(p)))  # the px4 / ardupilot baselines' own descent
         if own is not None:
-            if height < cut_height:
-                return Go(State.TOUCHDOWN, f"height {height:.3f} m < {cut_height:g} m")
+            cut = self.touchdown(now_s, p, ultrasound=False)
+            if cut is not None:
+                return cut
             if own.lost:
                 return MarkerLost()
             return DescentCommand(own.demand_g, own.climb, steer_yaw=False)
@@ -109,8 +114,9 @@ class DescentController:
             self.recover_since = None  # not seen again: descend blind after all
         recovering = blind and self.recover_since is not None
         lowest = min(height, p.nav.height_m)  # the fused height lags the ultrasound near the floor
-        if lowest < cut_height:
-            return Go(State.TOUCHDOWN, f"height {lowest:.3f} m < {cut_height:g} m")
+        cut = self.touchdown(now_s, p, ultrasound=True)
+        if cut is not None:
+            return cut
         error = self._error_m(p)
         scale = p.scale
         if not self.precision_done and height <= ph.precision_height_m:
@@ -152,6 +158,46 @@ class DescentController:
             # the drone by cm/s within the last half second (measured).
             demand = strategy.feed_forward() if ph.level_keeps_trim else np.zeros(2)
         return DescentCommand(demand, climb, steer_yaw=p.reference_point_valid)
+
+    def touchdown(self, now_s: float, p: Percept, ultrasound: bool) -> Go | None:
+        """TOUCHDOWN when the evidence agrees: the fused height below the cut height, or (with
+        `ultrasound`, as the fused height lags it near the floor) the last `confirm_samples`
+        accepted readings below it; and the readings of the last `ground_effect_window_s` inside
+        the ground-effect zone, enough time since the descent began, no recent marker fix higher
+        than the fastest descent allows."""
+        e, cut_height = self.evidence, self.control.cut_height_m
+        assert p.height_m is not None
+        recent = p.heights[-e.confirm_samples:]
+        confirmed = ultrasound and len(recent) == e.confirm_samples and all(h < cut_height for _, h in recent)
+        if not (p.height_m < cut_height or confirmed):
+            return None
+        height = max(h for _, h in recent) if confirmed else p.height_m
+        refusal = self._refusal(now_s, p)
+        if refusal is not None:
+            self.cuts_refused += 1
+            self.refusal = f"height {height:.3f} m < {cut_height:g} m but {refusal}"
+            return None
+        return Go(State.TOUCHDOWN, f"height {height:.3f} m < {cut_height:g} m")
+
+    def _refusal(self, now_s: float, p: Percept) -> str | None:
+        """What contradicts a touchdown now (None: nothing)."""
+        e, cut_height = self.evidence, self.control.cut_height_m
+        if p.heights:
+            last_t = p.heights[-1][0]
+            zone = [h for t, h in p.heights if t >= last_t - e.ground_effect_window_s]
+            if max(zone) >= e.ground_effect_height_m:
+                return f"the ultrasound read {max(zone):.2f} m within {e.ground_effect_window_s:g} s"
+        t0, h0 = self.started
+        needed_s = (h0 - cut_height) / e.max_descent_speed_m_s
+        if math.isfinite(needed_s) and now_s - t0 < needed_s:
+            return f"{now_s - t0:.2f} s since the descent began at {h0:.2f} m (at least {needed_s:.2f} s)"
+        fix = p.last_fix
+        if fix is not None:
+            fix_height = float(fix.camera_position_g_m[2])
+            lowest = fix_height - e.max_descent_speed_m_s * max(0.0, now_s - fix.t_capture_s)
+            if lowest > cut_height + e.vision_margin_m:
+                return f"vision saw the marker from {fix_height:.2f} m {now_s - fix.t_capture_s:.2f} s ago"
+        return None
 
     def _error_m(self, p: Percept) -> float:
         error = p.error_m(self.blind(p))

@@ -32,10 +32,12 @@ RESULTS = (
     "takeoff_failed",
     "refused",  # the drone was not in a state to take off
     "dry_run",
+    "crashed",  # the drone fell, was cut far above the floor, or went into an emergency not ordered
+    "lost_control",  # the drone stopped obeying (landing by itself, ignoring a LAND, climbing against us)
 )
 
 # Results in which the drone never touched down under the autopilot's landing.
-NOT_LANDED = ("link_lost", "takeoff_failed", "refused", "dry_run")
+NOT_LANDED = ("link_lost", "takeoff_failed", "refused", "dry_run", "crashed", "lost_control")
 
 
 @dataclass(frozen=True)

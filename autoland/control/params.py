@@ -211,6 +211,44 @@ class FailsafeParams:
 
 
 @dataclass(frozen=True)
+class EvidenceParams:
+    """What the autopilot believes of the drone (docs/control.md, "Evidence"): which navdata
+    samples are physics, what a touchdown needs, what a crash and a disobeying drone look like."""
+
+    # A sample is rejected (and counted) when a field moved from the last accepted one by more
+    # than physics allows over the time between them, plus the sensor's noise.
+    max_vertical_accel_m_s2: float = field(metadata=_POSITIVE)  # the height beyond v dt
+    height_noise_m: float = field(metadata=_NON_NEGATIVE)
+    max_attitude_rate_rad_s: float = field(metadata=_POSITIVE)
+    attitude_noise_rad: float = field(metadata=_NON_NEGATIVE)
+    max_accel_m_s2: float = field(metadata=_POSITIVE)  # the optical-flow velocity
+    velocity_noise_m_s: float = field(metadata=_NON_NEGATIVE)
+    # The motor cut: this many accepted ultrasound readings in a row below the cut height (or
+    # the fused height below it), the readings of the last `ground_effect_window_s` all inside
+    # the ground-effect zone, the time since the descent began enough at `max_descent_speed_m_s`,
+    # and a recent marker fix no higher than that speed allows plus `vision_margin_m`.
+    confirm_samples: int = field(metadata={"min": 1})
+    ground_effect_height_m: float = field(metadata=_POSITIVE)
+    ground_effect_window_s: float = field(metadata=_NON_NEGATIVE)
+    max_descent_speed_m_s: float = field(metadata=_POSITIVE)
+    vision_margin_m: float = field(metadata=_NON_NEGATIVE)
+    # A crash: the ultrasound dropping `fall_drop_m` faster than `fall_speed_m_s`, or the drone
+    # reporting landed while the estimate is above `crash_height_m`.
+    fall_speed_m_s: float = field(metadata=_POSITIVE)
+    fall_drop_m: float = field(metadata=_POSITIVE)
+    crash_height_m: float = field(metadata=_POSITIVE)
+    # A drone that no longer obeys: the height moving `disobey_m` against a climb command of at
+    # least `disobey_gaz` held for `disobey_s` or longer; the control state not
+    # following a LAND within `land_follow_s`, a TAKEOFF within `takeoff_follow_s`.
+    disobey_s: float = field(metadata=_POSITIVE)
+    disobey_m: float = field(metadata=_POSITIVE)
+    disobey_gaz: float = field(metadata=_FRACTION)
+    land_follow_s: float = field(metadata=_POSITIVE)
+    takeoff_follow_s: float = field(metadata=_POSITIVE)
+    lost_control_timeout_s: float = field(metadata=_POSITIVE)  # LOST_CONTROL: landing, then give up
+
+
+@dataclass(frozen=True)
 class VelocityBiasParams:
     """The optical-flow bias learnt against vision (autoland/control/bias.py)."""
 
@@ -243,6 +281,7 @@ class ControlParams:
     pid: ContinuousPidParams
     predictive: PredictiveParams
     failsafe: FailsafeParams
+    evidence: EvidenceParams
     velocity_bias: VelocityBiasParams
     # The baselines' parameters (autoland/control/baseline_params.py).
     px4: Px4Params | None = None

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import numpy as np
 
 from autoland.control.bias import VelocityBiasObserver
+from autoland.control.plausibility import NavdataPlausibility
 from autoland.frames import rotate_xy, wrap_angle
 from autoland.types import MarkerFix, NavSample
 
@@ -23,6 +24,8 @@ if TYPE_CHECKING:
     from autoland.params import AutolandConfig
 
 FixPoint = tuple[float, float, float]  # (t_capture_s, x, y) of the camera centre in G at a fix
+HeightPoint = tuple[float, float]  # (t_capture_s, ultrasound height m) of an accepted navdata sample
+HEIGHT_HISTORY_S = 2.0  # the accepted ultrasound readings a percept carries (touchdown and fall evidence)
 
 
 def fixes_since(fixes: tuple[FixPoint, ...], t_s: float, in_order: bool = True) -> tuple[FixPoint, ...]:
@@ -112,6 +115,15 @@ class Percept:
     fixes_in_order: bool
     sighted: View  # the estimate, its bias drift taken back while the marker is lost
     dead_reckoned: View | None  # the last fix plus the optical flow since (None without a fix)
+    # The accepted ultrasound readings of the last HEIGHT_HISTORY_S, oldest first; and every
+    # finite reading received, accepted or not (what a fall is judged on: plausibility.py may
+    # reject the fastest part of one).
+    heights: tuple[HeightPoint, ...] = ()
+    received_heights: tuple[HeightPoint, ...] = ()
+    navdata_rejected: int = 0  # samples dropped as impossible physics (plausibility.py), this flight
+
+    def heights_since(self, t_s: float) -> tuple[HeightPoint, ...]:
+        return tuple(point for point in self.heights if point[0] >= t_s)
 
     def view(self, blind: bool) -> View:
         if blind and self.dead_reckoned is not None:
@@ -177,11 +189,22 @@ class Perception:
         self.frames = 0
         self.last_fix: MarkerFix | None = None
         self._estimate_yaw: float | None = None  # the last tick's estimated yaw
+        self._vz_m_s = 0.0  # the last tick's estimated vertical speed: what the next sample is judged by
+        self.plausibility = NavdataPlausibility(control.evidence)
+        self._heights: deque[HeightPoint] = deque()
+        self._received_heights: deque[HeightPoint] = deque()
 
     # ------------------------------------------------------------------ inputs
 
     def on_navdata(self, sample: NavSample) -> None:
+        """A sample that physics allows goes on to the estimator; one that it does not is counted."""
+        point = (sample.t_capture_s, sample.height_m)
+        if math.isfinite(point[0]) and math.isfinite(point[1]):
+            _append_recent(self._received_heights, point)
+        if not self.plausibility.accept(sample, self._vz_m_s):
+            return
         self.nav = sample
+        _append_recent(self._heights, point)
         self.nav_count += 1
         vx, vy, _ = sample.velocity_body_m_s
         self._nav_window.append((sample.t_capture_s, vx, vy))
@@ -217,6 +240,7 @@ class Perception:
         else:
             height = float(estimate.position_g_m[2])
             vz = float(estimate.velocity_g_m_s[2])
+            self._vz_m_s = vz if math.isfinite(vz) else 0.0
             vx, vy = np.asarray(estimate.velocity_g_m_s, dtype=float)[:2].tolist()
             self._estimate_yaw = float(estimate.yaw_rad)
             self._estimate_bias.add_velocity_xy(now_s, vx, vy)
@@ -252,6 +276,9 @@ class Perception:
             fixes_in_order=self._fixes_in_order,
             sighted=sighted,
             dead_reckoned=dead_reckoned,
+            heights=tuple(self._heights),
+            received_heights=tuple(self._received_heights),
+            navdata_rejected=self.plausibility.counts.rejected,
         )
 
     # ------------------------------------------------------------- knowledge
@@ -349,6 +376,13 @@ class Perception:
         # The bias turned into the body frame.
         b0, b1 = rotate_xy(*self._bias_xy(self._flow_bias, yaw), -yaw)
         return math.hypot(mx, my), math.hypot(mx - b0, my - b1)
+
+
+def _append_recent(heights: deque[HeightPoint], point: HeightPoint) -> None:
+    """Append, dropping the readings older than HEIGHT_HISTORY_S before it."""
+    heights.append(point)
+    while heights and not heights[0][0] >= point[0] - HEIGHT_HISTORY_S:
+        heights.popleft()
 
 
 class CommandedVelocityObserver:

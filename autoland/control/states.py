@@ -31,6 +31,7 @@ class State(str, Enum):
     LAND_HERE = "LAND_HERE"  # battery, abort, timeout, retries exhausted
     LINK_LOST = "LINK_LOST"  # no navdata
     EMERGENCY = "EMERGENCY"  # second abort: motors cut
+    LOST_CONTROL = "LOST_CONTROL"  # the drone no longer obeys, or crashed: land, report it
     DONE = "DONE"
 
 

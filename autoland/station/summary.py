@@ -14,6 +14,8 @@ EXIT_ABORTED = 5  # Ctrl-C: landed where it was (a second Ctrl-C: motors cut)
 EXIT_TIMEOUT = 6  # the mission or a phase ran out of time; landed where it was
 EXIT_OFF_MARKER = 7  # landed, but not on the marker (marker lost, low battery, inaccurate)
 EXIT_TAKEOFF_FAILED = 8  # the drone did not take off
+EXIT_CRASHED = 9  # the drone fell, was cut far above the floor, or went into an emergency not ordered
+EXIT_LOST_CONTROL = 10  # the drone stopped obeying (landing by itself, ignoring a LAND, climbing against us)
 
 EXIT_CODE_TEXT = {
     EXIT_LANDED: "landed on the marker",
@@ -25,6 +27,8 @@ EXIT_CODE_TEXT = {
     EXIT_TIMEOUT: "timeout",
     EXIT_OFF_MARKER: "landed off the marker",
     EXIT_TAKEOFF_FAILED: "takeoff failed",
+    EXIT_CRASHED: "crashed",
+    EXIT_LOST_CONTROL: "lost control",
 }
 
 
@@ -45,6 +49,8 @@ def exit_code(outcome) -> int:
         "takeoff_failed": EXIT_TAKEOFF_FAILED,
         "marker_lost": EXIT_OFF_MARKER,
         "battery_low": EXIT_OFF_MARKER,
+        "crashed": EXIT_CRASHED,
+        "lost_control": EXIT_LOST_CONTROL,
     }.get(result, EXIT_ERROR)
 
 
