@@ -218,12 +218,14 @@ def test_marker_hidden_briefly_is_held_then_the_landing_resumes(config):
     assert pilot.outcome.result == "landed" and pilot.outcome.on_marker
 
 
-def test_navdata_stopping_commands_hover_and_reports_link_lost(config):
+def test_navdata_stopping_commands_a_land_and_reports_link_lost(config):
     pilot, drone, log = fly(config, navdata_stops_at=9.0, duration_s=30)
     lost = next(tr for tr in pilot.transitions if tr.state == "LINK_LOST")
     assert 9.0 + config.control.failsafe.link_lost_s <= lost.t_s + config.estimator.navdata_delay_s < 9.0 + 0.7
-    after = [out for t, out in log if t > lost.t_s]
-    assert after and all(out.command.hover for out in after)
+    after = [out for t, out in log if t >= lost.t_s]
+    assert after and all(out.command.hover for out in after)  # no stale demand beside the LAND
+    assert [out.action for out in after if out.action is not FlightAction.NONE] == [FlightAction.LAND]
+    assert drone.major == 2  # the stand-in heard the LAND: it is on the floor
     assert pilot.outcome.result == "link_lost" and not pilot.outcome.landed
 
 

@@ -70,7 +70,7 @@ def test_marker_hidden_for_a_moment_is_held_for_and_the_landing_goes_on(config):
     assert result.true_error_m < 0.065
 
 
-def test_navdata_stopping_commands_hover_and_reports_the_link_lost(config):
+def test_navdata_stopping_commands_a_land_and_reports_the_link_lost(config):
     def stopped(t_s, pilot):
         stopped.at = stopped.at or (t_s if pilot.state == "CENTRE" else None)
         return stopped.at is not None
@@ -83,9 +83,11 @@ def test_navdata_stopping_commands_hover_and_reports_the_link_lost(config):
     assert limit - navdata_period <= lost.t_s - stopped.at <= limit + config.station.control_period_s
     assert lost.reason.startswith("no navdata for")
     after = [tp for tp in result.trace if tp.t_s >= lost.t_s]
-    assert after and all(tp.command[0] for tp in after)  # PCMD flag 0: the drone's own hover
+    assert after and all(tp.command[0] for tp in after)  # PCMD flag 0 beside the LAND: no stale demand
     assert result.outcome.result == "link_lost" and not result.outcome.landed
-    assert world.truth.airborne  # nobody landed it: that is the drone's watchdog's job
+    # The LAND got through (the loss was of navdata only): the drone landed, nobody's watchdog needed.
+    assert not world.truth.airborne
+    assert world.touchdown is not None and world.touchdown.cause == "land"
 
 
 def test_low_battery_lands_where_it_is(config):

@@ -15,7 +15,7 @@ from autoland.control.plausibility import NavdataPlausibility
 from autoland.station.summary import EXIT_CRASHED, EXIT_LOST_CONTROL, exit_code
 from autoland.types import FlightAction, NavSample, PilotCommand
 
-from test_autopilot import KinematicDrone, TruthEstimator, fly, states_of
+from test_autopilot import DT, KinematicDrone, TruthEstimator, fly, states_of
 
 NAV_PERIOD_S = 1.0 / 15.0  # demo navdata
 
@@ -321,3 +321,43 @@ def test_a_takeoff_the_drone_does_not_follow_fails_early(config):
     follow_s = config.control.evidence.takeoff_follow_s
     assert follow_s < land.t_s - takeoff.t_s <= follow_s + 0.5 and "did not start taking off" in land.reason
     assert pilot.outcome.result == "takeoff_failed"
+
+
+# ---------------------------------------------------------------- no surprise takeoff
+
+
+def test_link_lost_lands_and_a_drone_back_restarted_is_never_taken_off_again(config):
+    drone = KinematicDrone()
+    gap = {}
+
+    def restarted_nav():
+        sample = KinematicDrone.nav(drone)
+        if "from" in gap and drone.t < gap["from"] + 2.0:
+            return None
+        return sample
+
+    def lose(pilot, d, t):
+        gap["from"] = d.t
+        d.position[2], d.velocity[:], d.major = 0.0, 0.0, 2  # it rebooted: back landed, in bootstrap
+        d.flags |= 1 << 11
+
+    pilot = Autopilot(config, "slicing", estimator=TruthEstimator(drone))
+    log, t = [], 0.0
+    while t < 40.0 and not pilot.finished:
+        if "from" not in gap and pilot.state == "CENTRE":
+            lose(pilot, drone, t)
+        sample = restarted_nav()
+        if sample is not None:
+            pilot.on_navdata(sample)
+        pilot.on_frame(drone.t, drone.fix())
+        out = pilot.step(t)
+        drone.apply(out.action, out.command)
+        log.append((t, out))
+        drone.step(DT)
+        t += DT
+    lost = transition_to(pilot, "LINK_LOST")
+    assert [out.action for tt, out in log if abs(tt - lost.t_s) < 1e-9] == [FlightAction.LAND]
+    assert pilot.outcome.result == "link_lost" and "restarted" in pilot.outcome.reason
+    actions = [out.action for _, out in log if out.action is not FlightAction.NONE]
+    assert actions == [FlightAction.TAKEOFF, FlightAction.LAND], actions
+    assert drone.major == 2 and drone.position[2] == 0.0  # still on the floor

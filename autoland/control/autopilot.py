@@ -5,7 +5,7 @@
                                                         v  | re-centre
                                                       DESCEND -> TOUCHDOWN -> LANDED
     failsafes: HOLD -> REACQUIRE (marker lost, retried), LAND_HERE (battery, abort, timeout,
-    retries exhausted), LINK_LOST (no navdata), EMERGENCY (second abort), LOST_CONTROL
+    retries exhausted), LINK_LOST (no navdata: land), EMERGENCY (second abort), LOST_CONTROL
     (the drone fell, went into an emergency not ordered, or stopped obeying: land, report it)
 
 Pure: inputs come in through `on_navdata` and `on_frame` with their capture times, `step(now_s)`
@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from autoland.ardrone.states import DroneState
 from autoland.control.approach import ApproachController
 from autoland.control.commands import pilot_command
 from autoland.control.descent import DescentCommand, DescentController, MarkerLost
@@ -237,7 +238,7 @@ class Autopilot:
                 lambda now: finish(self._result(), "land: no landed state seen"),
             ),
             State.LINK_LOST: StateSpec(
-                none, self._step_link_lost, fs.link_lost_timeout_s,
+                lambda now: FlightAction.LAND, self._step_link_lost, fs.link_lost_timeout_s,
                 lambda now: finish("link_lost", f"navdata did not come back within {fs.link_lost_timeout_s:g} s"),
             ),
             State.LOST_CONTROL: StateSpec(
@@ -478,15 +479,18 @@ class Autopilot:
         return PilotCommand.hovering()
 
     def _step_link_lost(self, now_s: float) -> PilotCommand | Go:
-        # Hover: if our commands still get through the drone holds; if not, its own 2 s
-        # com watchdog lands it. Either way we report it.
+        # LAND (entered with it, the link repeats REF with the takeoff bit clear): if our commands
+        # still get through the drone lands; if not, its own 2 s com watchdog lands it. A drone
+        # that comes back on the ground (restarted, or landed) is never taken off again.
         p = self._p
         navdata_back = self.perception.nav_count > self.failsafes.link_lost_at_count
-        if navdata_back and p.navdata_age_s <= self.failsafe.link_lost_s:
-            if p.nav is not None and p.nav.airborne:
-                self._resume_state = State.CENTRE
-                return Go(State.HOLD, "navdata back; flying: holding to re-establish the marker")
-            return self.failsafes.finish("link_lost", "navdata back, the drone is no longer flying")
+        if navdata_back and p.navdata_age_s <= self.failsafe.link_lost_s and p.nav is not None:
+            if p.nav.airborne:
+                return self.failsafes.land_here("link_lost", "navdata back; flying: landing where it is")
+            if p.nav.state_flags & DroneState.NAVDATA_BOOTSTRAP:
+                return self.failsafes.finish("link_lost", "navdata back in bootstrap: the drone restarted; "
+                                                          "not taking off again")
+            return self.failsafes.finish("link_lost", "navdata back, the drone is on the ground; not taking off again")
         return PilotCommand.hovering()
 
     def _step_lost_control(self, now_s: float) -> PilotCommand | Go:
