@@ -115,6 +115,14 @@ def test_commands_are_clamped_to_one():
     assert (command.pitch, command.gaz, command.yaw) == (-1.0, 1.0, 1.0)
 
 
+@pytest.mark.parametrize("demand, climb, yaw_rate, yaw", [
+    ((math.nan, 0.0), 0.0, 0.0, 0.0), ((0.0, math.inf), 0.0, 0.0, 0.0), ((0.1, 0.0), math.nan, 0.0, 0.0),
+    ((0.1, 0.0), 0.0, -math.inf, 0.0), ((0.1, 0.0), 0.0, 0.0, math.nan),
+])
+def test_a_non_finite_demand_is_a_hover_not_a_full_deflection(demand, climb, yaw_rate, yaw):
+    assert pilot_command(np.array(demand), climb, yaw_rate, yaw).hover
+
+
 # ------------------------------------------------------------- slicing (eqs. 22, 24, Figure 6)
 
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import numpy as np
 import pytest
 from autoland.config import load_config
 from autoland.control.autopilot import Autopilot
@@ -361,3 +362,17 @@ def test_link_lost_lands_and_a_drone_back_restarted_is_never_taken_off_again(con
     actions = [out.action for _, out in log if out.action is not FlightAction.NONE]
     assert actions == [FlightAction.TAKEOFF, FlightAction.LAND], actions
     assert drone.major == 2 and drone.position[2] == 0.0  # still on the floor
+
+
+# ---------------------------------------------------------------- non-finite demands
+
+
+def test_a_non_finite_demand_is_a_hover_and_counted(config):
+    pilot = Autopilot(config, "slicing", estimator=TruthEstimator(KinematicDrone()))
+    pilot.on_navdata(KinematicDrone().nav())
+    pilot.step(0.0)
+    for demand, climb in ((np.array([math.nan, 0.0]), 0.0), (np.zeros(2), math.inf), (np.array([0.1, -math.inf]), 0.2)):
+        assert pilot._command(demand, climb).hover
+    assert pilot.counters["nonfinite_demands"] == 3
+    assert not pilot._command(np.array([0.1, 0.0]), 0.2).hover
+    assert pilot.counters["nonfinite_demands"] == 3

@@ -22,7 +22,7 @@ import numpy as np
 
 from autoland.ardrone.states import DroneState
 from autoland.control.approach import ApproachController
-from autoland.control.commands import pilot_command
+from autoland.control.commands import finite_demand, pilot_command
 from autoland.control.descent import DescentCommand, DescentController, MarkerLost
 from autoland.control.failsafe import Failsafes
 from autoland.control.machine import Go, StateMachine, StateSpec, Transition
@@ -59,6 +59,7 @@ class Autopilot:
 
         self._p: Percept = self.perception.sense(0.0)  # this tick's knowledge
         self.failsafes = Failsafes(self.failsafe, self.phases, dry_run, config.control.evidence)
+        self.nonfinite_demands = 0  # demands with a NaN or an infinity, sent as a hover instead
         self._retries = 0
         self._resume_state = State.CENTRE
         self._align_given_up = False
@@ -116,6 +117,7 @@ class Autopilot:
         return {
             "navdata_rejected": counts.rejected,
             "cuts_refused": self.descent.cuts_refused,
+            "nonfinite_demands": self.nonfinite_demands,
         }
 
     def time_in_state(self, now_s: float) -> float:
@@ -157,6 +159,8 @@ class Autopilot:
     # ------------------------------------------------------------- commands
 
     def _command(self, demand_g: np.ndarray, climb: float = 0.0, yaw_rate_ccw: float = 0.0) -> PilotCommand:
+        if not finite_demand(demand_g, climb, yaw_rate_ccw, self._p.yaw_rad):
+            self.nonfinite_demands += 1
         return pilot_command(demand_g, climb, yaw_rate_ccw, self._p.yaw_rad)
 
     def _approach_command(self, now_s: float, target_xy: np.ndarray, target_z: float) -> PilotCommand:

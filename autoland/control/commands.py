@@ -8,6 +8,8 @@ right, pitch < 0 (nose down) moves forward, gaz > 0 climbs, yaw > 0 turns clockw
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from autoland.frames import rotate_xy
@@ -30,8 +32,17 @@ def body_from_ground_xy(demand_g: np.ndarray, yaw_rad: float) -> tuple[float, fl
     return forward + 0.0, left + 0.0
 
 
+def finite_demand(demand_g_xy: np.ndarray, climb: float, yaw_rate_ccw: float, yaw_rad: float) -> bool:
+    """Every number of a demand is finite (a NaN or an infinity is a fault upstream)."""
+    values = (float(demand_g_xy[0]), float(demand_g_xy[1]), float(climb), float(yaw_rate_ccw), float(yaw_rad))
+    return all(math.isfinite(v) for v in values)
+
+
 def pilot_command(demand_g_xy: np.ndarray, climb: float, yaw_rate_ccw: float, yaw_rad: float) -> PilotCommand:
-    """PCMD (flag 1) from ground-frame fractions, using the estimated yaw of the body in G."""
+    """PCMD (flag 1) from ground-frame fractions, using the estimated yaw of the body in G; a
+    demand with a NaN or an infinity anywhere is a hover (flag 0), never a full deflection."""
+    if not finite_demand(demand_g_xy, climb, yaw_rate_ccw, yaw_rad):
+        return PilotCommand.hovering()
     forward, left = body_from_ground_xy(demand_g_xy, yaw_rad)
     return PilotCommand(
         hover=False,
