@@ -101,3 +101,75 @@ def test_low_battery_lands_where_it_is(config):
     assert result.outcome.result == "battery_low" and result.outcome.landed
     assert world.touchdown is not None and world.touchdown.cause == "land"
     assert "DESCEND" not in _states(pilot)[: _states(pilot).index("LAND_HERE")]
+
+
+# ---------------------------------------------------------------- faults of the drone itself
+
+
+def _glitching(config, every_s, offset_m):
+    import dataclasses
+
+    faults = dataclasses.replace(config.server.faults, altitude_glitch_every_s=every_s, altitude_glitch_m=offset_m)
+    return dataclasses.replace(config, server=dataclasses.replace(config.server, faults=faults))
+
+
+def _cut_height_m(result):
+    """The true height when the autopilot entered TOUCHDOWN (the cut)."""
+    return next(tp.position_g_m[2] for tp in result.trace if tp.state == "TOUCHDOWN")
+
+
+@pytest.mark.parametrize("strategy, seed", [("predictive", 2), ("slicing", 5), ("pid", 7)])
+def test_an_ultrasound_glitch_every_2_s_never_cuts_the_motors_in_the_air(config, strategy, seed):
+    # Every 2 s one reading of the ultrasound 1.25 m low (5 cm at the 1.3 m of the climb, 0 lower).
+    pilot, world, result = _run(_glitching(config, 2.0, -1.25), seed=seed, strategy=strategy)
+    assert world.altitude_glitches >= 5
+    assert _cut_height_m(result) < 0.2, pilot.transitions
+    assert result.outcome.result == "landed" and result.outcome.on_marker, pilot.transitions
+    assert pilot.counters["navdata_rejected"] >= 1
+    assert world.touchdown is not None and world.touchdown.cause == "emergency"
+    assert world.touchdown.distance_to_marker_m < 0.05
+
+
+def test_an_emergency_the_station_did_not_order_is_reported_as_a_crash_within_half_a_second(config):
+    from autoland.station.summary import EXIT_CRASHED, exit_code
+    from autoland.types import FlightAction
+
+    def cut(t_s, pilot):
+        if cut.at is None and pilot.state == "CENTRE":
+            cut.at = t_s
+            cut.world.command(FlightAction.EMERGENCY)  # another sender's REF: motors cut at ~1.3 m
+        return False
+
+    cut.at, pilot = None, Autopilot(config, "predictive")
+    cut.world = world = SimWorld(config, 2)
+    runtime = LockstepRuntime(config, world, pilot, frame_transform=lambda t, g: (cut(t, pilot), g)[1], trace=True)
+    result = runtime.run()
+    lost = next(tr for tr in pilot.transitions if tr.state == "LOST_CONTROL")
+    assert 0.0 < lost.t_s - cut.at <= 0.5, lost
+    assert "emergency the station did not order" in lost.reason
+    assert result.outcome.result == "crashed" and exit_code(result.outcome) == EXIT_CRASHED
+    assert "TOUCHDOWN" not in _states(pilot) and world.touchdown.cause == "emergency"
+
+
+@pytest.mark.parametrize("downtime_s", [0.0, 2.0])
+def test_a_drone_restarted_in_flight_is_never_taken_off_again(config, downtime_s):
+    def reboot(t_s, pilot):
+        if reboot.at is None and pilot.state == "CENTRE":
+            reboot.at = t_s
+            reboot.world.reboot()  # the firmware restarts in the air: motors off, it falls
+        return reboot.at is not None and t_s < reboot.at + downtime_s  # and is silent while it boots
+
+    reboot.at, pilot = None, Autopilot(config, "predictive")
+    reboot.world = world = SimWorld(config, 2)
+    runtime = LockstepRuntime(config, world, pilot, navdata_gate=lambda t: not reboot(t, pilot), trace=True)
+    result = runtime.run()
+    assert world.reboots == 1 and world.touchdown.cause == "restart"
+    assert len(world.takeoffs) == 1  # the one of the flight: nothing after the restart
+    assert not world.truth.airborne
+    assert not [tp for tp in result.trace if tp.t_s > reboot.at and tp.position_g_m[2] > 1.5]
+    if downtime_s:
+        assert "LINK_LOST" in _states(pilot) and result.outcome.result == "link_lost"
+    else:
+        lost = next(tr for tr in pilot.transitions if tr.state == "LOST_CONTROL")
+        assert lost.t_s - reboot.at <= 0.5 + 0.1, lost  # the fall seen as it happens
+        assert result.outcome.result == "crashed"

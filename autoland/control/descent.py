@@ -161,17 +161,17 @@ class DescentController:
 
     def touchdown(self, now_s: float, p: Percept, ultrasound: bool) -> Go | None:
         """TOUCHDOWN when the evidence agrees: the fused height below the cut height, or (with
-        `ultrasound`, as the fused height lags it near the floor) the last `confirm_samples`
-        accepted readings below it; and the readings of the last `ground_effect_window_s` inside
-        the ground-effect zone, enough time since the descent began, no recent marker fix higher
-        than the fastest descent allows."""
+        `ultrasound`, as the fused height lags it near the floor) the last accepted reading below
+        it and the one before no more than `confirm_margin_m` above it; and the readings of the
+        last `ground_effect_window_s` inside the ground-effect zone, enough time since the descent
+        began, no recent marker fix higher than the fastest descent allows."""
         e, cut_height = self.evidence, self.control.cut_height_m
         assert p.height_m is not None
-        recent = p.heights[-e.confirm_samples:]
-        confirmed = ultrasound and len(recent) == e.confirm_samples and all(h < cut_height for _, h in recent)
+        confirmed = (ultrasound and len(p.heights) >= 2 and p.heights[-1][1] < cut_height
+                     and p.heights[-2][1] < cut_height + e.confirm_margin_m)
         if not (p.height_m < cut_height or confirmed):
             return None
-        height = max(h for _, h in recent) if confirmed else p.height_m
+        height = min(p.height_m, p.heights[-1][1]) if confirmed else p.height_m
         refusal = self._refusal(now_s, p)
         if refusal is not None:
             self.cuts_refused += 1

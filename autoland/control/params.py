@@ -223,11 +223,12 @@ class EvidenceParams:
     attitude_noise_rad: float = field(metadata=_NON_NEGATIVE)
     max_accel_m_s2: float = field(metadata=_POSITIVE)  # the optical-flow velocity
     velocity_noise_m_s: float = field(metadata=_NON_NEGATIVE)
-    # The motor cut: this many accepted ultrasound readings in a row below the cut height (or
-    # the fused height below it), the readings of the last `ground_effect_window_s` all inside
-    # the ground-effect zone, the time since the descent began enough at `max_descent_speed_m_s`,
-    # and a recent marker fix no higher than that speed allows plus `vision_margin_m`.
-    confirm_samples: int = field(metadata={"min": 1})
+    # The motor cut: the fused height below the cut height, or the last accepted ultrasound
+    # reading below it and the one before within `confirm_margin_m` above it (one reading alone
+    # never cuts); the readings of the last `ground_effect_window_s` all inside the ground-effect
+    # zone, the time since the descent began enough at `max_descent_speed_m_s`, and a recent
+    # marker fix no higher than that speed allows plus `vision_margin_m`.
+    confirm_margin_m: float = field(metadata=_NON_NEGATIVE)
     ground_effect_height_m: float = field(metadata=_POSITIVE)
     ground_effect_window_s: float = field(metadata=_NON_NEGATIVE)
     max_descent_speed_m_s: float = field(metadata=_POSITIVE)
