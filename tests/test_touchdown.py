@@ -207,10 +207,10 @@ def test_no_cut_sooner_than_the_fastest_descent_reaches_the_floor(config):
 def test_one_reading_below_the_cut_height_cuts_only_continuous_with_the_one_before(config):
     pilot = Autopilot(config, "slicing", estimator=TruthEstimator(KinematicDrone()))
     drone = pilot.estimator.drone
-    drone.major, drone.position[2] = 4, 0.26  # truth (and the fused height) above the cut height
+    drone.major, drone.position[2] = 4, 0.27  # truth (and the fused height) above the cut height
     pilot.descent.enter(-10.0, 1.3)
     margin = config.control.evidence.confirm_margin_m
-    pilot.on_navdata(dataclasses.replace(drone.nav(), t_capture_s=0.0, height_m=0.15 + margin + 0.06))
+    pilot.on_navdata(dataclasses.replace(drone.nav(), t_capture_s=0.0, height_m=0.15 + margin + 0.02))
     pilot.on_navdata(dataclasses.replace(drone.nav(), t_capture_s=0.067, height_m=0.10))  # a glitch low down
     p = pilot.perception.sense(0.07)
     assert p.navdata_rejected == 0 and pilot.descent.touchdown(0.07, p, ultrasound=True) is None

@@ -59,8 +59,6 @@ class DroneWatch:
         self.seen_taking_off = False
         self.command: PilotCommand = PilotCommand.hovering()  # the last PCMD sent
         self._against: tuple[float, float, int] | None = None  # (since, height then, climb sign)
-        self.cut_at: tuple[float, float] | None = None  # (t_s, height m) of the motor cut
-        self.crash: str | None = None  # the crash seen after the cut, if any
 
     def sent(self, now_s: float, action: FlightAction, command: PilotCommand) -> None:
         if action is FlightAction.EMERGENCY:
