@@ -217,36 +217,38 @@ class EvidenceParams:
 
     # A sample is rejected (and counted) when a field moved from the last accepted one by more
     # than physics allows over the time between them, plus the sensor's noise.
-    max_vertical_accel_m_s2: float = field(metadata=_POSITIVE)  # the height beyond v dt
-    height_noise_m: float = field(metadata=_NON_NEGATIVE)
-    max_attitude_rate_rad_s: float = field(metadata=_POSITIVE)
-    attitude_noise_rad: float = field(metadata=_NON_NEGATIVE)
-    max_accel_m_s2: float = field(metadata=_POSITIVE)  # the optical-flow velocity
-    velocity_noise_m_s: float = field(metadata=_NON_NEGATIVE)
+    # The height's allowance beyond the estimated vertical speed times the time.
+    max_vertical_accel_m_s2: float = field(metadata={"min": 0, "min_exclusive": True, "max": 100})
+    height_noise_m: float = field(metadata={"min": 0, "max": 3})
+    max_attitude_rate_rad_s: float = field(metadata={"min": 0, "min_exclusive": True, "max": 100})
+    attitude_noise_rad: float = field(metadata={"min": 0, "max": 3.15})
+    max_accel_m_s2: float = field(metadata={"min": 0, "min_exclusive": True, "max": 100})  # the optical-flow velocity
+    velocity_noise_m_s: float = field(metadata={"min": 0, "max": 10})
     # The motor cut: the fused height below the cut height, or the last accepted ultrasound
     # reading below it and the one before within `confirm_margin_m` above it (one reading alone
     # never cuts); the readings of the last `ground_effect_window_s` all inside the ground-effect
     # zone, the time since the descent began enough at `max_descent_speed_m_s`, and a recent
     # marker fix no higher than that speed allows plus `vision_margin_m`.
-    confirm_margin_m: float = field(metadata=_NON_NEGATIVE)
-    ground_effect_height_m: float = field(metadata=_POSITIVE)
-    ground_effect_window_s: float = field(metadata=_NON_NEGATIVE)
-    max_descent_speed_m_s: float = field(metadata=_POSITIVE)
-    vision_margin_m: float = field(metadata=_NON_NEGATIVE)
+    confirm_margin_m: float = field(metadata={"min": 0, "max": 1})
+    ground_effect_height_m: float = field(metadata={"min": 0, "min_exclusive": True, "max": 3})
+    ground_effect_window_s: float = field(metadata={"min": 0, "max": 5})
+    max_descent_speed_m_s: float = field(metadata={"min": 0, "min_exclusive": True, "max": 10})
+    vision_margin_m: float = field(metadata={"min": 0, "max": 3})
     # A crash: the ultrasound dropping `fall_drop_m` faster than `fall_speed_m_s`, or the drone
     # reporting landed while the estimate is above `crash_height_m`.
-    fall_speed_m_s: float = field(metadata=_POSITIVE)
-    fall_drop_m: float = field(metadata=_POSITIVE)
-    crash_height_m: float = field(metadata=_POSITIVE)
+    fall_speed_m_s: float = field(metadata={"min": 0, "min_exclusive": True, "max": 10})
+    fall_drop_m: float = field(metadata={"min": 0, "min_exclusive": True, "max": 3})
+    crash_height_m: float = field(metadata={"min": 0, "min_exclusive": True, "max": 3})
     # A drone that no longer obeys: the height moving `disobey_m` against a climb command of at
     # least `disobey_gaz` held for `disobey_s` or longer; the control state not
     # following a LAND within `land_follow_s`, a TAKEOFF within `takeoff_follow_s`.
-    disobey_s: float = field(metadata=_POSITIVE)
-    disobey_m: float = field(metadata=_POSITIVE)
-    disobey_gaz: float = field(metadata=_FRACTION)
-    land_follow_s: float = field(metadata=_POSITIVE)
-    takeoff_follow_s: float = field(metadata=_POSITIVE)
-    lost_control_timeout_s: float = field(metadata=_POSITIVE)  # LOST_CONTROL: landing, then give up
+    disobey_s: float = field(metadata={"min": 0, "min_exclusive": True, "max": 60})
+    disobey_m: float = field(metadata={"min": 0, "min_exclusive": True, "max": 3})
+    disobey_gaz: float = field(metadata={"min": 0, "max": 1})
+    land_follow_s: float = field(metadata={"min": 0, "min_exclusive": True, "max": 60})
+    takeoff_follow_s: float = field(metadata={"min": 0, "min_exclusive": True, "max": 60})
+    # LOST_CONTROL: landing, then give up after this.
+    lost_control_timeout_s: float = field(metadata={"min": 0, "min_exclusive": True, "max": 600})
 
 
 @dataclass(frozen=True)
