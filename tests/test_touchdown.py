@@ -99,6 +99,14 @@ def test_a_fall_passes_through_the_heights_between_a_glitch_does_not():
     assert fall(glitch, 0.3, 1.2) is None
     descent = tuple((0.07 * k, 1.3 - 0.05 * k) for k in range(20))  # 0.7 m/s, the fastest commanded
     assert fall(descent, 0.3, 1.2) is None
+    # A fast descent (0.9 m/s) and one reading of 0 at 0.52 m: no fall (a baseline's descent under glitches).
+    glitch_in_descent = tuple((0.067 * k, 1.0 - 0.06 * k) for k in range(9)) + ((0.6, 0.0),)
+    assert fall(glitch_in_descent, 0.3, 1.2) is None
+    cut_at_45_cm = tuple((t, max(0.0, 0.45 - 0.5 * 9.81 * t * t)) for t in (0.0, 0.067, 0.133, 0.2, 0.267, 0.333))
+    assert fall(cut_at_45_cm, 0.3, 1.2) is not None
+    noisy_200_hz = tuple((0.005 * k, max(0.0, 1.3 - 0.5 * 9.81 * (0.005 * k) ** 2) + 0.01 * (-1) ** k)
+                         for k in range(110))
+    assert fall(noisy_200_hz, 0.3, 1.2) is not None
 
 
 # ---------------------------------------------------------------- stand-ins

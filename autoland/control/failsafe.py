@@ -22,27 +22,36 @@ COMMANDED_FLIGHT = frozenset({
 LANDING_ORDERED = frozenset({State.LAND_HERE, State.TOUCHDOWN})
 
 
-# A fall passes through the heights between: no single step between two readings is more than
-# this share of it (at 15 Hz a 1.3 m fall spans 8 readings, its last step a quarter of it); a
-# glitch, or a stuck sensor's new level, is one step.
+# A fall is a run of consecutive steps down, each faster than the fall speed, between readings
+# at least FALL_STEP_S apart (at 200 Hz the ultrasound's noise alone makes single steps fast): at
+# least FALL_MIN_STEPS of them, none more than FALL_MAX_STEP_FRACTION of the run. A glitch, or a
+# stuck sensor's new level, is one step, however fast the descent around it (a 0.9 m/s descent
+# and a reading of 0 is no fall); a cut at 0.45 m falls through 3 steps at 15 Hz.
+FALL_STEP_S = 0.06
+FALL_MIN_STEPS = 3
 FALL_MAX_STEP_FRACTION = 0.6
 
 
 def fall(heights: tuple[HeightPoint, ...], drop_m: float, speed_m_s: float) -> tuple[float, float] | None:
-    """(drop m, mean speed m/s) to the newest reading from an earlier one when it dropped at least
-    `drop_m`, faster than `speed_m_s`, through the heights between (the largest such drop), else None."""
-    if len(heights) < 3:
-        return None
-    t_end, h_end = heights[-1]
+    """(drop m, mean speed m/s) of the largest fall among the readings, None without one: a run of
+    steps down faster than `speed_m_s` adding up to `drop_m` or more."""
+    spaced: list[HeightPoint] = []
+    for point in heights:
+        if not spaced or point[0] - spaced[-1][0] >= FALL_STEP_S:
+            spaced.append(point)
     worst: tuple[float, float] | None = None
-    largest_step = 0.0
-    for i in range(len(heights) - 2, -1, -1):  # newest first: the largest step so far covers i..end
-        t, h = heights[i]
-        largest_step = max(largest_step, h - heights[i + 1][1])
-        drop, dt = h - h_end, t_end - t
-        if (drop >= drop_m and dt > 0 and drop / dt >= speed_m_s and largest_step <= FALL_MAX_STEP_FRACTION * drop
-                and (worst is None or drop > worst[0])):
-            worst = (drop, drop / dt)
+    run_start_s, run_drop_m, run_steps, run_largest_m = 0.0, 0.0, 0, 0.0
+    for (t0, h0), (t1, h1) in zip(spaced, spaced[1:], strict=False):  # pairs of neighbours
+        step_m = h0 - h1
+        if step_m < speed_m_s * (t1 - t0):
+            run_drop_m, run_steps, run_largest_m = 0.0, 0, 0.0
+            continue
+        if run_steps == 0:
+            run_start_s = t0
+        run_drop_m, run_steps, run_largest_m = run_drop_m + step_m, run_steps + 1, max(run_largest_m, step_m)
+        spread = run_largest_m <= FALL_MAX_STEP_FRACTION * run_drop_m
+        if run_steps >= FALL_MIN_STEPS and run_drop_m >= drop_m and spread and (worst is None or run_drop_m > worst[0]):
+            worst = (run_drop_m, run_drop_m / (t1 - run_start_s))
     return worst
 
 
