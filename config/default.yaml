@@ -183,7 +183,7 @@ control:
     attitude_noise_rad: 0.1
     max_accel_m_s2: 20.0           # chosen: 2 g of optical-flow velocity change
     velocity_noise_m_s: 0.5        # chosen: flow noise 0.03 m/s, x3 near the floor, x2.4 harsh, many sigma
-    confirm_margin_m: 0.1          # measured (docs/control.md): 0 (two readings below the cut) 1.69 cm predictive, 0.05 1.63, 0.1 as without: 1.60
+    confirm_margin_m: 0.05         # measured (docs/control.md): 0 (two readings below the cut) 1.69 cm predictive, 0.05 1.63, 0.1 1.60; 0.1 lets a 5 cm glitch cut at 0.22 m
     ground_effect_height_m: 0.3    # chosen: the zone the last readings must all lie in (paper 4.4: 20 cm)
     ground_effect_window_s: 0.2
     max_descent_speed_m_s: 1.0     # chosen: control_vz_max 0.7 m/s plus margin

@@ -106,10 +106,10 @@ def test_low_battery_lands_where_it_is(config):
 # ---------------------------------------------------------------- faults of the drone itself
 
 
-def _glitching(config, every_s, offset_m):
+def _glitching(config, every_s, reading_m):
     import dataclasses
 
-    faults = dataclasses.replace(config.server.faults, altitude_glitch_every_s=every_s, altitude_glitch_m=offset_m)
+    faults = dataclasses.replace(config.server.faults, altitude_glitch_every_s=every_s, altitude_glitch_m=reading_m)
     return dataclasses.replace(config, server=dataclasses.replace(config.server, faults=faults))
 
 
@@ -120,8 +120,8 @@ def _cut_height_m(result):
 
 @pytest.mark.parametrize("strategy, seed", [("predictive", 2), ("slicing", 5), ("pid", 7)])
 def test_an_ultrasound_glitch_every_2_s_never_cuts_the_motors_in_the_air(config, strategy, seed):
-    # Every 2 s one reading of the ultrasound 1.25 m low (5 cm at the 1.3 m of the climb, 0 lower).
-    pilot, world, result = _run(_glitching(config, 2.0, -1.25), seed=seed, strategy=strategy)
+    # Every 2 s one reading of the ultrasound says 5 cm, whatever the height.
+    pilot, world, result = _run(_glitching(config, 2.0, 0.05), seed=seed, strategy=strategy)
     assert world.altitude_glitches >= 5
     assert _cut_height_m(result) < 0.2, pilot.transitions
     assert result.outcome.result == "landed" and result.outcome.on_marker, pilot.transitions

@@ -9,13 +9,13 @@ import math
 
 import numpy as np
 import pytest
-from autoland.config import load_config
+
 from autoland.control.autopilot import Autopilot
 from autoland.control.failsafe import fall
 from autoland.control.plausibility import NavdataPlausibility
+from autoland.params import load_config
 from autoland.station.summary import EXIT_CRASHED, EXIT_LOST_CONTROL, exit_code
 from autoland.types import FlightAction, NavSample, PilotCommand
-
 from test_autopilot import DT, KinematicDrone, TruthEstimator, fly, states_of
 
 NAV_PERIOD_S = 1.0 / 15.0  # demo navdata

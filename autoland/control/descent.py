@@ -169,7 +169,10 @@ class DescentController:
         assert p.height_m is not None
         confirmed = (ultrasound and len(p.heights) >= 2 and p.heights[-1][1] < cut_height
                      and p.heights[-2][1] < cut_height + e.confirm_margin_m)
-        if not (p.height_m < cut_height or confirmed):
+        # The fused height alone can be pulled down by one plausible-looking low reading: the
+        # two newest accepted readings must agree with it too.
+        fused = p.height_m < cut_height and all(h < cut_height + e.confirm_margin_m for _, h in p.heights[-2:])
+        if not (fused or confirmed):
             return None
         height = min(p.height_m, p.heights[-1][1]) if confirmed else p.height_m
         refusal = self._refusal(now_s, p)
