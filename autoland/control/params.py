@@ -11,15 +11,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal, get_args
 
+from autoland.config import FRACTION, NON_NEGATIVE, POSITIVE
 from autoland.control.baseline_params import ArduPilotParams, Px4Params
 
 # The landing strategies (autoland/control/strategies.py registers a class for each, in this order).
 StrategyName = Literal["slicing", "pid", "predictive", "px4", "ardupilot"]
 STRATEGY_NAMES: tuple[str, ...] = get_args(StrategyName)
 
-_POSITIVE = {"min": 0, "min_exclusive": True}
-_NON_NEGATIVE = {"min": 0}
-_FRACTION = {"min": 0, "max": 1}
 
 
 @dataclass(frozen=True)
@@ -37,58 +35,58 @@ class PidGains:
 class PhaseParams:
     """Guards and timeouts of the landing states (Figures 8-9)."""
 
-    takeoff_timeout_s: float = field(metadata={**_POSITIVE, "max": 3600})
-    climb_tolerance_m: float = field(metadata={**_POSITIVE, "max": 100})
-    climb_timeout_s: float = field(metadata={**_POSITIVE, "max": 3600})
-    approach_timeout_s: float = field(metadata={**_POSITIVE, "max": 3600})
+    takeoff_timeout_s: float = field(metadata={**POSITIVE, "max": 3600})
+    climb_tolerance_m: float = field(metadata={**POSITIVE, "max": 100})
+    climb_timeout_s: float = field(metadata={**POSITIVE, "max": 3600})
+    approach_timeout_s: float = field(metadata={**POSITIVE, "max": 3600})
     # Arrived at the guessed position without a sighting: look around from higher up.
-    approach_arrival_radius_m: float = field(metadata={**_POSITIVE, "max": 100})
+    approach_arrival_radius_m: float = field(metadata={**POSITIVE, "max": 100})
     acquire_fixes: int = field(metadata={"min": 1})  # consecutive frames with the marker
-    acquire_timeout_s: float = field(metadata={**_POSITIVE, "max": 3600})
+    acquire_timeout_s: float = field(metadata={**POSITIVE, "max": 3600})
     # "Still" (section 4.2: the unwanted slips have disappeared): speed below this for the dwell.
-    still_speed_m_s: float = field(metadata={**_POSITIVE, "max": 100})
-    still_dwell_s: float = field(metadata={**_NON_NEGATIVE, "max": 3600})
+    still_speed_m_s: float = field(metadata={**POSITIVE, "max": 100})
+    still_dwell_s: float = field(metadata={**NON_NEGATIVE, "max": 3600})
     # The optical-flow velocity is averaged over this window first (it is noisy sample by sample).
-    still_window_s: float = field(metadata={**_POSITIVE, "max": 3600})
-    centre_radius_m: float = field(metadata={**_POSITIVE, "max": 100})  # acceptance radius, camera over marker
+    still_window_s: float = field(metadata={**POSITIVE, "max": 3600})
+    centre_radius_m: float = field(metadata={**POSITIVE, "max": 100})  # acceptance radius, camera over marker
     # Vision's lateral error grows with height, so every radius below is multiplied by
     # max(1, height / precision_height_m) ** radius_height_exponent; slicing stops at
     # `precision_height_m` to re-centre where vision is precise before the final, blind, part.
-    precision_height_m: float = field(metadata={**_POSITIVE, "max": 100})
+    precision_height_m: float = field(metadata={**POSITIVE, "max": 100})
     radius_height_exponent: float = field(metadata={"min": 0, "max": 3})
-    centre_timeout_s: float = field(metadata={**_POSITIVE, "max": 3600})
-    align_tolerance_rad: float = field(metadata={**_POSITIVE, "max": 3.1416})
-    align_timeout_s: float = field(metadata={**_POSITIVE, "max": 3600})
+    centre_timeout_s: float = field(metadata={**POSITIVE, "max": 3600})
+    align_tolerance_rad: float = field(metadata={**POSITIVE, "max": 3.1416})
+    align_timeout_s: float = field(metadata={**POSITIVE, "max": 3600})
     # Figure 7: the marker centre's image must lie in this central part of the image (fractions
     # of width and height) for the yaw PID to run, so the marker stays in view while turning.
     valid_region_fraction: tuple[float, float] = field(metadata={"min": 0, "min_exclusive": True, "max": 1})
     # Descent: no height change beyond `descent_hold_radius_m`, back to CENTRE beyond
     # `recentre_radius_m`; below `blind_height_m` the marker no longer fits in the image and a
     # lost marker is expected, not a failsafe.
-    descent_hold_radius_m: float = field(metadata={**_POSITIVE, "max": 100})
-    recentre_radius_m: float = field(metadata={**_POSITIVE, "max": 100})
-    blind_height_m: float = field(metadata={**_NON_NEGATIVE, "max": 100})
+    descent_hold_radius_m: float = field(metadata={**POSITIVE, "max": 100})
+    recentre_radius_m: float = field(metadata={**POSITIVE, "max": 100})
+    blind_height_m: float = field(metadata={**NON_NEGATIVE, "max": 100})
     # Lost below precision_height_m within this of the centre: on blind; further off: HOLD.
-    blind_early_radius_m: float = field(metadata={**_POSITIVE, "max": 100})
+    blind_early_radius_m: float = field(metadata={**POSITIVE, "max": 100})
     # Below it the descent is this fixed gaz fraction (short blind time), and the horizontal
     # position is the last fix plus the navdata optical flow integrated since its capture.
-    blind_descent_command: float = field(metadata=_FRACTION)
+    blind_descent_command: float = field(metadata=FRACTION)
     # Between precision_height_m and blind_height_m the descent is capped at this gaz fraction:
     # vision is at its best there, and the blind part should start centred.
-    precision_descent_command: float = field(metadata=_FRACTION)
+    precision_descent_command: float = field(metadata=FRACTION)
     # Paper, section 4.4: "near ground effect" below 20 cm; the flow is wild there, so the last
     # centimetres before the cut are flown level rather than corrected on it.
-    level_below_m: float = field(metadata={**_NON_NEGATIVE, "max": 100})
+    level_below_m: float = field(metadata={**NON_NEGATIVE, "max": 100})
     level_keeps_trim: bool  # the level flight keeps the strategy's learnt trim (feed-forward)
     # DESCEND without losing height_progress_m for this long (held off-centre between the hold
     # and re-centre radii): back to CENTRE to measure and re-centre.
-    descend_stall_s: float = field(metadata={**_POSITIVE, "max": 3600})
-    descend_progress_m: float = field(metadata={**_POSITIVE, "max": 100})
+    descend_stall_s: float = field(metadata={**POSITIVE, "max": 3600})
+    descend_progress_m: float = field(metadata={**POSITIVE, "max": 100})
     # While centring or aligning, gaz = -vertical_brake * vz (m/s): height is held, not coasted.
-    vertical_brake: float = field(metadata={**_NON_NEGATIVE, "max": 1000})
-    touchdown_timeout_s: float = field(metadata={**_POSITIVE, "max": 3600})
-    landed_timeout_s: float = field(metadata={**_POSITIVE, "max": 3600})
-    mission_timeout_s: float = field(metadata={**_POSITIVE, "max": 3600})
+    vertical_brake: float = field(metadata={**NON_NEGATIVE, "max": 1000})
+    touchdown_timeout_s: float = field(metadata={**POSITIVE, "max": 3600})
+    landed_timeout_s: float = field(metadata={**POSITIVE, "max": 3600})
+    mission_timeout_s: float = field(metadata={**POSITIVE, "max": 3600})
 
     def validate(self) -> str | None:
         for value in self.valid_region_fraction:
@@ -105,35 +103,35 @@ class PhaseParams:
 class SlicingParams:
     """Movement slicing, eqs. 22 and 24 (Figure 6): move at V = kp e for T = kpt e, then halt."""
 
-    kp: float = field(metadata={**_POSITIVE, "max": 1000})  # eq. 22, command fraction per metre
-    kpt: float = field(metadata={**_POSITIVE, "max": 1000})  # eq. 24, seconds of move per metre
-    min_command: float = field(metadata=_FRACTION)  # below this the drone does not move at all
-    max_command: float = field(metadata=_FRACTION)
-    min_move_s: float = field(metadata={**_NON_NEGATIVE, "max": 3600})
-    max_move_s: float = field(metadata={**_POSITIVE, "max": 3600})
-    axis_tolerance_m: float = field(metadata={**_NON_NEGATIVE, "max": 100})  # an axis inside this does not move
+    kp: float = field(metadata={**POSITIVE, "max": 1000})  # eq. 22, command fraction per metre
+    kpt: float = field(metadata={**POSITIVE, "max": 1000})  # eq. 24, seconds of move per metre
+    min_command: float = field(metadata=FRACTION)  # below this the drone does not move at all
+    max_command: float = field(metadata=FRACTION)
+    min_move_s: float = field(metadata={**NON_NEGATIVE, "max": 3600})
+    max_move_s: float = field(metadata={**POSITIVE, "max": 3600})
+    axis_tolerance_m: float = field(metadata={**NON_NEGATIVE, "max": 100})  # an axis inside this does not move
     measure_fixes: int = field(metadata={"min": 1})  # fixes fitted in the still part of a halt
     # The drift measured during the halt (a line through its fixes) is aimed off for this long
     # after the move, at most max_drift_m_s.
-    drift_horizon_s: float = field(metadata={**_NON_NEGATIVE, "max": 3600})
-    max_drift_m_s: float = field(metadata={**_NON_NEGATIVE, "max": 100})
-    halt_timeout_s: float = field(metadata={**_POSITIVE, "max": 3600})
+    drift_horizon_s: float = field(metadata={**NON_NEGATIVE, "max": 3600})
+    max_drift_m_s: float = field(metadata={**NON_NEGATIVE, "max": 100})
+    halt_timeout_s: float = field(metadata={**POSITIVE, "max": 3600})
     # Gentle hold while descending (eq. 22's proportional law plus damping on the estimate).
-    descent_kp: float = field(metadata={**_NON_NEGATIVE, "max": 1000})
-    descent_kd: float = field(metadata={**_NON_NEGATIVE, "max": 1000})
-    descent_limit: float = field(metadata=_FRACTION)
+    descent_kp: float = field(metadata={**NON_NEGATIVE, "max": 1000})
+    descent_kd: float = field(metadata={**NON_NEGATIVE, "max": 1000})
+    descent_limit: float = field(metadata=FRACTION)
     # Wind trim: an integral of the hold's error (command per metre second), kept in frame G for
     # the whole flight (a draught is steady; the P-D hold alone parks kd-free offsets of cm),
     # bounded to trim_limit and only integrated within trim_zone_m of the marker.
-    descent_ki: float = field(metadata={**_NON_NEGATIVE, "max": 1000})
-    trim_limit: float = field(metadata=_FRACTION)
-    trim_zone_m: float = field(metadata={**_POSITIVE, "max": 100})
+    descent_ki: float = field(metadata={**NON_NEGATIVE, "max": 1000})
+    trim_limit: float = field(metadata=FRACTION)
+    trim_zone_m: float = field(metadata={**POSITIVE, "max": 100})
     # The halt slot: False, the drone's own hover (flag 0, the paper's); True, a hold of our own
     # (flag 1): trim - halt_kv * velocity, the trim learnt by halt_ki * the velocity's integral.
     active_halt: bool
-    halt_kv: float = field(metadata={**_NON_NEGATIVE, "max": 1000})  # command per m/s
-    halt_ki: float = field(metadata={**_NON_NEGATIVE, "max": 1000})  # command per m (of drift)
-    halt_settle_s: float = field(metadata={**_NON_NEGATIVE, "max": 3600})  # no trim learning this early in a halt
+    halt_kv: float = field(metadata={**NON_NEGATIVE, "max": 1000})  # command per m/s
+    halt_ki: float = field(metadata={**NON_NEGATIVE, "max": 1000})  # command per m (of drift)
+    halt_settle_s: float = field(metadata={**NON_NEGATIVE, "max": 3600})  # no trim learning this early in a halt
 
     def validate(self) -> str | None:
         if self.min_command > self.max_command:
@@ -154,60 +152,60 @@ class ContinuousPidParams:
 class PredictiveParams:
     """The `predictive` strategy: PD on the state predicted to now + command delay."""
 
-    kp: float = field(metadata={**_POSITIVE, "max": 1000})  # command fraction per metre of predicted error
-    kd: float = field(metadata={**_NON_NEGATIVE, "max": 1000})  # command fraction per m/s of predicted velocity
+    kp: float = field(metadata={**POSITIVE, "max": 1000})  # command fraction per metre of predicted error
+    kd: float = field(metadata={**NON_NEGATIVE, "max": 1000})  # command fraction per m/s of predicted velocity
     # Integral of the predicted error: removes the offset a biased velocity estimate leaves.
-    ki: float = field(metadata={**_NON_NEGATIVE, "max": 1000})
-    integral_limit: float = field(metadata=_FRACTION)
-    output_limit: float = field(metadata=_FRACTION)
-    lookahead_s: float = field(metadata={**_NON_NEGATIVE, "max": 3600})  # added to control.command_delay_s
+    ki: float = field(metadata={**NON_NEGATIVE, "max": 1000})
+    integral_limit: float = field(metadata=FRACTION)
+    output_limit: float = field(metadata=FRACTION)
+    lookahead_s: float = field(metadata={**NON_NEGATIVE, "max": 3600})  # added to control.command_delay_s
     # DESCEND's full-speed and no-descent radii below phases.precision_height_m (at most the
     # phases' own): the blind end starts from whatever offset is left at the blind height.
     precision_radii_m: tuple[float, float] = field(metadata={"min": 0, "max": 100})
     # Low-pass of the estimate's velocity used to damp and to extrapolate (0: none).
-    velocity_time_constant_s: float = field(metadata={**_NON_NEGATIVE, "max": 3600})
+    velocity_time_constant_s: float = field(metadata={**NON_NEGATIVE, "max": 3600})
     # (K m/s per unit command, tau_v s) of the identified response the low-pass follows between
     # measurements; empty: a plain low-pass.
     velocity_model: tuple[float, ...] = field(metadata={"min": 0, "min_exclusive": True, "max": 1000})
     # The observer's steady disturbance (a draught) is learnt with this time constant (0: none).
-    disturbance_time_constant_s: float = field(metadata={**_NON_NEGATIVE, "max": 3600})
+    disturbance_time_constant_s: float = field(metadata={**NON_NEGATIVE, "max": 3600})
     disturbance_feed_forward: bool  # command -d / K against the observed draught (bounded)
     # The integral runs within this multiple of the (height-scaled) hold radius.
-    integral_zone: float = field(metadata={**_POSITIVE, "max": 100})
+    integral_zone: float = field(metadata={**POSITIVE, "max": 100})
     # Blind: the position term fades with the last fix's age (dead reckoning drifts at the bias).
-    blind_position_time_constant_s: float = field(metadata={**_POSITIVE, "max": 3600})
+    blind_position_time_constant_s: float = field(metadata={**POSITIVE, "max": 3600})
     # height setpoint of the descent PID (below the floor: keeps sinking)
     descent_target_m: float = field(metadata={"min": -100, "max": 100})
-    descent_limit: float = field(metadata=_FRACTION)
+    descent_limit: float = field(metadata=FRACTION)
     # CENTRE hands over to DESCEND inside the (height-scaled) hold radius with this yaw error
     # left: the yaw keeps being aligned while descending.
-    descend_yaw_tolerance_rad: float = field(metadata={**_POSITIVE, "max": 3.1416})
+    descend_yaw_tolerance_rad: float = field(metadata={**POSITIVE, "max": 3.1416})
     yaw: PidGains  # aligns while centring and descending, so faster than eq. 27
-    approach_limit: float = field(metadata=_FRACTION)  # the approach may be faster: it brakes on vision
+    approach_limit: float = field(metadata=FRACTION)  # the approach may be faster: it brakes on vision
     # DESCEND: a marker lost above lost_high_height_m, or above phases.blind_height_m farther off
     # than lost_high_radius_m (its edge left the view), is steered back to on dead reckoning
     # while climbing (gaz lost_high_climb_command) to phases.precision_height_m, once per
     # descent, for up to lost_high_recover_s; not back by then, or 0 s: descend blind as the
     # phases' rule does.
-    lost_high_height_m: float = field(metadata={**_NON_NEGATIVE, "max": 100})
-    lost_high_radius_m: float = field(metadata={**_NON_NEGATIVE, "max": 100})
-    lost_high_recover_s: float = field(metadata={**_NON_NEGATIVE, "max": 3600})
-    lost_high_climb_command: float = field(metadata=_FRACTION)
+    lost_high_height_m: float = field(metadata={**NON_NEGATIVE, "max": 100})
+    lost_high_radius_m: float = field(metadata={**NON_NEGATIVE, "max": 100})
+    lost_high_recover_s: float = field(metadata={**NON_NEGATIVE, "max": 3600})
+    lost_high_climb_command: float = field(metadata=FRACTION)
 
 
 @dataclass(frozen=True)
 class FailsafeParams:
-    marker_lost_s: float = field(metadata={**_POSITIVE, "max": 3600})  # no fix this long: the marker is lost
-    hold_s: float = field(metadata={**_POSITIVE, "max": 3600})  # hover this long waiting for it
-    reacquire_climb_m: float = field(metadata={**_POSITIVE, "max": 100})  # then climb this much to see more floor
-    reacquire_max_height_m: float = field(metadata={**_POSITIVE, "max": 100})
-    reacquire_timeout_s: float = field(metadata={**_POSITIVE, "max": 3600})
+    marker_lost_s: float = field(metadata={**POSITIVE, "max": 3600})  # no fix this long: the marker is lost
+    hold_s: float = field(metadata={**POSITIVE, "max": 3600})  # hover this long waiting for it
+    reacquire_climb_m: float = field(metadata={**POSITIVE, "max": 100})  # then climb this much to see more floor
+    reacquire_max_height_m: float = field(metadata={**POSITIVE, "max": 100})
+    reacquire_timeout_s: float = field(metadata={**POSITIVE, "max": 3600})
     max_retries: int = field(metadata={"min": 0})  # then land where it is
-    link_lost_s: float = field(metadata={**_POSITIVE, "max": 3600})  # no navdata this long: hover
-    link_lost_timeout_s: float = field(metadata={**_POSITIVE, "max": 3600})  # then give up (drone's watchdog lands)
+    link_lost_s: float = field(metadata={**POSITIVE, "max": 3600})  # no navdata this long: hover
+    link_lost_timeout_s: float = field(metadata={**POSITIVE, "max": 3600})  # then give up (drone's watchdog lands)
     battery_land_pct: float = field(metadata={"min": 0, "max": 100})
-    on_marker_radius_m: float = field(metadata={**_POSITIVE, "max": 100})  # touchdown this close counts as on it
-    emergency_s: float = field(metadata={**_POSITIVE, "max": 3600})  # second Ctrl-C: cut, then end after this
+    on_marker_radius_m: float = field(metadata={**POSITIVE, "max": 100})  # touchdown this close counts as on it
+    emergency_s: float = field(metadata={**POSITIVE, "max": 3600})  # second Ctrl-C: cut, then end after this
 
 
 @dataclass(frozen=True)
@@ -256,9 +254,9 @@ class VelocityBiasParams:
     """The optical-flow bias learnt against vision (autoland/control/bias.py)."""
 
     enabled: bool
-    window_s: float = field(metadata={**_POSITIVE, "max": 3600})  # vision velocity over this interval
-    time_constant_s: float = field(metadata={**_POSITIVE, "max": 3600})
-    max_m_s: float = field(metadata={**_POSITIVE, "max": 100})
+    window_s: float = field(metadata={**POSITIVE, "max": 3600})  # vision velocity over this interval
+    time_constant_s: float = field(metadata={**POSITIVE, "max": 3600})
+    max_m_s: float = field(metadata={**POSITIVE, "max": 100})
 
 
 @dataclass(frozen=True)
