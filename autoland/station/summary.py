@@ -87,6 +87,7 @@ def flight_summary(autopilot, *, t0_s: float, vision_hz: float | None, latencies
         "vision_hz": _round(vision_hz, 2),
         "latency_ms_p50": _round(p50, 2),
         "latency_ms_p95": _round(p95, 2),
+        "counters": dict(autopilot.counters),  # navdata rejected, cuts refused, non-finite demands
     }
 
 
