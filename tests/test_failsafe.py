@@ -107,8 +107,6 @@ def test_low_battery_lands_where_it_is(config):
 
 
 def _glitching(config, every_s, reading_m):
-    import dataclasses
-
     faults = dataclasses.replace(config.server.faults, altitude_glitch_every_s=every_s, altitude_glitch_m=reading_m)
     return dataclasses.replace(config, server=dataclasses.replace(config.server, faults=faults))
 
