@@ -1,0 +1,6 @@
+import click
+
+
+@click.command("calibrate")
+def calibrate_command():
+    pass
