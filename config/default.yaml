@@ -295,6 +295,17 @@ sim:
     marker_border_m: 0.04          # chosen: white paper around the 13 cm square (21 cm sheet, A4 width)
     marker_white: 215.0            # chosen
     marker_black: 35.0             # chosen
+  board:                           # autoland calibrate --sim: a board held under the bottom camera (docs/vision.md)
+    kind: none                     # none (the floor and the marker), charuco or chessboard; autoland sim --board
+    squares: [7, 5]                # chosen: OpenCV's ChArUco tutorial board, columns x rows of squares
+    square_size_m: 0.04            # chosen: a 28 x 20 cm board, A4
+    marker_size_m: 0.03            # chosen: 3/4 of the square, OpenCV's tutorial ratio
+    dictionary: DICT_4X4_50        # OpenCV's ChArUco tutorial
+    hold_frames: 15                # chosen: half a second per pose at 30 fps
+    background: 120.0              # chosen: as floor_mean
+    white: 215.0                   # chosen: as marker_white
+    black: 35.0                    # chosen: as marker_black
+    noise_std: 2.5                 # chosen: as render.noise_std
   scenario:
     start_position_g_m: [0.0, -1.0, 0.0]  # paper, Table 1 note: 1 m from the marker ...
     start_yaw_rad: 1.5708          # ... at 90 deg to it: the marker is 1 m ahead of the nose

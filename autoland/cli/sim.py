@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
+from typing import Literal
 
 import click
 
@@ -53,6 +55,8 @@ class FlightEvents:
 @click.option("--video-port", type=click.IntRange(0, 65535), default=None, help="Video, TCP [5555].")
 @click.option("--config", "config_path", type=click.Path(dir_okay=False), help="User YAML merged onto the defaults.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the world's noise and wind.")
+@click.option("--board", type=click.Choice(["charuco", "chessboard"]),
+              help="Show the bottom camera a calibration board (config sim.board) instead of the floor.")
 def sim_command(
     host: str | None,
     at_port: int | None,
@@ -60,6 +64,7 @@ def sim_command(
     video_port: int | None,
     config_path: str | None,
     seed: int,
+    board: Literal["charuco", "chessboard"] | None = None,
 ) -> None:
     """Serve a simulated AR.Drone 2.0 (AT, navdata and video) until Ctrl-C."""
     from autoland.params import load_config
@@ -70,6 +75,10 @@ def sim_command(
         config = load_config(config_path)
     except ConfigError as exc:
         raise UserFacingError(str(exc)) from None
+    if board is not None:  # autoland calibrate --host 127.0.0.1 then sees it
+        config = dataclasses.replace(
+            config, sim=dataclasses.replace(config.sim, board=dataclasses.replace(config.sim.board, kind=board))
+        )
     defaults = config.server
     host = defaults.host if host is None else host
     ports = {

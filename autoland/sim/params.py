@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from autoland.config import FRACTION, NON_NEGATIVE, POSITIVE
+from autoland.sim.render_board import SimBoardParams
 
 _PERCENT = {"min": 0, "max": 100}
 _GRAY = {"min": 0, "max": 255}
@@ -146,4 +147,5 @@ class SimParams:
     flight: FlightParams
     sensors: SensorParams
     render: RenderParams
+    board: SimBoardParams  # a calibration board under the camera on request (autoland/sim/render_board.py)
     scenario: ScenarioParams

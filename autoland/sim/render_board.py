@@ -24,7 +24,7 @@ import numpy as np
 
 from autoland.config import POSITIVE
 from autoland.frames import rot_x, rot_y, rot_z
-from autoland.vision.calibration import BoardSpec
+from autoland.vision.calibration import BoardKind, BoardSpec
 from autoland.vision.camera import CameraModel
 from autoland.vision.params import aruco_dictionary_names
 
@@ -50,8 +50,9 @@ class SimBoardParams:
     noise_std: float = field(metadata={"min": 0, "max": 255})  # gray levels
 
     def spec(self) -> BoardSpec:
-        kind = "chessboard" if self.kind == "chessboard" else "charuco"
-        return BoardSpec(kind, tuple(self.squares), self.square_size_m, self.marker_size_m, self.dictionary)
+        kind: BoardKind = "chessboard" if self.kind == "chessboard" else "charuco"
+        cols, rows = self.squares
+        return BoardSpec(kind, (cols, rows), self.square_size_m, self.marker_size_m, self.dictionary)
 
     def validate(self) -> str | None:
         if self.dictionary not in aruco_dictionary_names():
@@ -125,7 +126,7 @@ class BoardRenderer:
         # Texture: the printed board with a white margin of half a square, gray levels white/black.
         printed = spec.image(_PX_PER_SQUARE, margin_squares=0.5).astype(np.float32) / 255.0
         texture = black + printed * (white - black)
-        self._levels = [texture]
+        self._levels: list[np.ndarray] = [texture]
         for _ in range(_LEVELS - 1):
             th, tw = self._levels[-1].shape
             self._levels.append(cv2.resize(self._levels[-1], (tw // 2, th // 2), interpolation=cv2.INTER_AREA))

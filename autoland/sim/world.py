@@ -23,6 +23,7 @@ from autoland.ardrone.states import CtrlState, DroneState
 from autoland.frames import ground_from_body, wrap_angle
 from autoland.sim.params import ScenarioParams, SimParams
 from autoland.sim.render import FloorRenderer
+from autoland.sim.render_board import sim_board_renderer
 from autoland.types import FlightAction, PilotCommand
 from autoland.vision.camera import CameraModel
 
@@ -708,8 +709,10 @@ class SimWorld:
     @property
     def renderer(self):
         if self._renderer is None:
-            self._renderer = FloorRenderer(
-                CameraModel.from_params(self.config.camera), self.config.marker, self.params.render
+            camera = CameraModel.from_params(self.config.camera)
+            # sim.board: a calibration board held under the camera instead of the floor, on request.
+            self._renderer = sim_board_renderer(camera, self.params.board) or FloorRenderer(
+                camera, self.config.marker, self.params.render
             )
         return self._renderer
 
