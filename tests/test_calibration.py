@@ -12,9 +12,12 @@ from click.testing import CliRunner
 from hypothesis import given
 from hypothesis import strategies as st
 
+from autoland.ardrone.h264 import H264Encoder
+from autoland.ardrone.pave import FRAME_TYPE_IDR, FRAME_TYPE_P, encode_pave
 from autoland.cli import main
 from autoland.cli.calibrate import ros_path_for
 from autoland.params import load_config
+from autoland.record.recorder import FlightRecorder
 from autoland.sim.render_board import BOARD_POSES, BoardRenderer, board_pose_c, filling_distance_m
 from autoland.vision.calibration import (
     BoardDetector,
@@ -215,3 +218,23 @@ def test_calibrate_the_live_bottom_camera_of_the_simulated_drone(tmp_path):
     calibration = load_calibration(output)
     assert calibration.camera_matrix[0, 0] == pytest.approx(CONFIG.camera.fx_px, rel=0.01)
     assert calibration.camera_matrix[0, 2] == pytest.approx(CONFIG.camera.cx_px, abs=3.0)
+
+
+def test_calibrate_from_a_recorded_video_of_the_board(tmp_path):
+    camera = CameraModel.from_params(CONFIG.camera)
+    encoder = H264Encoder(camera.width_px, camera.height_px, gop=1)  # every frame an IDR: small and exact
+    path = tmp_path / "board.mcap"
+    with FlightRecorder(path, {}) as recorder:
+        for number, image in enumerate(_renders(camera, CHARUCO, seed=5, poses=BOARD_POSES[:7])):
+            for _repeat in range(2):  # a held pose gives the same view twice: kept once
+                for payload, is_idr in encoder.encode(image):
+                    data = encode_pave(payload=payload, frame_number=number, display_width=camera.width_px,
+                                       display_height=camera.height_px,
+                                       frame_type=FRAME_TYPE_IDR if is_idr else FRAME_TYPE_P)
+                    recorder.raw("video_in", 0.1 * number, data)
+    result = CliRunner().invoke(main, ["calibrate", "--recording", str(path), "-o", str(tmp_path / "rec.yaml")])
+    assert result.exit_code == 0, result.output
+    assert "board found in 14 of 14 frames; 7 distinct views kept" in result.output
+    k = load_calibration(tmp_path / "rec.yaml").camera_matrix
+    assert k[0, 0] == pytest.approx(CONFIG.camera.fx_px, rel=0.01)
+    assert abs(k[1, 2] - CONFIG.camera.cy_px) < 2.0
