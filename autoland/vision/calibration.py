@@ -30,7 +30,7 @@ BOARD_KINDS: tuple[str, ...] = ("charuco", "chessboard")
 MIN_VIEWS = 5  # chosen: 4 intrinsics + 5 distortion terms need several well-spread views
 MIN_CORNERS_PER_VIEW = 6  # chosen: a homography needs 4, and a few more keep it from fitting noise
 MIN_TILT_SPREAD_DEG = 10.0  # chosen: views whose board normals all lie within this cone fix no focal length
-MIN_CORNER_SPREAD_FRACTION = 0.05  # chosen: corners spanning less than this of the image width are collinear
+MIN_CORNER_THICKNESS_FRACTION = 0.01  # chosen: corners within 1 % of the image width (RMS) of one line are collinear
 
 
 class CalibrationRefused(AutolandError, ValueError):
@@ -195,9 +195,9 @@ def _check_view(view: BoardView, width_px: int) -> str | None:
     if len(points) < MIN_CORNERS_PER_VIEW:
         return f"{name}: {len(points)} board corners, need at least {MIN_CORNERS_PER_VIEW}"
     centred = points - points.mean(axis=0)
-    spread = np.linalg.svd(centred, compute_uv=False)  # singular values: extents along the two main axes
-    thinnest = spread[-1] / math.sqrt(len(points))
-    if thinnest < MIN_CORNER_SPREAD_FRACTION * width_px * 0.25:
+    # The smaller singular value over sqrt(N): the corners' RMS distance from their best-fit line.
+    off_line_rms_px = np.linalg.svd(centred, compute_uv=False)[-1] / math.sqrt(len(points))
+    if off_line_rms_px < MIN_CORNER_THICKNESS_FRACTION * width_px:
         return f"{name}: the board corners found lie on one line (degenerate view)"
     return None
 
@@ -218,12 +218,17 @@ def calibrate_camera(views: list[BoardView], image_size_px: tuple[int, int], fix
     object_points = [v.object_points_k.reshape(-1, 1, 3).astype(np.float32) for v in views]
     image_points = [v.image_points_px.reshape(-1, 1, 2).astype(np.float32) for v in views]
     criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
-    # Homographies first: parallel views give no focal length, and calibrateCamera would fit anything.
-    guess = np.array([[float(max(width, height)), 0, (width - 1) / 2], [0, float(max(width, height)), (height - 1) / 2],
-                      [0, 0, 1]])
-    poses = [cv2.solvePnP(o, i, guess, None, flags=cv2.SOLVEPNP_IPPE) for o, i in zip(object_points, image_points,
-                                                                                         strict=True)]
-    spread_guess = _normal_spread_deg([p[1] for p in poses if p[0]]) if all(p[0] for p in poses) else 0.0
+    # Before the fit: parallel views give no focal length, and calibrateCamera would fit anything to
+    # them. Each view's pose through a guessed camera (focal length the image's larger side) already
+    # shows the board's turn; the guess bends it, hence half the threshold, checked again after the fit.
+    focal_guess = float(max(width, height))
+    guess = np.array([[focal_guess, 0.0, (width - 1) / 2], [0.0, focal_guess, (height - 1) / 2], [0.0, 0.0, 1.0]])
+    rvecs_guess = []
+    for obj, img in zip(object_points, image_points, strict=True):
+        solved, rvec, _tvec = cv2.solvePnP(obj, img, guess, None, flags=cv2.SOLVEPNP_IPPE)
+        if solved:
+            rvecs_guess.append(rvec)
+    spread_guess = _normal_spread_deg(rvecs_guess) if len(rvecs_guess) >= 2 else math.inf
     if spread_guess < MIN_TILT_SPREAD_DEG / 2:
         raise CalibrationRefused(
             f"degenerate views: the board turns by only {spread_guess:.1f} deg across {len(views)} views "
