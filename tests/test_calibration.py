@@ -16,9 +16,11 @@ from autoland.ardrone.h264 import H264Encoder
 from autoland.ardrone.pave import FRAME_TYPE_IDR, FRAME_TYPE_P, encode_pave
 from autoland.cli import main
 from autoland.cli.calibrate import ros_path_for
+from autoland.config import ConfigError
 from autoland.params import load_config
 from autoland.record.recorder import FlightRecorder
 from autoland.sim.render_board import BOARD_POSES, BoardRenderer, board_pose_c, filling_distance_m
+from autoland.sim.world import SimWorld
 from autoland.vision.calibration import (
     BoardDetector,
     BoardSpec,
@@ -238,3 +240,25 @@ def test_calibrate_from_a_recorded_video_of_the_board(tmp_path):
     k = load_calibration(tmp_path / "rec.yaml").camera_matrix
     assert k[0, 0] == pytest.approx(CONFIG.camera.fx_px, rel=0.01)
     assert abs(k[1, 2] - CONFIG.camera.cy_px) < 2.0
+
+
+def test_the_simulated_drone_shows_the_board_of_its_config(tmp_path):
+    user = tmp_path / "board.yaml"
+    user.write_text("sim:\n  board:\n    kind: chessboard\n    squares: [6, 4]\n    hold_frames: 2\n")
+    world = SimWorld(load_config(user), seed=0)
+    frames = [world.render_bottom() for _ in range(4)]
+    detector = BoardDetector(BoardSpec("chessboard", (6, 4), 0.04))
+    views = [detector.detect(frame) for frame in frames]
+    assert all(v is not None and len(v.corner_ids) == 15 for v in views)
+    assert np.abs(views[0].image_points_px - views[1].image_points_px).max() < 1.0  # held for two frames
+    assert np.abs(views[0].image_points_px - views[2].image_points_px).max() > 20.0  # then the next pose
+    # Off by default: the floor and the landing marker.
+    assert BoardDetector(CHARUCO).detect(SimWorld(CONFIG, seed=0).render_bottom()) is None
+
+
+def test_a_bad_sim_board_is_refused_at_load(tmp_path):
+    user = tmp_path / "bad.yaml"
+    user.write_text("sim:\n  board:\n    kind: charuco\n    marker_size_m: 0.05\n")
+    with pytest.raises(ConfigError, match="sim.board") as info:
+        load_config(user)
+    assert "marker size" in str(info.value) and "\n" not in str(info.value)
