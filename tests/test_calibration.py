@@ -136,7 +136,7 @@ def test_parse_squares_refuses_anything_else_with_one_line(text):
 
 
 def test_board_spec_refuses_what_cannot_be_printed():
-    assert "marker size" in BoardSpec("charuco", (5, 5), 0.04, 0.05).validate()
+    assert BoardSpec("charuco", (5, 5), 0.04, 0.05).validate().startswith("marker_size_m: must be positive")
     assert "has 50 markers" in BoardSpec("charuco", (12, 12), 0.04, 0.03, "DICT_4X4_50").validate()
     assert "unknown ArUco dictionary" in BoardSpec("charuco", (5, 5), 0.04, 0.03, "NOPE").validate()
     assert CHESSBOARD.validate() is None and CHARUCO.validate() is None
@@ -200,6 +200,8 @@ def test_calibrate_refuses_a_bad_squares_option_and_two_sources(tmp_path):
     assert result.exit_code == 2 and "expected COLUMNSxROWS" in result.output
     result = CliRunner().invoke(main, ["calibrate", "a.png", "--sim", "-o", "x.yaml"])
     assert result.exit_code == 1 and "exactly one source" in result.output
+    result = CliRunner().invoke(main, ["calibrate", "a.png", "-o", "x.yaml", "--marker-size", "0.05"])
+    assert result.output.startswith("autoland: error: --marker-size: must be positive and smaller than the square")
 
 
 def test_calibrate_from_a_recording_without_a_board_refuses(tmp_path):
@@ -261,4 +263,15 @@ def test_a_bad_sim_board_is_refused_at_load(tmp_path):
     user.write_text("sim:\n  board:\n    kind: charuco\n    marker_size_m: 0.05\n")
     with pytest.raises(ConfigError, match="sim.board") as info:
         load_config(user)
-    assert "marker size" in str(info.value) and "\n" not in str(info.value)
+    assert "sim.board.marker_size_m: must be positive and smaller than the square" in str(info.value)
+    assert "\n" not in str(info.value)
+
+
+def test_calibrate_refuses_images_of_two_sizes(tmp_path):
+    paths = _write_renders(tmp_path, CHARUCO, 2)
+    small = tmp_path / "small.png"
+    cv2.imwrite(str(small), cv2.resize(cv2.imread(paths[1]), (320, 180)))
+    result = CliRunner().invoke(main, ["calibrate", paths[0], str(small), "-o", str(tmp_path / "x.yaml")])
+    assert result.exit_code == 1
+    assert result.output == (f"autoland: error: {small}: 320x180, the first image was 640x360: "
+                             "calibrate one camera at one resolution\n")

@@ -16,6 +16,8 @@ from autoland.config import ConfigError
 
 DEFAULT_SQUARES = (7, 5)  # the same board as config/default.yaml's sim.board
 LIVE_FRAME_TIMEOUT_S = 2.0
+BOARD_FLAGS = {"squares": "--squares", "square_size_m": "--square-size", "marker_size_m": "--marker-size",
+               "dictionary": "--dictionary"}
 
 
 class SquaresType(click.ParamType):
@@ -151,7 +153,8 @@ def calibrate_command(images, output, ros_output, kind, squares, square_size_m, 
     spec = BoardSpec(kind, squares, square_size_m, marker_size_m, dictionary)
     problem = spec.validate()
     if problem is not None:
-        raise UserFacingError(f"board: {problem}")
+        field, detail = problem.split(": ", 1)
+        raise UserFacingError(f"{BOARD_FLAGS.get(field, field)}: {detail}")
     try:
         config = load_config(config_path)
     except ConfigError as exc:

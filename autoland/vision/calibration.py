@@ -48,16 +48,16 @@ class BoardSpec:
     dictionary: str = "DICT_4X4_50"  # ChArUco only
 
     def validate(self) -> str | None:
-        """None, or one line naming what is wrong with the board."""
+        """None, or one line naming the field that is wrong (as config `sim.board` spells it)."""
         cols, rows = self.squares
         if cols < 3 or rows < 3:
             return f"squares: a board needs at least 3x3 squares, got {cols}x{rows}"
         if not (self.square_size_m > 0 and math.isfinite(self.square_size_m)):
-            return f"square size: must be a positive length in metres, got {self.square_size_m!r}"
+            return f"square_size_m: must be a positive length in metres, got {self.square_size_m!r}"
         if self.kind == "charuco":
             if not (0 < self.marker_size_m < self.square_size_m):
                 return (
-                    f"marker size: must be positive and smaller than the square ({self.square_size_m} m), "
+                    f"marker_size_m: must be positive and smaller than the square ({self.square_size_m} m), "
                     f"got {self.marker_size_m!r}"
                 )
             if self.dictionary not in aruco_dictionary_names():
