@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 from fpdf import FPDF
-from PIL import Image  # Pillow comes with matplotlib (a core dependency); it writes the PNG's dpi
+from PIL import Image  # writes the PNG's dpi, which cv2.imwrite cannot
 
 from autoland.errors import AutolandError
 
