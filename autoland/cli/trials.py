@@ -60,12 +60,18 @@ def _command_line() -> str | None:
 @click.option(
     "--workers", type=click.IntRange(1, 1024), default=None, help="Parallel processes [default: local cores]."
 )
+@click.option(
+    "--scheduler", metavar="ADDRESS", default=None,
+    help="Run the trials on this Dask scheduler (tcp://HOST:PORT) instead of local processes.",
+)
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), help="Write the results as JSON here.")
 @click.option("--markdown", "markdown_path", type=click.Path(dir_okay=False), help="Write the Markdown table here.")
 @click.option(
     "--plot", "plot_path", type=click.Path(dir_okay=False), help="Write the final-position scatter (PNG) here."
 )
-def trials_command(trials, strategy, seed, config_path, profile, workers, json_path, markdown_path, plot_path) -> None:
+def trials_command(
+    trials, strategy, seed, config_path, profile, workers, scheduler, json_path, markdown_path, plot_path
+) -> None:
     """Fly N seeded landings per strategy in simulated time; print the paper's Table 1 beside ours."""
     from autoland.params import load_config
     from autoland.trials import report as trials_report
@@ -90,14 +96,31 @@ def trials_command(trials, strategy, seed, config_path, profile, workers, json_p
         )
     if len(set(names)) != len(names):
         raise UserFacingError(f"--strategy: a strategy is listed twice in {','.join(names)!r}")
-    workers = workers or default_workers()
-
+    if scheduler is not None and workers is not None:
+        raise UserFacingError("--workers: the Dask cluster's workers run the trials with --scheduler; give one of them")
     progress = Progress(trials * len(names), sys.stderr)
-    click.echo(
-        f"autoland trials: {trials} x {', '.join(names)}, profile {profile}, seed {seed}, {workers} worker(s)", err=True
-    )
+    retried = None
     start = time.perf_counter()
-    records = run_trials(config, names, trials, seed=seed, profile=profile, workers=workers, on_result=progress.update)
+    if scheduler is None:
+        workers = workers or default_workers()
+        click.echo(f"autoland trials: {trials} x {', '.join(names)}, profile {profile}, seed {seed}, "
+                   f"{workers} worker(s)", err=True)
+        records = run_trials(config, names, trials, seed=seed, profile=profile, workers=workers,
+                             on_result=progress.update)
+    else:
+        # Dask is imported only for a cluster run: it adds about a second to the start.
+        from autoland.trials.cluster import ClusterError, run_on_cluster
+        from autoland.trials.runner import plan_tasks, sort_records
+
+        click.echo(f"autoland trials: {trials} x {', '.join(names)}, profile {profile}, seed {seed}, "
+                   f"on the Dask scheduler {scheduler}", err=True)
+        try:
+            cluster_run = run_on_cluster(config, plan_tasks(names, trials, seed), address=scheduler, profile=profile,
+                                         on_result=progress.update)
+        except ClusterError as exc:
+            raise UserFacingError(str(exc)) from None
+        records, workers, retried = sort_records(cluster_run.records, names), cluster_run.workers, cluster_run.retried
+        click.echo(f"autoland trials: {retried} trial(s) retried after a worker was lost", err=True)
     wall = time.perf_counter() - start
     run = {
         "command": _command_line(),
@@ -106,6 +129,8 @@ def trials_command(trials, strategy, seed, config_path, profile, workers, json_p
         "seed": seed,
         "profile": profile,
         "workers": workers,
+        "scheduler": scheduler,
+        "retried": retried,
         "config": config_path,
         "success_error_m": config.trials.success_error_m,
         "success_yaw_deg": config.trials.success_yaw_deg,

@@ -188,9 +188,13 @@ def run_trials(
             except BaseException:
                 pool.terminate()
                 raise
+    return sort_records(records, strategies)
+
+
+def sort_records(records: list[dict], strategies: Iterable[str]) -> list[dict]:
+    """Strategy order (as asked), then trial index: the same list whatever ran the trials."""
     order = {name: i for i, name in enumerate(strategies)}
-    records.sort(key=lambda r: (order[r["strategy"]], r["index"]))
-    return records
+    return sorted(records, key=lambda r: (order[r["strategy"]], r["index"]))
 
 
 def default_workers() -> int:
