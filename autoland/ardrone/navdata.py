@@ -549,9 +549,11 @@ class VisionOption(NavdataOption):
     vision_theta_trim: float = _wire("f")
     vision_theta_ref_prop: float = _wire("f")
     new_raw_picture: int = _wire("i")
-    theta_capture_mdeg: float = _wire("f")
-    phi_capture_mdeg: float = _wire("f")
-    psi_capture_mdeg: float = _wire("f")
+    # The attitude when the picture was taken: radians, despite the SDK's milli-degree comment
+    # (the firmware 2.4.7 capture reads 0.0519 beside a demo theta of 2974 mdeg).
+    theta_capture: float = _wire("f")
+    phi_capture: float = _wire("f")
+    psi_capture: float = _wire("f")
     altitude_capture_mm: int = _wire("i")
     time_capture_packed: int = _wire("I")  # top 11 bits seconds, low 21 bits microseconds
     body_v_mm_s: tuple[float, ...] = _wire("f", 3)
@@ -565,15 +567,15 @@ class VisionOption(NavdataOption):
 
     @property
     def theta_capture_rad(self) -> float:
-        return self.theta_capture_mdeg * _MDEG_TO_RAD
+        return self.theta_capture
 
     @property
     def phi_capture_rad(self) -> float:
-        return self.phi_capture_mdeg * _MDEG_TO_RAD
+        return self.phi_capture
 
     @property
     def psi_capture_rad(self) -> float:
-        return self.psi_capture_mdeg * _MDEG_TO_RAD
+        return self.psi_capture
 
     @property
     def altitude_capture_m(self) -> float:
@@ -884,6 +886,21 @@ AnyOption = NavdataOption | RawOption
 def option_layouts() -> dict[tuple[int, int], type[NavdataOption]]:
     """Every known (tag, size) and the record it decodes to."""
     return dict(_LAYOUTS)
+
+
+def _full_mode_layouts() -> dict[int, type[NavdataOption]]:
+    tags = {tag for tag, _ in _LAYOUTS}
+    layouts = {}
+    for tag in sorted(tags):
+        sizes = sorted(size for t, size in _LAYOUTS if t == tag)
+        layouts[tag] = _LAYOUTS[(tag, sizes[-1])]  # tag 27: firmware 2.4.7's 480-byte GPS option
+    return layouts
+
+
+# The options a firmware-2.4 drone sends in full mode with general:navdata_options unset: every
+# tag 0-27, each with the layout (size) of the firmware 2.4.7 capture (docs/protocol.md, section 2).
+FULL_MODE_LAYOUTS: dict[int, type[NavdataOption]] = _full_mode_layouts()
+FULL_MODE_OPTIONS_MASK = sum(1 << tag for tag in FULL_MODE_LAYOUTS)
 
 
 def decode_option(tag: int, body: bytes) -> AnyOption:

@@ -29,6 +29,7 @@ import logging
 import math
 import queue
 import random
+import select
 import socket
 import threading
 import time
@@ -41,6 +42,7 @@ from autoland.ardrone.h264 import H264Encoder
 from autoland.ardrone.pave import FRAME_TYPE_IDR, FRAME_TYPE_P, encode_pave
 from autoland.ardrone.states import AIRBORNE_CTRL_STATES, CtrlState, DroneState, ctrl_state_of
 from autoland.sim import server_navdata
+from autoland.sim.server_config import config_file_text
 from autoland.sim.server_params import ServerParams, SimFaults
 from autoland.sim.server_video import FrontView, macroblock_ceil
 from autoland.types import FlightAction, PilotCommand
@@ -69,6 +71,10 @@ _PROTOCOL_BITS = (
 _ACTION_REPEAT_S = 1.0
 _MALFORMED_LOG_INTERVAL_S = 1.0  # at most one log line per second for malformed AT commands
 _MALFORMED_LOG_BYTES = 60  # of the offending command, in that line
+# A control connection accepted this soon after an AT*CTRL=seq,4,0 still gets that dump: the
+# client connects, then asks, and its connection may reach accept() after the request.
+_CONFIG_REQUEST_GRACE_S = 1.0
+_CONTROL_MAX_CLIENTS = 8
 MAX_WAKE_UP_BYTES = 8  # longer datagrams to the navdata port are garbage, not wake-ups
 
 
@@ -77,6 +83,7 @@ class ServerStats:
     """Counters since start (read a copy through `SimDroneServer.stats`)."""
 
     at_datagrams: int = 0
+    at_keepalives: int = 0  # datagrams from the controller that kept the link alive, well-formed or not
     at_commands: int = 0
     at_stale: int = 0  # seq not above the last: ignored
     at_malformed: int = 0  # commands that did not parse
@@ -101,6 +108,9 @@ class ServerStats:
     thread_restarts: int = 0  # a thread's loop raised (a bug) and was started again
     drone_restarts: int = 0  # the simulated firmware rebooted (restart() or the restart_at_s fault)
     at_while_restarting: int = 0  # AT datagrams that arrived while it was rebooting: ignored
+    control_clients: int = 0  # TCP connections accepted on the control port (config file)
+    config_requests: int = 0  # AT*CTRL=seq,4,0
+    config_dumps_sent: int = 0  # configuration files written to a control connection
     world_behind_s: float = 0.0  # simulated time not caught up after stalls of the stepping thread
 
 
@@ -223,6 +233,7 @@ class SimDroneServer:
         navdata_port: int = 0,
         video_port: int = 0,
         *,
+        control_port: int = 0,
         params: ServerParams,
         faults: SimFaults | None = None,
         clock: Callable[[], float] = time.monotonic,
@@ -233,6 +244,7 @@ class SimDroneServer:
         self.params = params
         self.host = host
         self._requested_ports = (at_port, navdata_port, video_port)
+        self._requested_control_port = control_port
         self._clock = clock
         self._video_enabled = video
         self._camera_width_px = getattr(getattr(config, "camera", None), "width_px", 640)
@@ -257,9 +269,14 @@ class SimDroneServer:
         self._malformed_suppressed = 0
         self._stall_until = 0.0
         self._frames_encoded = 0
+        self._last_frame_bytes = 0
         self._at_sock: socket.socket | None = None
         self._nav_sock: socket.socket | None = None
         self._video_sock: socket.socket | None = None
+        self._control_sock: socket.socket | None = None
+        self._config_dump: tuple[bytes, float] | None = None  # the file asked for by CTRL 4, and when
+        self._config_dump_serial = 0  # counts CTRL 4 requests (under _lock)
+        self._navdata_builder = server_navdata.FullNavdataBuilder()
         self._video_clients: list[_VideoClient] = []
         self._clients_lock = threading.Lock()
         self._nav_delay: _DelayLine | None = None
@@ -272,7 +289,9 @@ class SimDroneServer:
         self._command_ack = False
         self._bootstrap = True
         self._navdata_demo = True
-        self._navdata_options = params.navdata_options_default
+        self._navdata_options: int | None = None  # general:navdata_options, None until a client sets it
+        self._last_pcmd: tuple[int, PilotCommand, float] | None = None  # (seq, command, clock time)
+        self._last_ref_seq = 0
         self._video_channel: int = params.video_channel_default
         self._config_ids: tuple[str, ...] | None = None
         self._config_values: dict[str, str] = {}
@@ -307,6 +326,11 @@ class SimDroneServer:
                 self._video_sock.bind((self.host, video_port))
                 self._video_sock.listen(4)
                 self._video_sock.settimeout(0.1)
+            self._control_sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            self._control_sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            self._control_sock.bind((self.host, self._requested_control_port))
+            self._control_sock.listen(4)
+            self._control_sock.settimeout(0.1)
         except OSError:
             self._close_sockets()
             raise
@@ -314,7 +338,8 @@ class SimDroneServer:
             _ = self.world.renderer  # built now (~0.3 s), not under the lock when a client picks the bottom camera
         self._nav_delay = _DelayLine("sim-navdata-delay", self._clock)
         self._restart_due = self._schedule(self._faults.restart_at_s)
-        workers = [("at", self._at_loop), ("navdata-rx", self._navdata_rx_loop), ("world", self._world_loop)]
+        workers = [("at", self._at_loop), ("navdata-rx", self._navdata_rx_loop), ("world", self._world_loop),
+                   ("control", self._control_loop)]
         if self._video_enabled:
             workers += [("video-accept", self._accept_loop), ("video", self._video_loop)]
         for name, target in workers:
@@ -359,15 +384,16 @@ class SimDroneServer:
         self._close_sockets()
 
     def _close_sockets(self) -> None:
-        for sock in (self._at_sock, self._nav_sock, self._video_sock):
+        for sock in (self._at_sock, self._nav_sock, self._video_sock, self._control_sock):
             if sock is not None:
                 sock.close()
 
     @property
     def ports(self) -> dict[str, int]:
-        """{"at": .., "navdata": .., "video": ..}: the bound ports (after start())."""
+        """{"at": .., "navdata": .., "video": .., "control": ..}: the bound ports (after start())."""
         ports = {"at": _started(self._at_sock).getsockname()[1], "navdata": _started(self._nav_sock).getsockname()[1]}
         ports["video"] = self._video_sock.getsockname()[1] if self._video_sock is not None else 0
+        ports["control"] = _started(self._control_sock).getsockname()[1]
         return ports
 
     @property
@@ -513,7 +539,18 @@ class SimDroneServer:
             if lost:
                 self._bump("at_lost_fault")
                 continue
+            self._keep_link_alive()
             self._handle_at_datagram(data)
+
+    def _keep_link_alive(self) -> None:
+        """Any datagram from the controller refreshes the com watchdog, whether its commands parse
+        or not (a keep-alive like `AT*COMWDG=5,` or a stale sequence still shows the link is up)."""
+        with self._lock:
+            self._last_command_t = self._clock()
+            if self._lost_com_since is not None:  # the link is back
+                self._lost_com_since = None
+                self._lost_com_landing = False
+        self._bump("at_keepalives")
 
     def _handle_at_datagram(self, data: bytes) -> None:
         if len(data) > at.MAX_DATAGRAM_BYTES:
@@ -522,6 +559,7 @@ class SimDroneServer:
         pieces = data.split(b"\r")
         if pieces[-1]:
             self._bump("at_malformed")  # an unterminated tail is not a command
+            self._log_malformed(pieces[-1], at.AtError("no \\r terminator"))
         for piece in pieces[:-1]:
             if not piece:
                 continue
@@ -550,7 +588,6 @@ class SimDroneServer:
         log.warning("malformed AT command %r ignored: %s: %s%s", shown, type(exc).__name__, exc, since)
 
     def _handle_command(self, command: at.ParsedAtCommand) -> None:
-        now = self._clock()
         with self._lock:
             if command.seq == 1:
                 self._last_at_seq = 0  # seq 1 resets the drone's counter
@@ -558,10 +595,6 @@ class SimDroneServer:
                 self._bump("at_stale")
                 return
             self._last_at_seq = command.seq
-            self._last_command_t = now
-            if self._lost_com_since is not None:  # the link is back
-                self._lost_com_since = None
-                self._lost_com_landing = False
             self._bump("at_commands")
             handler = getattr(self, f"_at_{command.name.lower()}", None)
             if handler is None:
@@ -581,6 +614,7 @@ class SimDroneServer:
 
     def _at_ref(self, command: at.ParsedAtCommand) -> None:
         (bits,) = self._int_args(command, 1)
+        self._last_ref_seq = command.seq
         takeoff = bool(bits & at.REF_TAKEOFF_BIT)
         emergency = bool(bits & at.REF_EMERGENCY_BIT)
         in_emergency, ctrl = self._world_state()
@@ -611,6 +645,7 @@ class SimDroneServer:
 
     def _at_pcmd(self, command: at.ParsedAtCommand) -> None:
         _, pilot = at.parsed_pcmd(command)
+        self._last_pcmd = (command.seq, pilot, self._clock())
         self.world.pcmd(pilot)
 
     _at_pcmd_mag = _at_pcmd  # heading arguments are not simulated
@@ -631,7 +666,12 @@ class SimDroneServer:
         (mode,) = self._int_args(command, 1)
         if mode == at.CTRL_ACK:
             self._command_ack = False
-        # mode 4 (config file on TCP 5559) is not served.
+        elif mode == at.CTRL_GET_CONFIG:
+            # The file as the firmware holds it now, for the control port's connections.
+            text = config_file_text(self.world, self._config_values, self._protocol_config())
+            self._config_dump = (text.encode("ascii", "replace") + b"\x00", self._clock())
+            self._config_dump_serial += 1
+            self._bump("config_requests")
 
     def _at_config(self, command: at.ParsedAtCommand) -> None:
         key, value = command.args if len(command.args) == 2 else (None, None)
@@ -651,8 +691,23 @@ class SimDroneServer:
         elif key == "video:video_channel":
             if value in ("0", "1"):
                 self._video_channel = int(value)
-        if not self.world.set_config(key, value) and key.startswith("control:"):
-            log.info("the simulated firmware ignored %s=%s", key, value)
+        if not self.world.set_config(key, value) and key in server_navdata.FLOWN_CONFIG_KEYS:
+            log.info("the simulated firmware refused %s=%s", key, value)
+
+    def _protocol_config(self) -> dict[str, str]:
+        """The config keys the server itself holds (under _lock)."""
+        return {
+            "general:navdata_demo": "TRUE" if self._navdata_demo else "FALSE",
+            "general:navdata_options": str(self._options_mask()),
+            "video:video_channel": str(self._video_channel),
+        }
+
+    def _options_mask(self) -> int:
+        """general:navdata_options in effect: the client's, else the firmware's default for the mode
+        (demo: DEMO | VISION_DETECT; full: every option, tags 0-27; docs/protocol.md, section 2)."""
+        if self._navdata_options is not None:
+            return self._navdata_options
+        return self.params.navdata_options_default if self._navdata_demo else server_navdata.FULL_MODE_OPTIONS
 
     # ---------------------------------------------------------------- world and navdata
 
@@ -752,14 +807,26 @@ class SimDroneServer:
         state = self._state_word(int(report.state_word))
         if self._bootstrap:
             return server_navdata.bootstrap_packet(state, self._nav_sequence)
-        return server_navdata.options_packet(
-            report,
-            state,
-            self._nav_sequence,
-            self._navdata_options,
-            demo_mode=self._navdata_demo,
+        pcmd = self._last_pcmd
+        firmware = server_navdata.FirmwareView(
             t_s=self.world.t_s,
-            num_frames=self._frames_encoded,
+            truth=self.world.truth,
+            report=report,
+            euler_angle_max_rad=self.world.euler_angle_max_rad,
+            control_vz_max_m_s=self.world.control_vz_max_m_s,
+            control_yaw_rad_s=self.world.control_yaw_rad_s,
+            trim_error_rad=self.world.trim_error_rad,
+            hold_height_m=self.world.hold_height_m,
+            ground_effect_height_m=self.world.params.flight.ground_effect_height_m,
+            pcmd=None if pcmd is None else pcmd[1],
+            pcmd_seq=0 if pcmd is None else pcmd[0],
+            ref_seq=self._last_ref_seq,
+            frames_encoded=self._frames_encoded,
+            last_frame_bytes=self._last_frame_bytes,
+            gravity_m_s2=self.world.params.flight.gravity_m_s2,
+        )
+        return self._navdata_builder.packet(
+            firmware, state, self._nav_sequence, self._options_mask(), demo_mode=self._navdata_demo
         )
 
     def _send_navdata(self, packet: bytes, client, now: float) -> None:
@@ -805,6 +872,80 @@ class SimDroneServer:
                 self._bump("navdata_wakeups_refused" if taken else "navdata_wakeups")
             else:
                 self._bump("navdata_garbage")
+
+    # ---------------------------------------------------------------- control (TCP 5559)
+
+    def _control_loop(self) -> None:
+        """Accept control connections and write the configuration file to each open one when
+        AT*CTRL=seq,4,0 asks for it; a connection accepted within `_CONFIG_REQUEST_GRACE_S` of a
+        request gets that file too. What a client writes on it is read and ignored."""
+        listener = _started(self._control_sock)
+        listener.settimeout(0.02)  # also the latency of a dump after its request
+        clients: list[socket.socket] = []
+        served = 0
+        try:
+            while not self._stop.is_set():
+                with self._lock:
+                    dump, serial = self._config_dump, self._config_dump_serial
+                if serial != served and dump is not None:
+                    served = serial
+                    clients = [c for c in clients if self._send_config(c, dump[0])]
+                try:
+                    sock, _ = listener.accept()
+                except TimeoutError:
+                    sock = None
+                except OSError:
+                    if self._stop.is_set():
+                        return
+                    self._stop.wait(0.05)
+                    sock = None
+                if sock is not None:
+                    self._bump("control_clients")
+                    sock.settimeout(1.0)  # a client that does not read for 1 s loses the dump
+                    if len(clients) >= _CONTROL_MAX_CLIENTS:
+                        clients.pop(0).close()
+                    if dump is not None and self._clock() - dump[1] <= _CONFIG_REQUEST_GRACE_S:
+                        if self._send_config(sock, dump[0]):
+                            clients.append(sock)
+                    else:
+                        clients.append(sock)
+                clients = self._drain(clients)
+        finally:
+            for client in clients:
+                client.close()
+
+    def _send_config(self, sock: socket.socket, data: bytes) -> bool:
+        """Write the file; False (the connection closed) if the client is gone."""
+        try:
+            sock.sendall(data)
+        except OSError as exc:
+            log.debug("control client gone: %s", exc)
+            sock.close()
+            return False
+        self._bump("config_dumps_sent")
+        return True
+
+    @staticmethod
+    def _drain(clients: list[socket.socket]) -> list[socket.socket]:
+        """Read and drop what the clients sent; the ones that hung up are closed and left out."""
+        if not clients:
+            return clients
+        try:
+            readable, _, _ = select.select(clients, [], [], 0.0)
+        except (OSError, ValueError):
+            readable = clients
+        alive = []
+        for sock in clients:
+            if sock in readable:
+                try:
+                    data = sock.recv(4096)
+                except OSError:
+                    data = b""
+                if not data:
+                    sock.close()
+                    continue
+            alive.append(sock)
+        return alive
 
     # ---------------------------------------------------------------- video
 
@@ -881,6 +1022,7 @@ class SimDroneServer:
                 )
                 data = encode_pave(payload=payload, **header_fields)
                 self._frames_encoded = frame_number
+                self._last_frame_bytes = len(payload)
                 self._bump("video_frames")
                 due = self._clock() + faults.video_latency_s
                 if faults.video_jitter_s > 0:

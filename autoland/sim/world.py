@@ -666,6 +666,16 @@ class SimWorld:
         """The latest touchdown (None before the first)."""
         return self.touchdowns[-1] if self.touchdowns else None
 
+    @property
+    def trim_error_rad(self) -> tuple[float, float]:
+        """(roll, pitch) FLU: the IMU's level error that AT*FTRIM removes (read by the server's navdata)."""
+        return (self._trim[0], self._trim[1])
+
+    @property
+    def hold_height_m(self) -> float:
+        """The own hover's altitude reference (read by the server's navdata)."""
+        return self._hold_height_m
+
     def _delivery_time(self, t_s: float | None, what: str) -> float:
         if t_s is None:
             return self._t
