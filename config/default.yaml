@@ -313,6 +313,7 @@ link:
   at_port: 5556                    # protocol, port table
   navdata_port: 5554
   video_port: 5555
+  control_port: 5559               # protocol, port table: the config file after AT*CTRL=seq,4,0
   at_interval_s: 0.03              # protocol, section 1: every 20-30 ms (most drivers 30 ms)
   navdata_wake_after_s: 0.1        # protocol, section 2: re-send the wake-up after ~100 ms of silence
   navdata_sequence_window: 10000   # chosen: 50 s of full navdata lost at once; beyond it a packet is suspicious
@@ -332,18 +333,30 @@ link:
   video_silence_timeout_s: 2.0     # chosen: no byte for 2 s = dead connection, reconnect
   video_max_pending_frames: 30     # chosen: 1 s at 30 fps before frames are dropped whole
   video_max_payload_bytes: 1048576 # chosen: far above a 640x360 IDR (~20-60 KiB)
+  # The configuration file on TCP 5559 (protocol, section 1, "Config file"): read back at preflight.
+  config_read_timeout_s: 3.0       # chosen: a dump (~5 KiB) arrives within a few hundred ms
+  config_read_retry_s: 0.5         # chosen: AT*CTRL=seq,4,0 again if nothing came (UDP may lose it)
+  config_read_idle_s: 0.3          # chosen: a real drone's dump ends with silence, not a marker
+  config_read_max_bytes: 65536     # chosen: ~13 times a real dump
+  drone:                           # written at preflight (AT*CONFIG) and read back; a difference refuses the flight
+    euler_angle_max_rad: 0.2094    # protocol: control:euler_angle_max default (12 deg); control's gains assume it
+    control_vz_max_m_s: 0.7        # protocol: control:control_vz_max default 700 mm/s
+    control_yaw_rad_s: 1.745       # protocol: control:control_yaw default 100 deg/s
+    outdoor: false                 # indoors (paper, section 5): the firmware's indoor tuning
+    flight_without_shell: false    # the indoor hull is on
 
 server:
   host: 127.0.0.1                  # loopback: `autoland sim --host 0.0.0.0` to serve a network
   at_port: 5556                    # protocol, port table (0 = ephemeral)
   navdata_port: 5554
   video_port: 5555
+  control_port: 5559               # protocol, port table: the config file after AT*CTRL=seq,4,0
   world_step_s: 0.005              # chosen: 200 Hz, the full-navdata rate
   max_catch_up_s: 0.25             # chosen
   navdata_bootstrap_hz: 15.0       # protocol, section 2 (bootstrap rate undocumented: the demo rate)
   navdata_demo_hz: 15.0            # protocol, section 2: demo mode ~15 Hz
   navdata_full_hz: 200.0           # protocol, section 2: navdata_demo FALSE ~200 Hz
-  navdata_options_default: 65537   # protocol, section 2: default DEMO | VISION_DETECT (bits 0, 16)
+  navdata_options_default: 65537   # protocol, section 2: demo mode's default DEMO | VISION_DETECT (bits 0, 16); full mode: tags 0-27
   com_watchdog_flag_after_s: 0.05  # protocol, section 1: >50 ms of silence sets state bit 30
   com_watchdog_s: 2.0              # protocol, section 1: general:com_watchdog 2 s, then hover
   lost_com_land_after_s: 1.0       # chosen: hover 1 s more, then land (firmware value undocumented)

@@ -81,7 +81,8 @@ def fly(
     path.unlink(missing_ok=True)
     with SimDroneServer(world, params=config.server, faults=fault_params) as server:
         ports = server.ports
-        link = ArDroneLink("127.0.0.1", ports["at"], ports["navdata"], ports["video"], params=config.link)
+        link = ArDroneLink("127.0.0.1", ports["at"], ports["navdata"], ports["video"], params=config.link,
+                           control_port=ports["control"])
         metadata = flight_metadata(
             config,
             drone={"simulated": True, "seed": seed, "faults": dataclasses.asdict(fault_params)},

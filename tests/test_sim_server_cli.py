@@ -11,7 +11,8 @@ import sys
 
 def test_autoland_sim_serves_until_ctrl_c():
     process = subprocess.Popen(
-        [sys.executable, "-m", "autoland", "sim", "--at-port", "0", "--navdata-port", "0", "--video-port", "0"],
+        [sys.executable, "-m", "autoland", "sim", "--at-port", "0", "--navdata-port", "0", "--video-port", "0",
+         "--control-port", "0"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -50,6 +51,8 @@ def test_autoland_sim_port_in_use_is_one_line():
                 "--navdata-port",
                 "0",
                 "--video-port",
+                "0",
+                "--control-port",
                 "0",
             ],
             capture_output=True,

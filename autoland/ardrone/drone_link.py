@@ -31,6 +31,11 @@ class LinkTimeout(LinkError, TimeoutError):
     """A blocking call ran out of time waiting for the drone."""
 
 
+class ConfigUnavailable(LinkError):
+    """This drone has no configuration channel (a recording, lock-step trials): nothing to read
+    back; the message says why. Not a fault of the drone."""
+
+
 @dataclass(frozen=True)
 class VideoFrame:
     """One decoded picture of the drone's camera."""
@@ -173,6 +178,12 @@ class DroneLink(Protocol):
 
     def set_config(self, key: str, value: object, timeout_s: float | None = None) -> float:
         """AT*CONFIG, acknowledged; returns the handshake's duration in seconds."""
+        ...
+
+    def read_config(self, timeout_s: float | None = None) -> dict[str, str]:
+        """The drone's configuration file (TCP 5559 after AT*CTRL=seq,4,0) as {"section:key": value
+        text}, in file order. Raises ConfigUnavailable (the reason in its message) when this link
+        has no configuration channel, LinkTimeout / LinkError when the drone does not serve it."""
         ...
 
     @property

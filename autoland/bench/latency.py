@@ -83,7 +83,8 @@ def fly_once(config: AutolandConfig, *, strategy: str | None, seed: int, max_s: 
     server.start()
     try:
         ports = server.ports
-        link = ArDroneLink("127.0.0.1", ports["at"], ports["navdata"], ports["video"], params=config.link)
+        link = ArDroneLink("127.0.0.1", ports["at"], ports["navdata"], ports["video"], params=config.link,
+                           control_port=ports["control"])
         link.start()
         try:
             report = run_preflight(link, config)

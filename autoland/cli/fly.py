@@ -93,7 +93,8 @@ def open_link(uri: str, config: AutolandConfig, *, sim_seed: int = 0):
     try:
         if server is not None:
             ports = server.ports
-            link = ArDroneLink("127.0.0.1", ports["at"], ports["navdata"], ports["video"], params=config.link)
+            link = ArDroneLink("127.0.0.1", ports["at"], ports["navdata"], ports["video"], params=config.link,
+                               control_port=ports["control"])
         else:
             link = ArDroneLink(parts.hostname or config.link.host, params=config.link)
         try:
@@ -268,4 +269,6 @@ def check(sim, host, config_path, reset_emergency) -> None:
         report = run_preflight(link, config)
     for line in report.lines():
         click.echo(line)
+    for key, value in (report.drone_config or {}).items():  # the drone's configuration, as read back
+        click.echo(f"drone       {key} = {value}")
     sys.exit(codes.EXIT_LANDED if report.ok else codes.EXIT_PREFLIGHT)

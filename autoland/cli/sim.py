@@ -8,6 +8,7 @@ import time
 import click
 
 from autoland.cli.output import UserFacingError
+from autoland.cli.sim_signals import install_stop_signals
 from autoland.config import ConfigError
 
 # The runtime stack (OpenCV, PyAV, the simulator, the config's sections) is imported by the
@@ -51,6 +52,7 @@ class FlightEvents:
 )
 @click.option("--navdata-port", type=click.IntRange(0, 65535), default=None, help="Navdata, UDP [5554].")
 @click.option("--video-port", type=click.IntRange(0, 65535), default=None, help="Video, TCP [5555].")
+@click.option("--control-port", type=click.IntRange(0, 65535), default=None, help="Config file, TCP [5559].")
 @click.option("--config", "config_path", type=click.Path(dir_okay=False), help="User YAML merged onto the defaults.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the world's noise and wind.")
 def sim_command(
@@ -58,6 +60,7 @@ def sim_command(
     at_port: int | None,
     navdata_port: int | None,
     video_port: int | None,
+    control_port: int | None,
     config_path: str | None,
     seed: int,
 ) -> None:
@@ -76,6 +79,7 @@ def sim_command(
         "at": defaults.at_port if at_port is None else at_port,
         "navdata": defaults.navdata_port if navdata_port is None else navdata_port,
         "video": defaults.video_port if video_port is None else video_port,
+        "control": defaults.control_port if control_port is None else control_port,
     }
     server = SimDroneServer(
         SimWorld(config, seed=seed),
@@ -83,6 +87,7 @@ def sim_command(
         at_port=ports["at"],
         navdata_port=ports["navdata"],
         video_port=ports["video"],
+        control_port=ports["control"],
         params=defaults,
     )
     try:
@@ -96,9 +101,10 @@ def sim_command(
     bound = server.ports
     click.echo(
         f"simulated AR.Drone 2.0 on {host}: AT udp/{bound['at']}, navdata udp/{bound['navdata']}, "
-        f"video tcp/{bound['video']} (Ctrl-C to stop)"
+        f"video tcp/{bound['video']}, control tcp/{bound['control']} (Ctrl-C to stop)"
     )
     events = FlightEvents()
+    install_stop_signals()  # SIGTERM and SIGHUP stop it as Ctrl-C does
     try:
         while True:
             time.sleep(_POLL_S)

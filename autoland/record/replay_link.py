@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 from autoland.ardrone.acceptor import NavdataAcceptor
 from autoland.ardrone.drone_link import (
+    ConfigUnavailable,
     FrameCallback,
     LinkCounters,
     LinkHealth,
@@ -319,6 +320,9 @@ class ReplayDrone:
     def set_config(self, key: str, value: object, timeout_s: float | None = None) -> float:
         self._log("set_config", (key, value))
         return 0.0
+
+    def read_config(self, timeout_s: float | None = None) -> dict[str, str]:
+        raise ConfigUnavailable("a recording has no configuration channel (TCP 5559): nothing to read back")
 
     # -- commands: received vs recorded ---------------------------------------------------
 

@@ -71,9 +71,6 @@ _PROTOCOL_BITS = (
 _ACTION_REPEAT_S = 1.0
 _MALFORMED_LOG_INTERVAL_S = 1.0  # at most one log line per second for malformed AT commands
 _MALFORMED_LOG_BYTES = 60  # of the offending command, in that line
-# A control connection accepted this soon after an AT*CTRL=seq,4,0 still gets that dump: the
-# client connects, then asks, and its connection may reach accept() after the request.
-_CONFIG_REQUEST_GRACE_S = 1.0
 _CONTROL_MAX_CLIENTS = 8
 MAX_WAKE_UP_BYTES = 8  # longer datagrams to the navdata port are garbage, not wake-ups
 
@@ -274,7 +271,7 @@ class SimDroneServer:
         self._nav_sock: socket.socket | None = None
         self._video_sock: socket.socket | None = None
         self._control_sock: socket.socket | None = None
-        self._config_dump: tuple[bytes, float] | None = None  # the file asked for by CTRL 4, and when
+        self._config_dump: bytes | None = None  # the file asked for by the last CTRL 4
         self._config_dump_serial = 0  # counts CTRL 4 requests (under _lock)
         self._navdata_builder = server_navdata.FullNavdataBuilder()
         self._video_clients: list[_VideoClient] = []
@@ -669,7 +666,7 @@ class SimDroneServer:
         elif mode == at.CTRL_GET_CONFIG:
             # The file as the firmware holds it now, for the control port's connections.
             text = config_file_text(self.world, self._config_values, self._protocol_config())
-            self._config_dump = (text.encode("ascii", "replace") + b"\x00", self._clock())
+            self._config_dump = text.encode("ascii", "replace") + b"\x00"
             self._config_dump_serial += 1
             self._bump("config_requests")
 
@@ -877,8 +874,8 @@ class SimDroneServer:
 
     def _control_loop(self) -> None:
         """Accept control connections and write the configuration file to each open one when
-        AT*CTRL=seq,4,0 asks for it; a connection accepted within `_CONFIG_REQUEST_GRACE_S` of a
-        request gets that file too. What a client writes on it is read and ignored."""
+        AT*CTRL=seq,4,0 asks for it (a client connects first, then asks; one whose request came
+        before its connection was accepted asks again). What a client writes is read and ignored."""
         listener = _started(self._control_sock)
         listener.settimeout(0.02)  # also the latency of a dump after its request
         clients: list[socket.socket] = []
@@ -889,7 +886,7 @@ class SimDroneServer:
                     dump, serial = self._config_dump, self._config_dump_serial
                 if serial != served and dump is not None:
                     served = serial
-                    clients = [c for c in clients if self._send_config(c, dump[0])]
+                    clients = [c for c in clients if self._send_config(c, dump)]
                 try:
                     sock, _ = listener.accept()
                 except TimeoutError:
@@ -904,11 +901,7 @@ class SimDroneServer:
                     sock.settimeout(1.0)  # a client that does not read for 1 s loses the dump
                     if len(clients) >= _CONTROL_MAX_CLIENTS:
                         clients.pop(0).close()
-                    if dump is not None and self._clock() - dump[1] <= _CONFIG_REQUEST_GRACE_S:
-                        if self._send_config(sock, dump[0]):
-                            clients.append(sock)
-                    else:
-                        clients.append(sock)
+                    clients.append(sock)
                 clients = self._drain(clients)
         finally:
             for client in clients:

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -52,6 +53,9 @@ from autoland.ardrone.navdata import (
 from autoland.ardrone.states import CtrlState, DroneState
 from autoland.types import PilotCommand
 
+if TYPE_CHECKING:
+    from autoland.sim.world import NavdataReport, SimTruth
+
 VISION_FLAG = 1  # as real demo packets carry it
 FULL_MODE_OPTIONS = FULL_MODE_OPTIONS_MASK  # full mode with general:navdata_options unset: tags 0-27
 # Config keys the world flies with (autoland/sim/world.py SimWorld.set_config); a refusal is logged.
@@ -82,8 +86,8 @@ class FirmwareView:
     """What the simulated firmware knows when it builds one packet."""
 
     t_s: float  # the world's time
-    truth: object  # SimTruth now (autoland/sim/world.py)
-    report: object  # NavdataReport: the sensors as delivered now (delayed)
+    truth: SimTruth  # now (autoland/sim/world.py)
+    report: NavdataReport  # the sensors as delivered now (delayed)
     euler_angle_max_rad: float
     control_vz_max_m_s: float
     control_yaw_rad_s: float
@@ -216,7 +220,7 @@ class FullNavdataBuilder:
 
     def _update_imu(self, view: FirmwareView) -> None:
         truth = view.truth
-        velocity = np.asarray(truth.velocity_g_m_s, dtype=float)
+        velocity = np.asarray(truth.velocity_g_m_s, dtype=np.float64)
         previous, self._previous = self._previous, (view.t_s, velocity, truth.roll_rad, truth.pitch_rad)
         if previous is None or view.t_s - previous[0] <= 1e-9:
             if previous is None:
@@ -359,7 +363,7 @@ class FullNavdataBuilder:
     def _wind_speed(self, view: FirmwareView) -> WindSpeedOption:
         """The world's true air velocity: its speed, and its direction in G (0 along x_G, counter-
         clockwise; the simulator has no north); state_x starts with the firmware's vx, vy (mm/s)."""
-        wind = np.asarray(view.truth.wind_g_m_s, dtype=float)
+        wind = np.asarray(view.truth.wind_g_m_s, dtype=np.float64)
         report = view.report
         return WindSpeedOption(
             wind_speed_m_s=float(math.hypot(wind[0], wind[1])),

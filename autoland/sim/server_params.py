@@ -41,6 +41,7 @@ class ServerParams:
     at_port: int = field(metadata=PORT)
     navdata_port: int = field(metadata=PORT)
     video_port: int = field(metadata=PORT)
+    control_port: int = field(metadata=PORT)  # the configuration file (TCP 5559)
     # The world is stepped in fixed steps catching up with the wall clock; a longer stall of the
     # stepping thread is not caught up (simulated time then runs behind the wall clock).
     world_step_s: float = field(metadata={"min": 0.001, "max": 0.05})
@@ -48,6 +49,8 @@ class ServerParams:
     navdata_bootstrap_hz: float = field(metadata={**POSITIVE, "max": 1000})
     navdata_demo_hz: float = field(metadata={**POSITIVE, "max": 1000})
     navdata_full_hz: float = field(metadata={**POSITIVE, "max": 1000})
+    # Demo mode's options while general:navdata_options is unset (full mode then sends every
+    # option, tags 0-27: autoland/sim/server_navdata.py FULL_MODE_OPTIONS).
     navdata_options_default: int = field(metadata={"min": 0, "max": 0xFFFFFFFF})
     com_watchdog_flag_after_s: float = field(metadata={**POSITIVE, "max": 3600})  # state bit 30
     com_watchdog_s: float = field(metadata={**POSITIVE, "max": 3600})  # general:com_watchdog: hover

@@ -6,7 +6,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
-from autoland.ardrone.drone_link import DroneLink
+from autoland.ardrone.config_file import values_match
+from autoland.ardrone.drone_link import ConfigUnavailable, DroneLink
 from autoland.ardrone.states import CtrlState, DroneState, ctrl_state_of, is_emergency
 
 if TYPE_CHECKING:
@@ -23,6 +24,8 @@ class PreflightReport:
     navdata_hz: float | None = None
     video_fps: float | None = None
     frame_size: tuple[int, int] | None = None
+    drone_config: dict[str, str] | None = None  # the keys the station writes, as read back (check_drone_config)
+    firmware_version: str | None = None  # general:num_version_soft
 
     @property
     def ok(self) -> bool:
@@ -39,6 +42,7 @@ class PreflightReport:
             f"video       {num(self.video_fps, '.1f')} fps"
             + (f", {self.frame_size[0]}x{self.frame_size[1]}" if self.frame_size else ""),
         ]
+        out += drone_config_lines(self)
         out += [f"note: {n}" for n in self.notes]
         out += [f"PROBLEM: {p}" for p in self.problems]
         out.append("ready to fly" if self.ok else "not ready: the flight would be refused")
@@ -102,4 +106,48 @@ def run_preflight(link: DroneLink, config: AutolandConfig, *, select_camera: boo
                                 f"{expected[0]}x{expected[1]}: intrinsics are scaled")
     except Exception as exc:  # noqa: BLE001
         report.problems.append(f"no video: {exc}")
+    check_drone_config(link, config, report)
     return report
+
+
+# The drone's configuration: written, then read back ---------------------------------------------
+
+FIRMWARE_VERSION_KEY = "general:num_version_soft"
+
+
+def drone_config_lines(report: PreflightReport) -> list[str]:
+    """The firmware version and how many assumed keys were verified (the keys: `autoland check`)."""
+    if report.drone_config is None:
+        return []
+    return [f"firmware    {report.firmware_version or '--'}",
+            f"config      {len(report.drone_config)} keys written and read back"]
+
+
+def check_drone_config(link: DroneLink, config: AutolandConfig, report: PreflightReport) -> None:
+    """Write what the station assumes (link.drone: the maxima, outdoor, hull) with AT*CONFIG, read
+    the configuration file back and refuse on a difference: one problem line per key naming it,
+    the value written and the value read. A link without a configuration channel (a recording)
+    is a note, not a problem; a drone that does not serve the file is a problem."""
+    expected = config.link.drone.config_values()
+    for key, text in expected.items():
+        try:
+            link.set_config(key, text)
+        except Exception as exc:  # noqa: BLE001 - a drone that does not acknowledge is a problem, not a crash
+            report.problems.append(f"cannot write {key}={text}: {exc}")
+            return
+    try:
+        read = link.read_config()
+    except ConfigUnavailable as exc:
+        report.notes.append(f"drone configuration not read back: {exc}")
+        return
+    except Exception as exc:  # noqa: BLE001
+        report.problems.append(f"cannot read the drone's configuration back: {exc}")
+        return
+    report.firmware_version = read.get(FIRMWARE_VERSION_KEY)
+    report.drone_config = {key: read[key] for key in expected if key in read}
+    for key, text in expected.items():
+        got = read.get(key)
+        if got is None:
+            report.problems.append(f"drone configuration {key}: expected {text}, the drone's file has no such key")
+        elif not values_match(text, got):
+            report.problems.append(f"drone configuration {key}: expected {text}, read {got}")

@@ -30,6 +30,7 @@ import time
 from collections.abc import Callable
 
 from autoland.ardrone import at
+from autoland.ardrone.config_file import ConfigFileError, parse_config_file
 from autoland.ardrone.drone_link import (
     FrameCallback,
     LinkError,
@@ -45,6 +46,7 @@ from autoland.ardrone.drone_link import (
 )
 from autoland.ardrone.link.at_sender import AtSender
 from autoland.ardrone.link.common import RawTaps, Tally
+from autoland.ardrone.link.config_reader import fetch_config_file
 from autoland.ardrone.link.navdata_receiver import NavdataReceiver
 from autoland.ardrone.link.video_receiver import VideoReceiver
 from autoland.ardrone.navdata import Navdata
@@ -84,12 +86,15 @@ class ArDroneLink:
         *,
         params: LinkParams,
         video: bool = True,
+        control_port: int | None = None,
     ) -> None:
         self.params = params
         self.host = params.host if host is None else host
         self.at_port = params.at_port if at_port is None else at_port
         self.navdata_port = params.navdata_port if navdata_port is None else navdata_port
         self.video_port = params.video_port if video_port is None else video_port
+        self.control_port = params.control_port if control_port is None else control_port
+        self._drone_ip: str | None = None
         self._clock = clock
         self._video_enabled = video
         self._stop = threading.Event()
@@ -130,6 +135,7 @@ class ArDroneLink:
             drone_ip = socket.gethostbyname(self.host)
         except OSError as exc:
             raise LinkError(f"cannot resolve drone host {self.host!r}: {exc}") from None
+        self._drone_ip = drone_ip
         self._at.open((drone_ip, self.at_port))
         self._navdata.open((drone_ip, self.navdata_port))
         workers: list[tuple[str, Callable[[], None]]] = [("at-sender", self._at.run), ("navdata", self._navdata.run)]
@@ -439,3 +445,24 @@ class ArDroneLink:
                     raise LinkTimeout(
                         f"set_config {key}: command ACK bit 6 did not clear within {timeout_s} s of CTRL 5"
                     ) from None
+
+    def read_config(self, timeout_s: float | None = None) -> dict[str, str]:
+        """The configuration file (TCP control port after AT*CTRL=seq,4,0), parsed; no CONFIG is in
+        flight meanwhile. Raises LinkTimeout / LinkError when the drone does not serve it, or
+        serves something that is not a configuration file."""
+        self._refuse_in_callback("read_config")
+        self._require_started()
+        params = self.params
+        timeout_s = params.config_read_timeout_s if timeout_s is None else timeout_s
+        assert self._drone_ip is not None, "started links know the drone's address"
+        with self._config_lock:
+            text = fetch_config_file(
+                (self._drone_ip, self.control_port),
+                lambda: self._send_queued([at.ctrl(at.CTRL_GET_CONFIG)], wait=False),
+                timeout_s=timeout_s, retry_s=min(params.config_read_retry_s, timeout_s),
+                idle_s=params.config_read_idle_s, max_bytes=params.config_read_max_bytes, clock=self._clock,
+            )
+        try:
+            return parse_config_file(text)
+        except ConfigFileError as exc:
+            raise LinkError(f"the drone's configuration file from {self.host}:{self.control_port}: {exc}") from None
