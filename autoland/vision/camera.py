@@ -107,6 +107,8 @@ class Calibration:
     height_px: int
     camera_matrix: np.ndarray  # 3x3 K
     distortion: np.ndarray  # OpenCV order, 4, 5, 8, 12 or 14 values
+    # False: the file gave no image size and it was taken from the image the calibration is used on.
+    size_in_file: bool = True
 
 
 # Canonical name first (used in messages), then the spellings found in the wild.
@@ -235,8 +237,13 @@ def _matrix_from_mapping(mapping: dict, where: str) -> np.ndarray:
     return values.reshape(rows, cols)
 
 
-def load_calibration(path: str | Path) -> Calibration:
-    """Intrinsics from an OpenCV FileStorage YAML/XML or ROS camera_info YAML file."""
+def load_calibration(path: str | Path, image_size: tuple[int, int] | None = None) -> Calibration:
+    """Intrinsics from an OpenCV FileStorage YAML/XML or ROS camera_info YAML file.
+
+    A file without `image_width`/`image_height` (OpenCV's own samples write none) takes
+    `image_size` (width, height), the size of the images it is used on: the size is then not
+    checked, only assumed (`size_in_file` False). Without `image_size` such a file is refused.
+    """
     path = str(path)
     try:
         with open(path, "rb") as handle:
@@ -279,6 +286,11 @@ def load_calibration(path: str | Path) -> Calibration:
         raise CalibrationError(
             f"{path}: {name}: expected 4, 5, 8, 12 or 14 finite coefficients, got {dist.tolist()}"
         )
+    size_fields = ("image_width", "image_height")
+    present = [any(reader.node(alias) is not None for alias in _FIELD_ALIASES[c]) for c in size_fields]
+    if not any(present) and image_size is not None:
+        width, height = (int(v) for v in image_size)
+        return Calibration(width_px=width, height_px=height, camera_matrix=k, distortion=dist, size_in_file=False)
     size = []
     for canonical in ("image_width", "image_height"):
         name = find(canonical)
