@@ -24,10 +24,10 @@ marker:
 vision:
   # docs/vision.md has the measurements behind every choice below (autoland bench vision).
   pose_solver: ippe_square
-  corner_refinement: subpix        # paper, section 3.2.1: subpixel corner finder
+  corner_refinement: contour_subpix  # measured on real photos (docs/vision.md): edge fit, subpix on large markers
   min_marker_distance_rate: 0.05   # measured: OpenCV 5's 0.125 loses 2-5 % beside the paper margin
   adaptive_thresh_win_size_min: 3  # OpenCV default
-  adaptive_thresh_win_size_max: 15 # measured: as good as 23 (100 % up to 2 m), one scale fewer: half the time
+  adaptive_thresh_win_size_max: 23 # measured on real photos: 15 loses blurred markers OpenCV's default keeps
   adaptive_thresh_win_size_step: 10  # OpenCV default
   adaptive_thresh_constant: 7.0    # OpenCV default (measured: 4-10 alike, 10 loses at 2 m)
   min_marker_perimeter_rate: 0.03  # OpenCV default (measured: 0.02-0.06 alike up to 2 m)
@@ -36,6 +36,7 @@ vision:
   corner_refinement_win_size: 8    # measured: height error 0.24 % at 0.2-0.5 m (5: 0.30 %), same above
   corner_refinement_max_iterations: 30  # OpenCV default (measured: 10-100 alike)
   corner_refinement_min_accuracy: 0.1   # OpenCV default (measured: 0.01-0.5 alike)
+  subpix_min_cell_px: 4.0          # measured on ChArUco photos: subpix below 4-px cells tilts the pose (docs/vision.md)
   use_attitude_hint: true          # issue 4: planar ambiguity resolved by navdata roll/pitch
   attitude_hint_margin_rad: 0.0087 # 0.5 deg: below the navdata attitude's own error, keep the solver's choice
   position_tilt: imu               # docs/vision.md: lateral error 3-4x lower than the solver's tilt

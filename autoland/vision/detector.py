@@ -3,10 +3,23 @@
 OpenCV's ArucoDetector does the paper's chain: adaptive threshold, contours, quadrilaterals,
 perspective removal, Otsu bits, dictionary look-up with error correction, corner refinement.
 Only the configured id is reported; every other marker of the dictionary is ignored.
+
+Two additions to OpenCV's chain, measured in docs/vision.md:
+
+- `contour_subpix` refinement: OpenCV's contour (line-fit) refinement for every marker, then
+  `cornerSubPix` for markers whose cells are at least `subpix_min_cell_px` wide (the window OpenCV
+  itself would use: min(`corner_refinement_win_size`, 0.3 cell)). Sub-pixel corners are the more
+  accurate on large markers; on small ones (cells of 2-4 px) the window reaches the code's bits
+  and biases the corners, the edge fit does not.
+- ids with a neighbour one bit away (DICT_ARUCO_ORIGINAL has ten) are read again exactly: with
+  1-bit error correction OpenCV returns the first id within one bit, so such a marker read
+  without error came out as its neighbour. The cells are sampled again and the nearest of the id
+  and its neighbours kept.
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import cv2
@@ -19,7 +32,10 @@ CORNER_REFINEMENT = {
     "subpix": cv2.aruco.CORNER_REFINE_SUBPIX,
     "contour": cv2.aruco.CORNER_REFINE_CONTOUR,
     "apriltag": cv2.aruco.CORNER_REFINE_APRILTAG,
+    "contour_subpix": cv2.aruco.CORNER_REFINE_CONTOUR,  # and cornerSubPix on the large markers (below)
 }
+_RELATIVE_SUBPIX_WINDOW = 0.3  # OpenCV's relativeCornerRefinmentWinSize default
+_SAMPLES_PER_CELL = 8  # re-reading a marker's cells
 
 
 @dataclass(frozen=True)
@@ -52,17 +68,70 @@ def detector_parameters(vision: VisionParams) -> cv2.aruco.DetectorParameters:
     return params
 
 
-class MarkerDetector:
-    """Finds the landing marker (`marker.id` of `marker.dictionary`) in gray frames."""
+def dictionary_bits(dictionary: cv2.aruco.Dictionary) -> np.ndarray:
+    """(n, 4, size*size) uint8: every marker's bits in its four rotations (np.rot90 k times)."""
+    size = dictionary.markerSize
+    count = dictionary.bytesList.shape[0]
+    bits = np.array(
+        [cv2.aruco.Dictionary.getBitsFromByteList(dictionary.bytesList[i : i + 1], size) for i in range(count)]
+    ).reshape(count, size, size)
+    return np.stack([np.rot90(bits, k, axes=(1, 2)) for k in range(4)], axis=1).reshape(count, 4, size * size)
 
-    def __init__(self, marker: MarkerParams, vision: VisionParams):
+
+def one_bit_neighbours(dictionary: cv2.aruco.Dictionary, max_bits: int = 1) -> dict[int, tuple[int, ...]]:
+    """id -> the other ids within `max_bits` bits of it in some rotation (only ids that have any)."""
+    return dict(_neighbours(dictionary.bytesList.tobytes(), dictionary.bytesList.shape, dictionary.markerSize, max_bits))
+
+
+@functools.lru_cache(maxsize=8)
+def _neighbours(key: bytes, shape: tuple, size: int, max_bits: int) -> tuple[tuple[int, tuple[int, ...]], ...]:
+    dictionary = cv2.aruco.Dictionary(np.frombuffer(key, np.uint8).reshape(shape), size)
+    rotations = np.packbits(dictionary_bits(dictionary).astype(np.uint8), axis=2)  # (n, 4, bytes)
+    upright = rotations[:, 0, :]
+    out = []
+    for i in range(upright.shape[0]):
+        distance = np.unpackbits(np.bitwise_xor(upright[i][None, None, :], rotations), axis=2).sum(axis=2).min(axis=1)
+        distance[i] = max_bits + 1
+        near = np.flatnonzero(distance <= max_bits)
+        if near.size:
+            out.append((i, tuple(int(j) for j in near)))
+    return tuple(out)
+
+
+def module_size_px(corners_px: np.ndarray, marker_size_bits: int, border_bits: int = 1) -> float:
+    """A marker's mean cell size in pixels (its mean side over its cells, border included)."""
+    sides = np.linalg.norm(corners_px - np.roll(corners_px, 1, axis=0), axis=1)
+    return float(np.mean(sides)) / (marker_size_bits + 2 * border_bits)
+
+
+class MarkerDetector:
+    """Finds the landing marker (`marker.id` of `marker.dictionary`) in gray frames.
+
+    `dictionary`: a custom `cv2.aruco.Dictionary` (`autoland detect --dictionary FILE`) instead of
+    the predefined `marker.dictionary`.
+    """
+
+    def __init__(self, marker: MarkerParams, vision: VisionParams, dictionary: cv2.aruco.Dictionary | None = None):
         self.marker = marker
         self.vision = vision
-        dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, marker.dictionary))
+        if dictionary is None:
+            dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, marker.dictionary))
+        self.dictionary = dictionary
         self._detector = cv2.aruco.ArucoDetector(dictionary, detector_parameters(vision))
+        self._subpix_after_contour = vision.corner_refinement == "contour_subpix"
+        self._criteria = (
+            cv2.TERM_CRITERIA_MAX_ITER | cv2.TERM_CRITERIA_EPS,
+            vision.corner_refinement_max_iterations,
+            vision.corner_refinement_min_accuracy,
+        )
+        # Re-reading only matters when correction can reach a neighbour.
+        corrects = vision.error_correction_rate * dictionary.maxCorrectionBits >= 1.0
+        self._neighbours = one_bit_neighbours(dictionary) if corrects else {}
+        self._bits = dictionary_bits(dictionary) if self._neighbours else None
         self.frames = 0
         self.detections = 0
         self.other_ids_ignored = 0
+        self.ids_reread = 0  # detections whose id changed on the exact re-read
 
     def detect_all(self, gray: np.ndarray) -> list[Detection]:
         """Every marker of the dictionary (for `autoland detect`); no counters."""
@@ -70,10 +139,53 @@ class MarkerDetector:
         corners, ids, _rejected = self._detector.detectMarkers(gray)
         if ids is None:
             return []
-        return [
-            Detection(int(marker_id), np.asarray(c, dtype=np.float64).reshape(4, 2))
-            for c, marker_id in zip(corners, ids.ravel(), strict=True)
-        ]
+        out = []
+        for c, marker_id in zip(corners, ids.ravel(), strict=True):
+            quad = np.asarray(c, dtype=np.float64).reshape(4, 2)
+            marker_id = int(marker_id)
+            if marker_id in self._neighbours:
+                marker_id, quad = self._reread(gray, marker_id, quad)
+            if self._subpix_after_contour:
+                quad = self._subpix(gray, quad)
+            out.append(Detection(marker_id, quad))
+        return out
+
+    def _subpix(self, gray: np.ndarray, quad: np.ndarray) -> np.ndarray:
+        cell = module_size_px(quad, self.dictionary.markerSize)
+        if cell < self.vision.subpix_min_cell_px:
+            return quad
+        window = min(self.vision.corner_refinement_win_size, max(1, round(_RELATIVE_SUBPIX_WINDOW * cell)))
+        points = quad.astype(np.float32).reshape(-1, 1, 2)
+        refined = cv2.cornerSubPix(gray, points, (window, window), (-1, -1), self._criteria)
+        return np.asarray(refined, dtype=np.float64).reshape(4, 2)
+
+    def _reread(self, gray: np.ndarray, marker_id: int, quad: np.ndarray) -> tuple[int, np.ndarray]:
+        """The id (and corner order) whose bits match the marker's cells best: the reported id or a neighbour."""
+        assert self._bits is not None
+        size = self.dictionary.markerSize
+        cells = size + 2
+        side = cells * _SAMPLES_PER_CELL
+        target = np.array([[0, 0], [side, 0], [side, side], [0, side]], np.float32)
+        warp = cv2.getPerspectiveTransform(quad.astype(np.float32), target)
+        canonical = cv2.warpPerspective(gray, warp, (side, side), flags=cv2.INTER_LINEAR)
+        _, binary = cv2.threshold(canonical, 0, 1, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
+        # Mean of each cell's central part: 1 white, 0 black.
+        margin = _SAMPLES_PER_CELL // 4
+        blocks = binary.reshape(cells, _SAMPLES_PER_CELL, cells, _SAMPLES_PER_CELL)
+        means = blocks[:, margin:-margin, :, margin:-margin].mean(axis=(1, 3))
+        read = (means[1:-1, 1:-1] > 0.5).astype(np.uint8).ravel()
+        best_id, best_rotation, best_distance = marker_id, 0, size * size + 1
+        for candidate in (marker_id, *self._neighbours[marker_id]):
+            distances = np.count_nonzero(self._bits[candidate] != read[None, :], axis=1)
+            rotation = int(np.argmin(distances))
+            if distances[rotation] < best_distance:
+                best_id, best_rotation, best_distance = candidate, rotation, int(distances[rotation])
+        if best_id == marker_id and best_rotation == 0:
+            return marker_id, quad
+        self.ids_reread += 1
+        # The cells read are the candidate's bits turned `best_rotation` quarter turns
+        # (counter-clockwise): its own first corner is `best_rotation` corners further on.
+        return best_id, np.roll(quad, -best_rotation, axis=0)
 
     def detect(self, gray: np.ndarray) -> list[Detection]:
         """The configured marker's detections, largest first (usually zero or one)."""

@@ -10,7 +10,7 @@ import cv2
 from autoland.config import FRACTION, NON_NEGATIVE, POSITIVE
 
 PoseSolver = Literal["epnp", "ippe_square"]
-CornerRefinement = Literal["none", "subpix", "contour", "apriltag"]
+CornerRefinement = Literal["none", "subpix", "contour", "apriltag", "contour_subpix"]
 
 @dataclass(frozen=True)
 class CameraParams:
@@ -73,6 +73,8 @@ class VisionParams:
     corner_refinement_win_size: int = field(metadata={"min": 1})
     corner_refinement_max_iterations: int = field(metadata={"min": 1})
     corner_refinement_min_accuracy: float = field(metadata={**POSITIVE, "max": 100})
+    # contour_subpix: cornerSubPix only on markers whose cells are at least this wide (pixels).
+    subpix_min_cell_px: float = field(metadata={**NON_NEGATIVE, "max": 1000})
     # Pick the planar pose solution whose tilt agrees with navdata roll/pitch.
     use_attitude_hint: bool
     # ...but only when the other solution agrees better by this much (below it both are the same pose).
