@@ -25,9 +25,10 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -99,7 +100,7 @@ DEGRADATIONS: tuple[Degradation, ...] = (
 
 def degrade(gray: np.ndarray, d: Degradation, rng: np.random.Generator) -> np.ndarray:
     """The photo as a worse camera would have taken it (uint8 in, uint8 out)."""
-    image = gray.astype(np.float32)
+    image: np.ndarray = gray.astype(np.float32)
     if d.blur_sigma_px > 0:
         image = cv2.GaussianBlur(image, (0, 0), d.blur_sigma_px)
     if d.motion_px > 1:
@@ -149,7 +150,7 @@ def _charuco_pose(photo: Photo, gray: np.ndarray, photo_dir: Path):
     charuco_corners, charuco_ids, _, _ = cv2.aruco.CharucoDetector(board).detectBoard(gray)
     if charuco_ids is None or len(charuco_ids) < 6:
         return None
-    obj, img = board.matchImagePoints(charuco_corners, charuco_ids)
+    obj, img = board.matchImagePoints(list(charuco_corners), np.asarray(charuco_ids))
     ok, rvec, tvec = cv2.solvePnP(obj, img, calibration.camera_matrix, calibration.distortion)
     return (board, rvec, tvec, calibration) if ok else None
 

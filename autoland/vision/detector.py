@@ -80,7 +80,8 @@ def dictionary_bits(dictionary: cv2.aruco.Dictionary) -> np.ndarray:
 
 def one_bit_neighbours(dictionary: cv2.aruco.Dictionary, max_bits: int = 1) -> dict[int, tuple[int, ...]]:
     """id -> the other ids within `max_bits` bits of it in some rotation (only ids that have any)."""
-    return dict(_neighbours(dictionary.bytesList.tobytes(), dictionary.bytesList.shape, dictionary.markerSize, max_bits))
+    table = dictionary.bytesList
+    return dict(_neighbours(table.tobytes(), table.shape, dictionary.markerSize, max_bits))
 
 
 @functools.lru_cache(maxsize=8)
@@ -140,9 +141,9 @@ class MarkerDetector:
         if ids is None:
             return []
         out = []
-        for c, marker_id in zip(corners, ids.ravel(), strict=True):
+        for c, raw_id in zip(corners, ids.ravel().tolist(), strict=True):
             quad = np.asarray(c, dtype=np.float64).reshape(4, 2)
-            marker_id = int(marker_id)
+            marker_id = int(raw_id)
             if marker_id in self._neighbours:
                 marker_id, quad = self._reread(gray, marker_id, quad)
             if self._subpix_after_contour:
