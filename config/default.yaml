@@ -296,6 +296,15 @@ sim:
     marker_border_m: 0.04          # chosen: white paper around the 13 cm square (21 cm sheet, A4 width)
     marker_white: 215.0            # chosen
     marker_black: 35.0             # chosen
+    # The camera's degradations (docs/vision.md, "A camera like the drone's").
+    exposure_s: 0.008              # chosen: half the 16.7 ms frame of the 60 fps bottom sensor (Parrot: QVGA 60 fps)
+    defocus_focus_distance_m: 1.0  # chosen: a fixed-focus lens set for the 0.5-2 m the drone flies at
+    defocus_sigma_px_per_diopter: 0.4  # chosen: sigma 0.9 px more at 0.3 m, 0.2 px at 2 m (thin lens: ~|1/d - 1/f|)
+    light_level: 1.0               # chosen: lit as the exposure expects; lower = dimmer (auto gain, more noise)
+    full_well_electrons: 4000.0    # chosen: a small-pixel CMOS (datasheets of 2-3 um pixels: 4-10 ke-)
+    auto_gain_max: 8.0             # chosen: 18 dB of analogue gain
+    gamma: 2.2                     # chosen: the sRGB-like curve sensors apply
+    video_bitrate_kbps: 1000       # chosen within the SDK's video:max_bitrate (4000 kbps in ardrone_autonomy)
   scenario:
     start_position_g_m: [0.0, -1.0, 0.0]  # paper, Table 1 note: 1 m from the marker ...
     start_yaw_rad: 1.5708          # ... at 90 deg to it: the marker is 1 m ahead of the nose

@@ -46,7 +46,11 @@ def test_json_lists_each_marker_with_its_pose(tmp_path):
     (entry,) = json.loads(result.output)
     assert entry["image"] == str(path)
     (marker,) = entry["markers"]
-    assert set(marker) == {"id", "corners_px", "position_m", "yaw_deg", "reprojection_error_px"}
+    assert set(marker) == {
+        "id", "corners_px", "position_m", "yaw_deg", "reprojection_error_px", "ambiguous", "alternative_tilt_deg",
+        "alternative_reprojection_error_px", "one_bit_neighbours",
+    }
+    assert marker["one_bit_neighbours"] == [] and isinstance(marker["ambiguous"], bool)
     assert marker["id"] == 586 and len(marker["corners_px"]) == 4
     # 120 px print of 0.13 m seen by fx 700: ~0.76 m away, straight below, nose towards +y_G.
     assert marker["position_m"][2] == pytest.approx(CONFIG.camera.fx_px * 0.13 / 119.0, rel=0.03)
@@ -68,11 +72,13 @@ def test_marker_size_and_calibration_scale_the_position(tmp_path):
 def test_text_output_and_no_marker_is_an_empty_list(tmp_path):
     marked = _image(tmp_path)
     empty = tmp_path / "floor.png"
-    cv2.imwrite(str(empty), np.full((240, 320), 128, np.uint8))
+    cv2.imwrite(str(empty), np.full((180, 320), 128, np.uint8))  # the calibration's aspect ratio, half size
     text = _run(marked, empty)
     assert text.exit_code == 0
     assert f"{marked}: 1 marker" in text.output and "id 586" in text.output and f"{empty}: 0 markers" in text.output
-    as_json = json.loads(_run(empty, "--json").output)
+    scaled = _run(empty, "--json")
+    assert "warning: the image is 320x180" in scaled.stderr and "scaled by 0.5" in scaled.stderr
+    as_json = json.loads(scaled.stdout)
     assert as_json == [{"image": str(empty), "markers": []}]
 
 

@@ -97,7 +97,7 @@ def _y_plane(frame: av.VideoFrame) -> np.ndarray:
 class H264Encoder:
     """Gray frames in, Annex-B access units out: `encode(gray) -> [(access_unit, is_idr)]`."""
 
-    def __init__(self, width: int, height: int, fps: int = 30, gop: int = 15) -> None:
+    def __init__(self, width: int, height: int, fps: int = 30, gop: int = 15, bitrate_kbps: int = 0) -> None:
         if width <= 0 or height <= 0 or width % 2 or height % 2:
             raise ValueError(f"H.264 4:2:0 needs even positive dimensions, got {width}x{height}")
         if fps <= 0 or gop <= 0:
@@ -120,6 +120,12 @@ class H264Encoder:
             # parameter sets before every IDR so a viewer can join at any IDR.
             "x264-params": f"keyint={self.gop}:min-keyint={self.gop}:scenecut=0:threads=1:repeat-headers=1",
         }
+        if bitrate_kbps < 0:
+            raise ValueError(f"bitrate_kbps must be >= 0, got {bitrate_kbps}")
+        if bitrate_kbps:
+            # Average bitrate with a one-second VBV buffer, as a streaming drone encodes (0: constant quality).
+            context.bit_rate = int(bitrate_kbps) * 1000
+            context.options["x264-params"] += f":vbv-maxrate={int(bitrate_kbps)}:vbv-bufsize={int(bitrate_kbps)}"
         self._context = context
         # Y rows, then the U and V planes at neutral 128 (no colour).
         self._yuv = np.full((height * 3 // 2, width), 128, dtype=np.uint8)

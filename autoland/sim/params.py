@@ -92,6 +92,16 @@ class RenderParams:
     marker_border_m: float = field(metadata={**NON_NEGATIVE, "max": 100})  # white paper around the black square
     marker_white: float = field(metadata=_GRAY)
     marker_black: float = field(metadata=_GRAY)
+    # The camera's own degradations (docs/vision.md, "A camera like the drone's").
+    exposure_s: float = field(metadata={**NON_NEGATIVE, "max": 1})  # motion blur: the pose moves during it
+    defocus_focus_distance_m: float = field(metadata={**POSITIVE, "max": 1000})  # fixed-focus lens, sharp here
+    # Gaussian sigma (rendered pixels) per dioptre of |1/distance - 1/focus distance|, added to blur_sigma_px.
+    defocus_sigma_px_per_diopter: float = field(metadata={**NON_NEGATIVE, "max": 100})
+    light_level: float = field(metadata={"min": 0.001, "max": 1})  # scene light / the light exposure is set for
+    full_well_electrons: float = field(metadata={**POSITIVE, "max": 1e7})  # shot noise: sqrt(electrons)
+    auto_gain_max: float = field(metadata={"min": 1, "max": 1000})  # gain that makes up for low light
+    gamma: float = field(metadata={"min": 1, "max": 4})  # display gray = 255 (linear)^(1/gamma)
+    video_bitrate_kbps: int = field(metadata={**NON_NEGATIVE, "max": 100000})  # H.264; 0: constant quality
 
     def validate(self) -> str | None:
         if self.marker_black >= self.marker_white:

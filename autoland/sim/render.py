@@ -10,8 +10,13 @@ and the pose estimator cannot disagree about the camera. How a frame is made, fa
   periodic floor texture; a second, over the marker's bounding box only, samples the marker
   sheet (premultiplied gray + alpha). Both textures are mip-mapped and the level follows the
   pixel footprint, so a high or far view does not alias.
-- Then optics blur, sensor noise, vignetting, 8 bits, and for `detail: sensor` the x2 upscale of
-  the 320-pixel-wide sensor into the 640x360 stream.
+- Then the camera (docs/vision.md, "A camera like the drone's"): motion blur along the streak
+  the marker draws during `exposure_s` from the drone's own velocity and angular rates; optics
+  blur plus defocus (a fixed-focus lens: sigma grows with |1/distance - 1/focus distance|);
+  vignetting; in low light (`light_level` < 1) the sensor's shot noise at the dimmer signal, made
+  up by auto gain up to `auto_gain_max` (read noise amplified too), through the `gamma` curve;
+  sensor noise, 8 bits, and for `detail: sensor` the x2 upscale of the 320-pixel-wide sensor into
+  the 640x360 stream. H.264 at `video_bitrate_kbps` is the video path's (the server's encoder).
 
 Texture convention: texel (col, row) of level l covers G points x in [x0 + col s, x0 + (col+1) s),
 y in (y0 - (row+1) s, y0 - row s] with s = texel size of that level; its centre, the coordinate
@@ -38,6 +43,28 @@ _MARKER_TEXELS_PER_CELL = 16
 _MARKER_LEVELS = 6
 _MARKER_TRANSPARENT_TEXELS = 48
 _NOISE_BUFFER_FRAMES = 4
+_MIN_STREAK_PX = 0.25  # a shorter motion streak is left out (below the sensor's own blur)
+_MAX_STREAK_PX = 48.0  # longer ones are cut to this (a quarter of the sensor's height)
+
+
+def line_kernel(du_px: float, dv_px: float) -> np.ndarray:
+    """A normalised filter2D kernel: a box of the streak (du, dv) centred on the kernel, anti-aliased.
+
+    Points along the segment are splatted bilinearly, so a streak of L pixels widens a sharp
+    edge to L pixels (a ramp) whatever its direction or fraction of a pixel.
+    """
+    length = math.hypot(du_px, dv_px)
+    half = int(math.ceil(max(abs(du_px), abs(dv_px)) / 2.0)) + 1
+    shape = (2 * half + 1, 2 * half + 1)
+    t = np.linspace(-0.5, 0.5, max(2, int(math.ceil(length * 8.0)) + 1))
+    x, y = half + t * du_px, half + t * dv_px
+    x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
+    fx, fy = x - x0, y - y0
+    side = shape[1]
+    index = np.concatenate([y0 * side + x0, y0 * side + x0 + 1, (y0 + 1) * side + x0, (y0 + 1) * side + x0 + 1])
+    weight = np.concatenate([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy])
+    kernel = np.bincount(index, weight, minlength=shape[0] * shape[1]).reshape(shape)
+    return (kernel / kernel.sum()).astype(np.float32)
 
 
 def _texel_transform(texel_m: float, x0_m: float, y0_m: float) -> np.ndarray:
@@ -187,9 +214,8 @@ class FloorRenderer:
         self._gain = (1.0 - params.vignetting * r2 / max(float(r2.max()), 1e-12)).astype(np.float32)
         n = rw * rh
         noise_rng = np.random.default_rng(params.floor_seed + 1)
-        self._noise = noise_rng.standard_normal(n * _NOISE_BUFFER_FRAMES, dtype=np.float32) * np.float32(
-            params.noise_std
-        )
+        self._unit_noise = noise_rng.standard_normal(n * _NOISE_BUFFER_FRAMES, dtype=np.float32)
+        self._noise = self._unit_noise * np.float32(params.noise_std)
 
     # -- geometry ---------------------------------------------------------------------------------
 
@@ -222,8 +248,14 @@ class FloorRenderer:
         ground_from_body: np.ndarray,
         body_position_g_m: np.ndarray,
         rng: np.random.Generator | None = None,
+        velocity_g_m_s: np.ndarray | None = None,
+        angular_rate_body_rad_s: np.ndarray | None = None,
     ) -> np.ndarray:
-        """The stream frame (height_px, width_px) uint8 for a body pose; `rng=None`: no sensor noise."""
+        """The stream frame (height_px, width_px) uint8 for a body pose at the exposure's middle.
+
+        `rng=None`: no sensor noise. `velocity_g_m_s` (body origin, in G) and
+        `angular_rate_body_rad_s` (in B) during the exposure give the motion blur; None: still.
+        """
         r_gc, centre = self.camera_pose(ground_from_body, body_position_g_m)
         centre = centre.copy()
         centre[2] = max(centre[2], _MIN_CAMERA_HEIGHT_M)
@@ -231,18 +263,93 @@ class FloorRenderer:
         image = self._render_floor(r_gc, centre)
         self._draw_marker(image, r_gc, centre)
         p = self.params
-        if p.blur_sigma_px > 0:
-            image = cv2.GaussianBlur(image, (0, 0), p.blur_sigma_px)
+        streak = self.motion_streak_px(ground_from_body, body_position_g_m, velocity_g_m_s, angular_rate_body_rad_s)
+        if math.hypot(*streak) >= _MIN_STREAK_PX:
+            image = cv2.filter2D(image, -1, line_kernel(*streak), borderType=cv2.BORDER_REFLECT)
+        sigma = math.hypot(p.blur_sigma_px, self.defocus_sigma_px(r_gc, centre))
+        if sigma > 0:
+            image = cv2.GaussianBlur(image, (0, 0), sigma)
         image *= self._gain
+        n = rw * rh
+        gain = 1.0
+        if p.light_level < 1.0:
+            image, gain = self._low_light(image, rng)
         if rng is not None and p.noise_std > 0:
-            n = rw * rh
             start = int(rng.integers(0, self._noise.size - n + 1))
-            image += self._noise[start : start + n].reshape(rh, rw)
+            noise = self._noise[start : start + n].reshape(rh, rw)
+            image += noise if gain == 1.0 else noise * np.float32(gain)
         np.clip(image, 0.0, 255.0, out=image)
         frame: np.ndarray = image.astype(np.uint8)
         if (rw, rh) != (self.camera.width_px, self.camera.height_px):
             frame = cv2.resize(frame, (self.camera.width_px, self.camera.height_px), interpolation=cv2.INTER_LINEAR)
         return frame
+
+    # -- the camera ---------------------------------------------------------------------------------
+
+    def defocus_sigma_px(self, r_gc: np.ndarray, centre: np.ndarray) -> float:
+        """Defocus blur (rendered pixels) at the floor distance along the optical axis."""
+        p = self.params
+        if p.defocus_sigma_px_per_diopter <= 0:
+            return 0.0
+        distance = centre[2] / max(-float(r_gc[2, 2]), 1e-6)
+        return p.defocus_sigma_px_per_diopter * abs(1.0 / distance - 1.0 / p.defocus_focus_distance_m)
+
+    def motion_streak_px(
+        self,
+        ground_from_body: np.ndarray,
+        body_position_g_m: np.ndarray,
+        velocity_g_m_s: np.ndarray | None,
+        angular_rate_body_rad_s: np.ndarray | None,
+    ) -> tuple[float, float]:
+        """(du, dv) in rendered pixels: how far the marker's centre moves in the image during the exposure.
+
+        The pose is moved by -/+ half the exposure (R_GB exp([w]x t), p + v t) and the marker centre
+        (or, when it is not in front of the camera, the floor point on the optical axis) projected
+        at both ends. One straight streak for the whole frame: exact for the marker under pure
+        translation, a first-order approximation under rotation.
+        """
+        exposure = self.params.exposure_s
+        if exposure <= 0 or (velocity_g_m_s is None and angular_rate_body_rad_s is None):
+            return (0.0, 0.0)
+        r_gb = np.asarray(ground_from_body, dtype=np.float64)
+        position = np.asarray(body_position_g_m, dtype=np.float64)
+        velocity = np.zeros(3) if velocity_g_m_s is None else np.asarray(velocity_g_m_s, dtype=np.float64)
+        rates = np.zeros(3)
+        if angular_rate_body_rad_s is not None:
+            rates = np.asarray(angular_rate_body_rad_s, dtype=np.float64)
+        r_gc, centre = self.camera_pose(r_gb, position)
+        target = np.zeros(3)
+        if float(((target - centre) @ r_gc)[2]) <= 0.05:
+            axis = r_gc[:, 2]
+            if axis[2] >= -1e-3:
+                return (0.0, 0.0)
+            target = centre + axis * (centre[2] / -axis[2])
+        ends = []
+        for t in (-0.5 * exposure, 0.5 * exposure):
+            turn, _ = cv2.Rodrigues(rates * t)
+            ends.append(self.project_g(target[None, :], r_gb @ turn, position + velocity * t)[0])
+        sx, sy = self._scale
+        du, dv = float((ends[1][0] - ends[0][0]) / sx), float((ends[1][1] - ends[0][1]) / sy)
+        length = math.hypot(du, dv)
+        if not math.isfinite(length):
+            return (0.0, 0.0)
+        if length > _MAX_STREAK_PX:  # a tumbling or crashing drone: a long smear, not a huge kernel
+            du, dv = du * _MAX_STREAK_PX / length, dv * _MAX_STREAK_PX / length
+        return (du, dv)
+
+    def _low_light(self, image: np.ndarray, rng: np.random.Generator | None) -> tuple[np.ndarray, float]:
+        """Fewer photons: shot noise at the dimmer signal, auto gain (capped), gamma; (image, gain)."""
+        p = self.params
+        gain = min(1.0 / p.light_level, p.auto_gain_max)
+        linear = np.power(np.clip(image, 0.0, 255.0) * np.float32(1.0 / 255.0), np.float32(p.gamma))
+        electrons = linear * np.float32(p.full_well_electrons * p.light_level)
+        if rng is not None:
+            rh, rw = image.shape
+            n = rw * rh
+            start = int(rng.integers(0, self._unit_noise.size - n + 1))
+            electrons += np.sqrt(electrons) * self._unit_noise[start : start + n].reshape(rh, rw)
+        linear = np.clip(electrons * np.float32(gain / p.full_well_electrons), 0.0, 1.0)
+        return np.power(linear, np.float32(1.0 / p.gamma)) * np.float32(255.0), gain
 
     def _level(self, distance_m: float, texel_m: float, count: int) -> int:
         footprint = distance_m / self._rendered_fx_px

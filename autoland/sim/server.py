@@ -830,7 +830,10 @@ class SimDroneServer:
     def _video_loop(self) -> None:
         params = self.params
         width, height = self._camera_width_px, self._camera_height_px
-        encoder = H264Encoder(width, height, fps=int(round(params.video_fps)), gop=params.video_gop)
+        encoder = H264Encoder(
+            width, height, fps=int(round(params.video_fps)), gop=params.video_gop,
+            bitrate_kbps=self.world.params.render.video_bitrate_kbps,
+        )
         front = FrontView(width, height)
         period = 1.0 / params.video_fps
         frame_number = 0

@@ -17,6 +17,7 @@ from dataclasses import dataclass, replace
 from enum import Enum
 from typing import TYPE_CHECKING
 
+import cv2
 import numpy as np
 
 from autoland.ardrone.states import CtrlState, DroneState
@@ -718,8 +719,19 @@ class SimWorld:
         t_delivery = self._delivery_time(t_s, "bottom_frame")
         t_capture = t_delivery - self.scenario.video_delay_s
         r_gb, position = self.pose_at(t_capture)
-        gray = self.renderer.render(r_gb, position, self._render_rng)
+        velocity, rates = self._motion_at(t_capture)
+        gray = self.renderer.render(r_gb, position, self._render_rng, velocity, rates)
         return BottomFrame(gray=gray, t_capture_s=t_capture, t_delivery_s=t_delivery)
+
+    def _motion_at(self, t_s: float) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """(velocity in G, angular rate in B) over the camera's exposure around `t_s` (motion blur)."""
+        exposure = self.params.render.exposure_s
+        if exposure <= 0:
+            return None, None
+        r0, p0 = self.pose_at(t_s - exposure / 2.0)
+        r1, p1 = self.pose_at(t_s + exposure / 2.0)
+        turn, _ = cv2.Rodrigues(r0.T @ r1)  # R_GB(t1) = R_GB(t0) exp([w]x T), w in B
+        return (p1 - p0) / exposure, turn.reshape(3) / exposure
 
     def render_bottom(self, t_s: float | None = None) -> np.ndarray:
         """Gray uint8 (height, width) of the bottom camera as delivered at `t_s` (default now)."""

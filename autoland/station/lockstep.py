@@ -106,7 +106,10 @@ class LockstepRuntime:
         self._codec = None
         if station.lockstep_h264:
             width, height = config.camera.width_px, config.camera.height_px
-            encoder = H264Encoder(width, height, fps=int(round(config.server.video_fps)), gop=config.server.video_gop)
+            encoder = H264Encoder(
+                width, height, fps=int(round(config.server.video_fps)), gop=config.server.video_gop,
+                bitrate_kbps=config.sim.render.video_bitrate_kbps,
+            )
             self._codec = (encoder, H264Decoder())
         self._trace_enabled = trace
         self.flat_trim = flat_trim

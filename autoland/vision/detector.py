@@ -6,11 +6,12 @@ Only the configured id is reported; every other marker of the dictionary is igno
 
 Two additions to OpenCV's chain, measured in docs/vision.md:
 
-- `contour_subpix` refinement: OpenCV's contour (line-fit) refinement for every marker, then
-  `cornerSubPix` for markers whose cells are at least `subpix_min_cell_px` wide (the window OpenCV
-  itself would use: min(`corner_refinement_win_size`, 0.3 cell)). Sub-pixel corners are the more
-  accurate on large markers; on small ones (cells of 2-4 px) the window reaches the code's bits
-  and biases the corners, the edge fit does not.
+- `contour_subpix` refinement, per marker by its cell size: `cornerSubPix` for markers whose
+  cells are at least `subpix_min_cell_px` wide (the window OpenCV itself would use:
+  min(`corner_refinement_win_size`, 0.3 cell), so the same corners as `subpix`), OpenCV's contour
+  (edge line-fit) refinement for smaller ones (a second detection pass, only on frames with a small marker). Sub-pixel
+  corners are the more accurate on large markers; on small ones (cells of 2-4 px) the window
+  reaches the code's bits and biases the corners, the edge fit does not.
 - ids with a neighbour one bit away (DICT_ARUCO_ORIGINAL has ten) are read again exactly: with
   1-bit error correction OpenCV returns the first id within one bit, so such a marker read
   without error came out as its neighbour. The cells are sampled again and the nearest of the id
@@ -20,11 +21,13 @@ Two additions to OpenCV's chain, measured in docs/vision.md:
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
+from autoland.errors import AutolandError
 from autoland.vision.params import MarkerParams, VisionParams
 
 CORNER_REFINEMENT = {
@@ -32,10 +35,11 @@ CORNER_REFINEMENT = {
     "subpix": cv2.aruco.CORNER_REFINE_SUBPIX,
     "contour": cv2.aruco.CORNER_REFINE_CONTOUR,
     "apriltag": cv2.aruco.CORNER_REFINE_APRILTAG,
-    "contour_subpix": cv2.aruco.CORNER_REFINE_CONTOUR,  # and cornerSubPix on the large markers (below)
+    "contour_subpix": cv2.aruco.CORNER_REFINE_NONE,  # then per marker, by its cell size (MarkerDetector)
 }
 _RELATIVE_SUBPIX_WINDOW = 0.3  # OpenCV's relativeCornerRefinmentWinSize default
 _SAMPLES_PER_CELL = 8  # re-reading a marker's cells
+_CONTOUR_MATCH_PX = 3.0  # the same marker in the contour pass: every corner within this of the unrefined one
 
 
 @dataclass(frozen=True)
@@ -66,6 +70,63 @@ def detector_parameters(vision: VisionParams) -> cv2.aruco.DetectorParameters:
     params.cornerRefinementMaxIterations = vision.corner_refinement_max_iterations
     params.cornerRefinementMinAccuracy = vision.corner_refinement_min_accuracy
     return params
+
+
+class DictionaryError(AutolandError, ValueError):
+    """A dictionary file that cannot be used; str() is one line naming the file and the field."""
+
+
+_MAX_MARKER_BITS = 16  # markersize limit (OpenCV's predefined ones go up to 7)
+
+
+def load_dictionary(path: str) -> cv2.aruco.Dictionary:
+    """A custom ArUco dictionary from OpenCV's FileStorage YAML/XML (`Dictionary.writeDictionary`).
+
+    Fields: `nmarkers`, `markersize`, optional `maxCorrectionBits` (0 when absent, as OpenCV
+    reads it), and `marker_0` ... `marker_{n-1}`, each markersize^2 characters of 0/1, row by row
+    (the format of OpenCV's `tutorial_dict.yml` and of what `writeDictionary` writes).
+    """
+    try:
+        storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    except Exception as exc:  # cv2.error, surfaced by the bindings as SystemError
+        cause = exc.__cause__ or exc
+        detail = " ".join((str(cause).strip().splitlines() or [type(cause).__name__])[-1].split())
+        raise DictionaryError(f"{path}: not a readable OpenCV FileStorage file: {detail}") from None
+    if not storage.isOpened():
+        raise DictionaryError(f"{path}: not a readable OpenCV FileStorage file")
+
+    def integer(name: str, default: int | None = None) -> int:
+        node = storage.getNode(name)
+        if node.empty() or node.isNone():
+            if default is None:
+                raise DictionaryError(f"{path}: missing field '{name}'")
+            return default
+        value = node.real() if (node.isInt() or node.isReal()) else math.nan
+        if not math.isfinite(value) or value != int(value):
+            raise DictionaryError(f"{path}: {name}: expected an integer")
+        return int(value)
+
+    size = integer("markersize")
+    if not 2 <= size <= _MAX_MARKER_BITS:
+        raise DictionaryError(f"{path}: markersize: expected 2..{_MAX_MARKER_BITS}, got {size}")
+    count = integer("nmarkers")
+    if count < 1:
+        raise DictionaryError(f"{path}: nmarkers: expected at least 1, got {count}")
+    correction = integer("maxCorrectionBits", 0)
+    if correction < 0:
+        raise DictionaryError(f"{path}: maxCorrectionBits: expected >= 0, got {correction}")
+    rows = []
+    for index in range(count):
+        name = f"marker_{index}"
+        node = storage.getNode(name)
+        text = node.string() if not node.empty() and node.isString() else None
+        if text is None:
+            raise DictionaryError(f"{path}: missing field '{name}' (nmarkers is {count})")
+        if len(text) != size * size or set(text) - {"0", "1"}:
+            raise DictionaryError(f"{path}: {name}: expected {size * size} characters of 0/1, got {text[:40]!r}")
+        bits = np.frombuffer(text.encode("ascii"), np.uint8).reshape(size, size) - ord("0")
+        rows.append(cv2.aruco.Dictionary.getByteListFromBits(np.ascontiguousarray(bits, dtype=np.uint8)))
+    return cv2.aruco.Dictionary(np.concatenate(rows, axis=0), size, correction)
 
 
 def dictionary_bits(dictionary: cv2.aruco.Dictionary) -> np.ndarray:
@@ -119,7 +180,11 @@ class MarkerDetector:
             dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, marker.dictionary))
         self.dictionary = dictionary
         self._detector = cv2.aruco.ArucoDetector(dictionary, detector_parameters(vision))
-        self._subpix_after_contour = vision.corner_refinement == "contour_subpix"
+        self._by_cell_size = vision.corner_refinement == "contour_subpix"
+        if self._by_cell_size:
+            contour = detector_parameters(vision)
+            contour.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_CONTOUR
+            self._contour_detector = cv2.aruco.ArucoDetector(dictionary, contour)
         self._criteria = (
             cv2.TERM_CRITERIA_MAX_ITER | cv2.TERM_CRITERIA_EPS,
             vision.corner_refinement_max_iterations,
@@ -141,20 +206,47 @@ class MarkerDetector:
         if ids is None:
             return []
         out = []
+        contour: list[tuple[int, np.ndarray]] | None = None
         for c, raw_id in zip(corners, ids.ravel().tolist(), strict=True):
             quad = np.asarray(c, dtype=np.float64).reshape(4, 2)
             marker_id = int(raw_id)
             if marker_id in self._neighbours:
                 marker_id, quad = self._reread(gray, marker_id, quad)
-            if self._subpix_after_contour:
-                quad = self._subpix(gray, quad)
+            if self._by_cell_size:
+                cell = module_size_px(quad, self.dictionary.markerSize)
+                if cell >= self.vision.subpix_min_cell_px:
+                    quad = self._subpix(gray, quad, cell)
+                else:
+                    if contour is None:
+                        contour = self._contour_pass(gray)
+                    quad = self._same_marker(quad, contour)
             out.append(Detection(marker_id, quad))
         return out
 
-    def _subpix(self, gray: np.ndarray, quad: np.ndarray) -> np.ndarray:
-        cell = module_size_px(quad, self.dictionary.markerSize)
-        if cell < self.vision.subpix_min_cell_px:
-            return quad
+    def _contour_pass(self, gray: np.ndarray) -> list[tuple[int, np.ndarray]]:
+        """Every marker with OpenCV's contour refinement: a second pass, only when a marker is small."""
+        try:
+            corners, ids, _ = self._contour_detector.detectMarkers(gray)
+        except cv2.error:  # the edge fit asserts on contours it cannot split into four sides
+            return []
+        if ids is None:
+            return []
+        return [
+            (int(i), np.asarray(c, dtype=np.float64).reshape(4, 2))
+            for c, i in zip(corners, ids.ravel().tolist(), strict=True)
+        ]
+
+    @staticmethod
+    def _same_marker(quad: np.ndarray, refined: list[tuple[int, np.ndarray]]) -> np.ndarray:
+        """The contour-refined corners of the marker at `quad` (any id: the re-read may differ), else `quad`."""
+        for _, corners in refined:
+            for turn in range(4):
+                candidate = np.roll(corners, -turn, axis=0)
+                if float(np.max(np.abs(candidate - quad))) < _CONTOUR_MATCH_PX:
+                    return candidate
+        return quad
+
+    def _subpix(self, gray: np.ndarray, quad: np.ndarray, cell: float) -> np.ndarray:
         window = min(self.vision.corner_refinement_win_size, max(1, round(_RELATIVE_SUBPIX_WINDOW * cell)))
         points = quad.astype(np.float32).reshape(-1, 1, 2)
         refined = cv2.cornerSubPix(gray, points, (window, window), (-1, -1), self._criteria)
