@@ -23,6 +23,7 @@ import cv2
 import numpy as np
 
 from autoland.ardrone.h264 import H264Decoder, H264Encoder
+from autoland.bench.vision_photos import photo_markdown, run_photo_bench
 from autoland.frames import ground_from_body
 from autoland.sim.render import FloorRenderer
 from autoland.vision.camera import CameraModel
@@ -60,6 +61,7 @@ class BenchSettings:
     h264: bool = True  # through the simulator's encoder and the station's decoder
     marker_free_frames: int = 1000
     bands_m: tuple[tuple[float, float], ...] = BANDS_M
+    photos: bool = False  # also the real photos, clean and degraded (autoland.bench.vision_photos)
 
 
 @dataclass(frozen=True)
@@ -298,6 +300,10 @@ def run_vision_bench(config: AutolandConfig, settings: BenchSettings = BenchSett
         "marker_free": marker_free,
     }
     result["acceptance"] = acceptance(result, config)
+    if settings.photos:
+        if progress is not None:
+            progress("real photos, clean and degraded")
+        result["photos"] = run_photo_bench(config)
     return result
 
 
@@ -451,6 +457,8 @@ def markdown_report(result: dict) -> str:
             f"{free['frames_with_configured_id']}, "
             f"with any id of the dictionary: {free['frames_with_any_id']}.",
         ]
+    if result.get("photos"):
+        lines += ["", "### Real photos", "", photo_markdown(result["photos"]).rstrip("\n")]
     return "\n".join(lines) + "\n"
 
 
@@ -477,6 +485,7 @@ def sweep(config: AutolandConfig, key: str, values: list, settings: BenchSetting
                 ],
                 "marker_free": result["marker_free"],
                 "detect_ms": result["timing_ms"]["detect_median"],
+                "photos": result.get("photos"),
             }
         )
     return {"key": key, "rows": rows, "bands_m": [list(b) for b in settings.bands_m]}
@@ -495,6 +504,19 @@ def sweep_markdown(result: dict) -> str:
         free = row["marker_free"]["frames_with_configured_id"] if row["marker_free"] else "–"
         detect = next(iter(row["detect_ms"].values()))
         lines.append(f"| {row['value']} | {cells} | {free} | {_fmt(detect)} |")
+    photo_rows = [row for row in result["rows"] if row.get("photos")]
+    if photo_rows:
+        lines += ["", "Real photos: markers found per degradation, autoland / OpenCV default; ChArUco tilt median deg, "
+                  "wrong planar solutions.", ""]
+        for row in photo_rows:
+            photos = row["photos"]
+            by = {(r["degradation"], r["detector"]): r["found"] for r in photos["rows"]}
+            found = ", ".join(f"{d} {by[(d, 'autoland')]}/{by[(d, 'opencv')]}" for d, det in by if det == "opencv")
+            charuco = photos["charuco"]["autoland"]
+            lines.append(
+                f"- {row['value']}: {found}; ChArUco {_fmt(charuco['tilt_median_deg'])} deg, "
+                f"{charuco['wrong_solutions']}/{charuco['markers']} wrong"
+            )
     return "\n".join(lines) + "\n"
 
 

@@ -43,16 +43,17 @@ def bench_group() -> None:
 @click.option("--marker-free", "marker_free_frames", type=click.IntRange(0, 1000000), default=1000, show_default=True,
               help="Frames of the floor alone (false detections).")
 @click.option("--solvers", default="epnp,ippe_square", show_default=True)
-@click.option("--refinements", default="none,subpix,contour,apriltag", show_default=True)
+@click.option("--refinements", default="none,subpix,contour,apriltag,contour_subpix", show_default=True)
 @click.option("--no-h264", is_flag=True, help="Skip the H.264 round trip (and its decode time).")
+@click.option("--no-photos", is_flag=True, help="Skip the real photos (tests/data/photos), clean and degraded.")
 @click.option(
     "--vary", metavar="KEY=V1,V2,...", help="Sweep one vision.* parameter at the default solver and refinement."
 )
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), help="Write the results as JSON here.")
 @click.option("--markdown", "markdown_path", type=click.Path(dir_okay=False), help="Write the Markdown report here.")
-def bench_vision(config_path, frames_per_band, seed, marker_free_frames, solvers, refinements, no_h264, vary, json_path,
-                 markdown_path) -> None:
-    """Detection and pose accuracy per height band, rendered by the simulator's camera."""
+def bench_vision(config_path, frames_per_band, seed, marker_free_frames, solvers, refinements, no_h264, no_photos, vary,
+                 json_path, markdown_path) -> None:
+    """Detection and pose accuracy per height band, rendered by the simulator's camera, and on real photos."""
     from autoland.bench import vision as vision_bench
     from autoland.vision.params import VisionParams
 
@@ -76,6 +77,7 @@ def bench_vision(config_path, frames_per_band, seed, marker_free_frames, solvers
         refinements=refinement_list,
         h264=not no_h264,
         marker_free_frames=marker_free_frames,
+        photos=not no_photos,
     )
     progress = lambda message: click.echo(message, err=True)  # noqa: E731
     if vary:

@@ -43,7 +43,7 @@ _MARKER_TEXELS_PER_CELL = 16
 _MARKER_LEVELS = 6
 _MARKER_TRANSPARENT_TEXELS = 48
 _NOISE_BUFFER_FRAMES = 4
-_MIN_STREAK_PX = 0.25  # a shorter motion streak is left out (below the sensor's own blur)
+_MIN_STREAK_PX = 0.5  # a shorter motion streak is left out (well below the optics' blur)
 _MAX_STREAK_PX = 48.0  # longer ones are cut to this (a quarter of the sensor's height)
 
 
@@ -268,7 +268,9 @@ class FloorRenderer:
             image = cv2.filter2D(image, -1, line_kernel(*streak), borderType=cv2.BORDER_REFLECT)
         sigma = math.hypot(p.blur_sigma_px, self.defocus_sigma_px(r_gc, centre))
         if sigma > 0:
-            image = cv2.GaussianBlur(image, (0, 0), sigma)
+            # +-3 sigma (OpenCV's own choice for float images is +-4): the same to 0.3 %, a quarter fewer taps.
+            taps = 2 * max(1, math.ceil(3.0 * sigma)) + 1
+            image = cv2.GaussianBlur(image, (taps, taps), sigma)
         image *= self._gain
         n = rw * rh
         gain = 1.0
