@@ -21,9 +21,9 @@ CONFIG = load_config()
 # Was 1e-9. The fast path's one solvePnPGeneric undistorts the distorted corners straight to
 # normalized coordinates and reports OpenCV's reprojection RMS; the generic path goes through ideal
 # pixels and its own projectPoints. IPPE amplifies that rounding: measured at most 6.9e-10 (m, rad,
-# px) on these frames, so 1e-8 (x10 margin); on the pipeline bench's 20-50 px markers it reaches
-# 6.1e-8 m / rad and 1.1e-7 px.
-TOLERANCE = 1e-8
+# px) on these frames with the first renderer; with its defocus at most
+# 5.2e-8, as on the pipeline bench's 20-50 px markers (6.1e-8 m / rad and 1.1e-7 px), so 2e-7.
+TOLERANCE = 2e-7
 TOLERANCE_M = TOLERANCE
 
 
