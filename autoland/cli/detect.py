@@ -102,9 +102,10 @@ def _read_gray(path: str):
 def detect_markers(image, camera, marker, vision, dictionary=None) -> list[dict]:
     """Every marker of the dictionary in `image`, posed as the flight would (no attitude hint).
 
-    `camera` must already be at the image's size. Each entry says whether its pose is ambiguous
-    (the other planar solution reprojects within AMBIGUITY_PX and is tilted away by more than
-    AMBIGUITY_MIN_TILT_DEG) and which ids of the dictionary lie within one bit of its id.
+    `camera` is scaled to the image's size when it differs (`_camera_for` decides whether it
+    may). Each entry says whether its pose is ambiguous (the other planar solution reprojects
+    within AMBIGUITY_PX and is tilted away by more than AMBIGUITY_MIN_TILT_DEG) and which ids of
+    the dictionary lie within one bit of its id.
     """
     import cv2
     import numpy as np
@@ -112,6 +113,8 @@ def detect_markers(image, camera, marker, vision, dictionary=None) -> list[dict]
     from autoland.vision.detector import MarkerDetector, one_bit_neighbours
     from autoland.vision.pose import PoseError, PoseEstimator
 
+    height, width = image.shape[:2]
+    camera = camera.scaled_to(width, height)
     detector = MarkerDetector(marker, vision, dictionary)
     neighbours = one_bit_neighbours(detector.dictionary)
     markers = []
