@@ -24,10 +24,10 @@ marker:
 vision:
   # docs/vision.md has the measurements behind every choice below (autoland bench vision).
   pose_solver: ippe_square
-  corner_refinement: subpix        # paper, section 3.2.1: subpixel corner finder
+  corner_refinement: contour_subpix  # measured on real photos (docs/vision.md): edge fit, subpix on large markers
   min_marker_distance_rate: 0.05   # measured: OpenCV 5's 0.125 loses 2-5 % beside the paper margin
   adaptive_thresh_win_size_min: 3  # OpenCV default
-  adaptive_thresh_win_size_max: 15 # measured: as good as 23 (100 % up to 2 m), one scale fewer: half the time
+  adaptive_thresh_win_size_max: 23 # measured on real photos: 15 loses blurred markers OpenCV's default keeps
   adaptive_thresh_win_size_step: 10  # OpenCV default
   adaptive_thresh_constant: 7.0    # OpenCV default (measured: 4-10 alike, 10 loses at 2 m)
   min_marker_perimeter_rate: 0.03  # OpenCV default (measured: 0.02-0.06 alike up to 2 m)
@@ -36,6 +36,7 @@ vision:
   corner_refinement_win_size: 8    # measured: height error 0.24 % at 0.2-0.5 m (5: 0.30 %), same above
   corner_refinement_max_iterations: 30  # OpenCV default (measured: 10-100 alike)
   corner_refinement_min_accuracy: 0.1   # OpenCV default (measured: 0.01-0.5 alike)
+  subpix_min_cell_px: 4.0          # measured on ChArUco photos: subpix below 4-px cells tilts the pose (docs/vision.md)
   use_attitude_hint: true          # issue 4: planar ambiguity resolved by navdata roll/pitch
   attitude_hint_margin_rad: 0.0087 # 0.5 deg: below the navdata attitude's own error, keep the solver's choice
   position_tilt: imu               # docs/vision.md: lateral error 3-4x lower than the solver's tilt
@@ -295,6 +296,15 @@ sim:
     marker_border_m: 0.04          # chosen: white paper around the 13 cm square (21 cm sheet, A4 width)
     marker_white: 215.0            # chosen
     marker_black: 35.0             # chosen
+    # The camera's degradations (docs/vision.md, "A camera like the drone's").
+    exposure_s: 0.008              # chosen: half the 16.7 ms frame of the 60 fps bottom sensor (Parrot: QVGA 60 fps)
+    defocus_focus_distance_m: 1.0  # chosen: a fixed-focus lens set for the 0.5-2 m the drone flies at
+    defocus_sigma_px_per_diopter: 0.4  # chosen: sigma 0.9 px more at 0.3 m, 0.2 px at 2 m (thin lens: ~|1/d - 1/f|)
+    light_level: 1.0               # chosen: lit as the exposure expects; lower = dimmer (auto gain, more noise)
+    full_well_electrons: 4000.0    # chosen: a small-pixel CMOS (datasheets of 2-3 um pixels: 4-10 ke-)
+    auto_gain_max: 8.0             # chosen: 18 dB of analogue gain
+    gamma: 2.2                     # chosen: the sRGB-like curve sensors apply
+    video_bitrate_kbps: 1000       # chosen within the SDK's video:max_bitrate (4000 kbps in ardrone_autonomy)
   board:                           # autoland calibrate --sim: a board held under the bottom camera (docs/vision.md)
     kind: none                     # none (the floor and the marker), charuco or chessboard; autoland sim --board
     squares: [7, 5]                # chosen: OpenCV's ChArUco tutorial board, columns x rows of squares
