@@ -170,9 +170,18 @@ class BoardRenderer:
         scale, *angles_and_offsets = BOARD_POSES[(frame_index // self.hold_frames) % len(BOARD_POSES)]
         return board_pose_c(self.spec, scale * filling_distance_m(self.camera, self.spec), *angles_and_offsets)
 
-    def render(self, ground_from_body: np.ndarray, body_position_g_m: np.ndarray,
-               rng: np.random.Generator | None = None) -> np.ndarray:
-        """The bottom camera's next frame: the board held in front of it (the drone's pose plays no part)."""
+    def render(
+        self,
+        ground_from_body: np.ndarray,
+        body_position_g_m: np.ndarray,
+        rng: np.random.Generator | None = None,
+        velocity_g_m_s: np.ndarray | None = None,
+        angular_rate_body_rad_s: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """The bottom camera's next frame: the board held still in front of it.
+
+        FloorRenderer.render's signature; the drone's pose and motion play no part (no motion blur).
+        """
         r_ck, t_c = self.held_pose(self.frames_rendered)
         self.frames_rendered += 1
         return self.render_pose(r_ck, t_c, rng)
