@@ -174,7 +174,6 @@ control:
     link_lost_s: 0.5               # issue 5: no navdata for 0.5 s
     link_lost_timeout_s: 5.0       # the drone's own com watchdog lands it after 2 s (protocol, section 1)
     battery_land_pct: 15.0         # below this: land where it is
-    on_marker_radius_m: 0.065      # half the 13 cm marker: the camera centre is over it
     emergency_s: 1.0
   evidence:                        # docs/control.md, "Evidence": navdata physics, touchdown, crash, obedience
     max_vertical_accel_m_s2: 15.0  # chosen: free fall (9.81) plus the estimate's lag
@@ -197,6 +196,22 @@ control:
     land_follow_s: 1.5             # chosen: the firmware answers a LAND within a few navdata
     takeoff_follow_s: 3.0          # chosen: spin-up included
     lost_control_timeout_s: 10.0
+  limits:                          # the flight envelope, checked every step: a breach lands (0 = off)
+    enabled: true
+    max_height_m: 2.8              # chosen: above failsafe.reacquire_max_height_m 2.5 m, below sim altitude_max_m 3 m
+    max_distance_m: 3.0            # chosen: 3x the 1 m approach (paper, Table 1 note), from the takeoff point
+    max_flight_s: 150.0            # chosen: mission_timeout_s 120 s plus 30 s to land; ~1/5 of a 12 min battery
+    min_battery_pct: 10.0          # chosen: below failsafe.battery_land_pct 15 %, lands even while descending
+    min_navdata_hz: 5.0            # chosen: a third of the 15 Hz demo rate (protocol, section 2)
+    min_video_fps: 5.0             # chosen: a sixth of the 30 fps stream (protocol, section 3)
+    link_window_s: 2.0             # chosen: the rates over 2 s (30 navdata, 60 frames at the nominal rates)
+  operator:                        # the keys of `autoland fly` on a terminal (README, "A real drone")
+    nudge_command: 0.1             # chosen: 10 % of the maxima, ~0.4 m/s after 1 s (docs/simulator.md model)
+    nudge_s: 0.3                   # chosen: one key press moves a few cm
+  outcome:                         # "on the marker", for fly (its estimate) and trials (the truth) alike
+    on_marker_error_m: 0.05        # issue 7: landed on the marker with final error <= 5 cm ...
+    on_marker_yaw_deg: 5.0         # ... and yaw error <= 5 deg
+    reset_attempts: 3              # chosen: each waits phases.landed_timeout_s; 2 of ~16 loaded flights needed a 2nd
   # Baselines beside ours (issue 7): the published precision landings, their defaults.
   px4:                             # PX4 navigator PrecLand (precland.cpp, precland_params.c)
     hacc_rad_m: 0.2                # PLD_HACC_RAD: descend once this close on each axis ...
@@ -241,6 +256,7 @@ station:
   lockstep_frame_stride: 1         # every camera frame through the vision, as in real time
   lockstep_h264: false             # optional H.264 round trip (libx264 + the link's decoder)
   lockstep_vision_latency_s: 0.01  # measured detect + pose time per frame (docs/control.md)
+  wrong_marker_frames: 15          # chosen: half a second at 30 fps of another id and never ours: stop searching
 
 sim:
   euler_angle_max_rad: 0.2094      # protocol: control:euler_angle_max default (12 deg)
@@ -380,8 +396,6 @@ trials:
   # `autoland trials` (issue 7): seeded lock-step landings; each trial draws every value below
   # uniformly in its [low, high] range. docs/results.md has the figures these produce.
   strategies: [slicing, pid, predictive, px4, ardupilot]
-  success_error_m: 0.05            # issue 7: landed on the marker with final error <= 5 cm ...
-  success_yaw_deg: 5.0             # ... and yaw error <= 5 deg
   profiles:
     default:                       # the paper's conditions (Table 1 note) and the AR.Drone's own
       start_distance_m: [0.95, 1.05]   # paper: 1 m from the marker; placed by hand, +-5 cm

@@ -33,16 +33,18 @@ def test_fly_sim_lands_on_the_marker_from_the_papers_start(tmp_path):
     summary_path = tmp_path / "summary.json"
     run = subprocess.run(_autoland("fly", "--sim", "--strategy", "predictive", "--summary-json", str(summary_path),
                                    "--record-dir", str(tmp_path)), capture_output=True, text=True, timeout=170)
-    assert run.returncode == 0, run.stderr[-3000:]
+    assert run.returncode in (0, 7), run.stderr[-3000:]
     summary = json.loads(summary_path.read_text())
-    assert set(summary) == SUMMARY_FIELDS | {"sim_truth", "recording"}
+    assert set(summary) >= SUMMARY_FIELDS | {"sim_truth", "recording"}
     recording = summary["recording"]
     assert recording["complete"] and recording["error"] is None and recording["path"].startswith(str(tmp_path))
-    # The station's own belief: on the marker (within its 6.5 cm half-size, on_marker_radius_m).
-    # Not held to 5 cm: below the blind height it dead-reckons on the flow, whose near-floor
-    # spikes can move the estimate a few cm in the last 0.2 s (a CI flight: 3.4 -> 5.7 cm
-    # between 0.20 and 0.13 m); the 5 cm criterion is asserted on the simulated truth below.
-    assert summary["landed"] and summary["on_marker"]
+    # The station's own belief, by the criteria trials judge the truth with (control.outcome:
+    # 5 cm, 5 deg), and exit 0 only then. Below the blind height it dead-reckons on the flow,
+    # whose near-floor spikes can move the estimate a few cm in the last 0.2 s (a CI flight:
+    # 3.4 -> 5.7 cm between 0.20 and 0.13 m), so the estimate may say 7 where the truth is on it.
+    assert summary["landed"]
+    believed = summary["final_error_m"] <= 0.05 and summary["yaw_error_deg"] <= 5.0
+    assert summary["on_marker"] == believed and (run.returncode == 0) == believed
     assert summary["final_error_m"] <= 0.065 and summary["yaw_error_deg"] <= 5.0
     states = [s["state"] for s in summary["states"]]
     assert states[0] == "IDLE" and states[-3:] == ["TOUCHDOWN", "LANDED", "DONE"]

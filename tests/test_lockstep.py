@@ -88,14 +88,14 @@ def trials() -> dict[str, list[Trial]]:
 
 def _on_marker(trial: Trial) -> bool:
     """Touched down by the landing sequence with the camera over the marker (within its
-    half-size, control.failsafe.on_marker_radius_m) and aligned within 5 degrees."""
-    radius = load_config().control.failsafe.on_marker_radius_m
+    control.outcome's distance) and aligned (its yaw)."""
+    criteria = load_config().control.outcome
     return (
         trial.result == "landed"
         and trial.true_error_m is not None
-        and trial.true_error_m <= radius
+        and trial.true_error_m <= criteria.on_marker_error_m
         and trial.true_yaw_error_deg is not None
-        and trial.true_yaw_error_deg <= 5.0
+        and trial.true_yaw_error_deg <= criteria.on_marker_yaw_deg
     )
 
 

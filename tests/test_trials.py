@@ -51,7 +51,7 @@ def _yaml(tmp_path, text: str):
             "trials.profiles.harsh.wind_sped_m_s: unknown key",
         ),
         ("trials:\n  colour: red\n", "trials.colour: unknown key"),
-        ("trials:\n  success_error_m: -0.05\n", "trials.success_error_m: must be > 0"),
+        ("control:\n  outcome:\n    on_marker_error_m: -0.05\n", "control.outcome.on_marker_error_m: must be > 0"),
         (
             "trials:\n  profiles:\n    default:\n      video_delay_s: [0.1, 0.9]\n",
             "trials.profiles.default.video_delay_s: must be <= 0.5",

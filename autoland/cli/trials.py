@@ -107,8 +107,8 @@ def trials_command(trials, strategy, seed, config_path, profile, workers, json_p
         "profile": profile,
         "workers": workers,
         "config": config_path,
-        "success_error_m": config.trials.success_error_m,
-        "success_yaw_deg": config.trials.success_yaw_deg,
+        "success_error_m": config.control.outcome.on_marker_error_m,  # control.outcome, as fly judges
+        "success_yaw_deg": config.control.outcome.on_marker_yaw_deg,
         "wall_s": round(wall, 2),
         "machine": machine_info(),
     }
@@ -118,7 +118,8 @@ def trials_command(trials, strategy, seed, config_path, profile, workers, json_p
     write_output(markdown_path, table)
     if plot_path is not None:
         try:
-            trials_report.plot_final_positions(document, plot_path, config.marker.size_m, config.trials.success_error_m)
+            trials_report.plot_final_positions(document, plot_path, config.marker.size_m,
+                                              config.control.outcome.on_marker_error_m)
         except OSError as exc:
             raise UserFacingError(f"{plot_path}: cannot write: {exc.strerror or exc}") from None
     click.echo(table, nl=False)

@@ -25,11 +25,13 @@ from autoland.control.approach import ApproachController
 from autoland.control.commands import finite_demand, pilot_command
 from autoland.control.descent import DescentCommand, DescentController, MarkerLost
 from autoland.control.failsafe import Failsafes
+from autoland.control.limits import FlightLimits
 from autoland.control.machine import Go, StateMachine, StateSpec, Transition
+from autoland.control.operator import Operator, OperatorCommand
 from autoland.control.outcome import ControlOutput, Outcome
 from autoland.control.perception import Percept, Perception
 from autoland.control.pid import Pid
-from autoland.control.states import State
+from autoland.control.states import AIRBORNE, State
 from autoland.control.strategies import make_strategy
 from autoland.estimation.kalman import LandingEstimator
 from autoland.types import FlightAction, MarkerFix, NavSample, PilotCommand
@@ -72,20 +74,30 @@ class Autopilot:
         self._touchdown: tuple[float, float | None, float] | None = None  # (t_s, error_m, yaw_error_rad)
         self.finished = False
         self.outcome: Outcome | None = None
+        # Field operation: the flight envelope (limits.py) and the operator's commands (operator.py).
+        self.limits = FlightLimits(config.control.limits)
+        self.operator = Operator(config.control.operator)
+        self.reset_attempts = 0  # emergency resets ordered after the motor cut
         self._machine = StateMachine(self._specs(), State.IDLE)
 
     # ------------------------------------------------------------------ inputs
 
     def on_navdata(self, sample: NavSample) -> None:
         self.perception.on_navdata(sample)
+        self.limits.on_navdata(sample)
 
     def on_frame(self, t_capture_s: float, fix: MarkerFix | None) -> None:
         """Every processed frame, so that "marker unseen" is known as well as "seen"."""
         self.perception.on_frame(fix)
+        self.limits.on_frame(t_capture_s)
 
     def request_abort(self, now_s: float) -> None:
         """Ctrl-C: land where it is; a second request cuts the motors."""
         self.failsafes.request_abort()
+
+    def operator_command(self, command: OperatorCommand, now_s: float) -> str:
+        """A key of the operator (land, cut, pause, nudge, resume): one line saying what it does."""
+        return self.operator.command(command, now_s, self._machine.state)
 
     # ----------------------------------------------------------------- outputs
 
@@ -118,6 +130,7 @@ class Autopilot:
             "navdata_rejected": counts.rejected,
             "cuts_refused": self.descent.cuts_refused,
             "nonfinite_demands": self.nonfinite_demands,
+            "emergency_resets": self.reset_attempts,
         }
 
     def time_in_state(self, now_s: float) -> float:
@@ -127,7 +140,8 @@ class Autopilot:
         if self.finished:
             return ControlOutput(FlightAction.NONE, PilotCommand.hovering(), self._machine.state or State.IDLE)
         self._p = self.perception.sense(now_s)
-        action, command = self._machine.step(now_s, self._failsafe_guard)
+        held = self.operator.hold(now_s, self._machine, self._failsafe_guard, self._p.acquired)
+        action, command = held if held is not None else self._machine.step(now_s, self._failsafe_guard)
         assert self._machine.state is not None
         self.failsafes.watch.sent(now_s, action, command)
         p = self._p
@@ -184,7 +198,20 @@ class Autopilot:
         return self.failsafes.result or "landed"
 
     def _failsafe_guard(self, now_s: float) -> Go | None:
-        return self.failsafes.guard(now_s, self._machine.state, self._p, self.perception.nav_count)
+        go = self.failsafes.guard(now_s, self._machine.state, self._p, self.perception.nav_count)
+        return go if go is not None else self._field_guard(now_s)
+
+    def _field_guard(self, now_s: float) -> Go | None:
+        """The operator's land or cut, then the flight envelope (limits.py)."""
+        state = self._machine.state
+        go = self.operator.guard(now_s, state, self.failsafes)
+        if go is None and state in AIRBORNE and state is not State.LAND_HERE:
+            nav = self._p.nav
+            breach = self.limits.check(now_s, takeoff_s=self.failsafes.mission_start_s, height_m=self._p.height_m,
+                                       battery_pct=None if nav is None else nav.battery_pct)
+            if breach is not None:
+                go = self.failsafes.land_here("limit", str(breach))
+        return go
 
     # ---------------------------------------------------------------- states
 
@@ -226,7 +253,7 @@ class Autopilot:
             ),
             State.LANDED: StateSpec(
                 self._enter_landed, self._step_landed, ph.landed_timeout_s,
-                lambda now: finish(self._result(), "landed (emergency flag still set at timeout)"),
+                self._landed_timeout,
             ),
             State.HOLD: StateSpec(
                 none, self._step_hold, fs.hold_s,
@@ -447,8 +474,18 @@ class Autopilot:
         if self._touchdown is None:
             self._record_touchdown(now_s)
         if self._cut_used:
+            self.reset_attempts += 1
             return FlightAction.RESET_EMERGENCY  # leave the drone ready for the next flight
         return FlightAction.NONE
+
+    def _landed_timeout(self, now_s: float) -> Go:
+        attempts = self.config.control.outcome.reset_attempts
+        if not self._cut_used:
+            return self.failsafes.finish(self._result(), "landed (emergency flag still set at timeout)")
+        if self.reset_attempts < attempts:
+            return Go(State.LANDED, f"emergency flag still set: reset again ({self.reset_attempts + 1}/{attempts})")
+        return self.failsafes.finish("reset_failed", f"emergency flag still set after {attempts} resets: "
+                                                     "reset the drone (autoland check --reset-emergency)")
 
     def _step_landed(self, now_s: float) -> PilotCommand | Go:
         nav = self._p.nav
@@ -506,6 +543,6 @@ class Autopilot:
     def _enter_done(self, now_s: float) -> FlightAction:
         self.finished = True
         self.outcome = Outcome.of(self._result(), self._touchdown, self._started_s,
-                                  self._machine.transitions[-1].reason, self.failsafe.on_marker_radius_m)
+                                  self._machine.transitions[-1].reason, self.config.control.outcome)
         return FlightAction.NONE
 

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
+from autoland.config import POSITIVE
 from autoland.control.states import State
 from autoland.types import FlightAction, PilotCommand
 
@@ -34,10 +35,30 @@ RESULTS = (
     "dry_run",
     "crashed",  # the drone fell, was cut far above the floor, or went into an emergency not ordered
     "lost_control",  # the drone stopped obeying (landing by itself, ignoring a LAND, climbing against us)
+    "limit",  # a limit of control.limits was breached: landed where it was
+    "wrong_marker",  # only other marker ids in view: landed where it was
+    "reset_failed",  # landed, but the emergency reset after the motor cut failed every attempt
 )
 
 # Results in which the drone never touched down under the autopilot's landing.
 NOT_LANDED = ("link_lost", "takeoff_failed", "refused", "dry_run", "crashed", "lost_control")
+
+
+@dataclass(frozen=True)
+class OutcomeParams:
+    """What "on the marker" means, for `autoland fly` (the estimate) and `autoland trials` (the
+    simulated truth) alike; and how hard the emergency reset after the motor cut is tried."""
+
+    on_marker_error_m: float = field(metadata={**POSITIVE, "max": 100})  # camera centre to marker centre
+    on_marker_yaw_deg: float = field(metadata={**POSITIVE, "max": 180})  # heading against the marker's x_G axis
+    reset_attempts: int = field(metadata={"min": 1, "max": 100})  # emergency resets tried before giving up
+
+
+def on_marker_verdict(error_m: float | None, yaw_deg: float | None, params: OutcomeParams) -> tuple[bool, bool]:
+    """(close enough, aligned enough) by the configured criteria (a missing value fails)."""
+    close = error_m is not None and math.isfinite(error_m) and error_m <= params.on_marker_error_m
+    aligned = yaw_deg is not None and math.isfinite(yaw_deg) and abs(yaw_deg) <= params.on_marker_yaw_deg
+    return close, aligned
 
 
 @dataclass(frozen=True)
@@ -61,17 +82,20 @@ class Outcome:
 
     @classmethod
     def of(cls, result: str, touchdown: tuple[float, float | None, float] | None, started_s: float | None,
-           reason: str, on_marker_radius_m: float) -> Outcome:
-        """The outcome of a mission with this result and touchdown (t_s, error_m, yaw_error_rad)."""
+           reason: str, criteria: OutcomeParams) -> Outcome:
+        """The outcome of a mission with this result and touchdown (t_s, error_m, yaw_error_rad),
+        on the marker by `criteria` (distance and yaw)."""
         landed = result not in NOT_LANDED and touchdown is not None
         error = touchdown[1] if touchdown else None
         yaw_error = touchdown[2] if touchdown else None
+        yaw_error_deg = None if yaw_error is None else abs(math.degrees(yaw_error))
+        close, aligned = on_marker_verdict(error, yaw_error_deg, criteria)
         return cls(
             result=result,
             landed=landed,
-            on_marker=bool(landed and error is not None and error <= on_marker_radius_m),
+            on_marker=bool(landed and close and aligned),
             final_error_m=error,
-            yaw_error_deg=None if yaw_error is None else abs(math.degrees(yaw_error)),
+            yaw_error_deg=yaw_error_deg,
             started_s=started_s,
             touchdown_s=touchdown[0] if touchdown else None,
             reason=reason,

@@ -13,6 +13,9 @@ from typing import Literal, get_args
 
 from autoland.config import FRACTION, NON_NEGATIVE, POSITIVE
 from autoland.control.baseline_params import ArduPilotParams, Px4Params
+from autoland.control.limits import LimitsParams
+from autoland.control.operator import OperatorParams
+from autoland.control.outcome import OutcomeParams
 
 # The landing strategies (autoland/control/strategies.py registers a class for each, in this order).
 StrategyName = Literal["slicing", "pid", "predictive", "px4", "ardupilot"]
@@ -204,7 +207,6 @@ class FailsafeParams:
     link_lost_s: float = field(metadata={**POSITIVE, "max": 3600})  # no navdata this long: hover
     link_lost_timeout_s: float = field(metadata={**POSITIVE, "max": 3600})  # then give up (drone's watchdog lands)
     battery_land_pct: float = field(metadata={"min": 0, "max": 100})
-    on_marker_radius_m: float = field(metadata={**POSITIVE, "max": 100})  # touchdown this close counts as on it
     emergency_s: float = field(metadata={**POSITIVE, "max": 3600})  # second Ctrl-C: cut, then end after this
 
 
@@ -284,6 +286,11 @@ class ControlParams:
     failsafe: FailsafeParams
     evidence: EvidenceParams
     velocity_bias: VelocityBiasParams
+    # Field operation: the flight envelope (limits.py), the operator's keys (operator.py), and
+    # what "on the marker" means for fly and trials alike (outcome.py).
+    limits: LimitsParams
+    operator: OperatorParams
+    outcome: OutcomeParams
     # The baselines' parameters (autoland/control/baseline_params.py).
     px4: Px4Params | None = None
     ardupilot: ArduPilotParams | None = None

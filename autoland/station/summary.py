@@ -16,6 +16,8 @@ EXIT_OFF_MARKER = 7  # landed, but not on the marker (marker lost, low battery, 
 EXIT_TAKEOFF_FAILED = 8  # the drone did not take off
 EXIT_CRASHED = 9  # the drone fell, was cut far above the floor, or went into an emergency not ordered
 EXIT_LOST_CONTROL = 10  # the drone stopped obeying (landing by itself, ignoring a LAND, climbing against us)
+EXIT_LIMIT = 11  # a limit of control.limits was breached (ceiling, distance, time, battery, link): landed there
+EXIT_RESET_FAILED = 12  # landed, but the drone stayed in emergency after every reset (reset it before flying)
 
 EXIT_CODE_TEXT = {
     EXIT_LANDED: "landed on the marker",
@@ -29,6 +31,8 @@ EXIT_CODE_TEXT = {
     EXIT_TAKEOFF_FAILED: "takeoff failed",
     EXIT_CRASHED: "crashed",
     EXIT_LOST_CONTROL: "lost control",
+    EXIT_LIMIT: "limit breached",
+    EXIT_RESET_FAILED: "emergency reset failed",
 }
 
 
@@ -51,6 +55,9 @@ def exit_code(outcome) -> int:
         "battery_low": EXIT_OFF_MARKER,
         "crashed": EXIT_CRASHED,
         "lost_control": EXIT_LOST_CONTROL,
+        "limit": EXIT_LIMIT,
+        "wrong_marker": EXIT_OFF_MARKER,
+        "reset_failed": EXIT_RESET_FAILED,
     }.get(result, EXIT_ERROR)
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
-from autoland.config import NON_NEGATIVE, POSITIVE
+from autoland.config import NON_NEGATIVE
 
 _DELAY = {"min": 0, "max": 0.5}  # each delay stays below the world's 1 s bound with jitter added
 
@@ -59,9 +59,7 @@ class TrialProfile:
 @dataclass(frozen=True)
 class TrialsParams:
     strategies: tuple[str, ...]  # the ones `autoland trials` flies when --strategy is not given
-    # A trial's success: landed on the marker with final error <= this and yaw error <= that.
-    success_error_m: float = field(metadata={**POSITIVE, "max": 100})
-    success_yaw_deg: float = field(metadata={**POSITIVE, "max": 180})
+    # A trial's success is "on the marker" by control.outcome, judged on the simulated truth.
     profiles: dict[str, TrialProfile] = field(default_factory=dict)
 
     def validate(self) -> str | None:

@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING
 import cv2
 
 from autoland.control.autopilot import Autopilot
+from autoland.control.outcome import OutcomeParams, on_marker_verdict
 from autoland.control.strategies import strategy_names
 from autoland.sim.world import SimWorld
 from autoland.station.lockstep import LockstepRuntime
@@ -55,8 +56,9 @@ def _round(value, digits: int = 4):
     return None if value is None else round(float(value), digits)
 
 
-def judge(outcome, touchdown, camera_xy, trials_params) -> tuple[bool, bool, str | None]:
-    """(success, success_ignoring_yaw, failure_reason) on the world's truth (trials.success_*)."""
+def judge(outcome, touchdown, camera_xy, criteria: OutcomeParams) -> tuple[bool, bool, str | None]:
+    """(success, success_ignoring_yaw, failure_reason) on the world's truth, by the criteria
+    `autoland fly` judges its estimate with (control.outcome)."""
     if outcome is None:
         return False, False, "no outcome (run time limit)"
     if outcome.result != "landed":
@@ -65,13 +67,12 @@ def judge(outcome, touchdown, camera_xy, trials_params) -> tuple[bool, bool, str
         return False, False, "no touchdown"
     error = math.hypot(*camera_xy)
     yaw_deg = abs(math.degrees(touchdown.yaw_error_rad))
-    close = error <= trials_params.success_error_m
-    aligned = yaw_deg <= trials_params.success_yaw_deg
+    close, aligned = on_marker_verdict(error, yaw_deg, criteria)
     if close and aligned:
         return True, True, None
     if close:
-        return False, True, f"yaw error > {trials_params.success_yaw_deg:g} deg"
-    return False, False, f"final error > {100 * trials_params.success_error_m:g} cm"
+        return False, True, f"yaw error > {criteria.on_marker_yaw_deg:g} deg"
+    return False, False, f"final error > {100 * criteria.on_marker_error_m:g} cm"
 
 
 def run_trial(config: AutolandConfig, profile_name: str, task: TrialTask, max_sim_time_s: float | None = None) -> dict:
@@ -92,7 +93,7 @@ def run_trial(config: AutolandConfig, profile_name: str, task: TrialTask, max_si
 
     outcome, touchdown = autopilot.outcome, world.touchdown  # the run's outcome (result.outcome)
     camera_xy = _camera_centre_xy(world_config, touchdown) if touchdown is not None else None
-    success, success_position, failure = judge(outcome, touchdown, camera_xy, config.trials)
+    success, success_position, failure = judge(outcome, touchdown, camera_xy, config.control.outcome)
     started = outcome.started_s if outcome is not None else None
     landing_time = touchdown.t_s - started if touchdown is not None and started is not None else None
     summary = result.summary
