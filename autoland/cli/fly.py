@@ -4,15 +4,19 @@ Exit codes of `autoland fly` (autoland/station/summary.py):
   0 landed on the marker (a --dry-run: preflight passed, navdata and video flowed)
   1 error (bad config, cannot start)       2 bad command line
   3 preflight refused the flight           4 link lost (hover commanded; the drone's watchdog lands it)
-  5 aborted by Ctrl-C (landed where it was; a second Ctrl-C cuts the motors)
-  6 timeout                                7 landed, but not on the marker
-  8 the drone did not take off
+  5 aborted by Ctrl-C, SIGTERM, SIGHUP or the land key (landed where it was; a second Ctrl-C
+    or the x key cuts the motors)
+  6 timeout                                7 landed, but not on the marker (or the wrong marker)
+  8 the drone did not take off             9 crashed      10 lost control
+  11 a limit breached (control.limits)     12 landed, the emergency reset failed
 """
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
+import os
 import signal
 import sys
 from pathlib import Path
@@ -27,6 +31,43 @@ if TYPE_CHECKING:
     from autoland.params import AutolandConfig
 
 _EPILOG = "\b\nExit codes: " + "; ".join(f"{k} {v}" for k, v in codes.EXIT_CODE_TEXT.items())
+
+# ---- field operation: the address default, the checks before connecting, the takeoff confirmation
+HOST_ENV = "AUTOLAND_HOST"  # the drone's address when --host is not given (before link.host)
+_KEYS_EPILOG = (
+    "\b\nKeys on a terminal: l land now, x cut the motors, p or space pause (the drone hovers);\n"
+    "while paused w/s forward/back, a/d left/right, q/e turn left/right, i/k up/down; r resume.\n"
+    "Ctrl-C, SIGTERM and SIGHUP land where it is; a second Ctrl-C cuts the motors.\n"
+)
+
+
+def _real_host(config: AutolandConfig, host: str | None) -> str:
+    return host or os.environ.get(HOST_ENV) or config.link.host
+
+
+def _check_before_connecting(config: AutolandConfig, *, summary_json=None, record_dir=None) -> None:
+    """Settings and output paths, before the drone is contacted: the first problem as one line."""
+    from autoland.cli import UserFacingError
+    from autoland.station.preflight import output_problems, settings_problems
+
+    problems = settings_problems(config) + output_problems(summary_json, record_dir)
+    if problems:
+        raise UserFacingError(problems[0] + (f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""))
+
+
+def _confirm_takeoff(config: AutolandConfig, host: str, status) -> bool:
+    """Ask on the terminal before a real drone takes off (True: confirmed)."""
+    marker = config.control.marker_guess_m
+    status.message(f"take off the drone at {host}? It climbs to {config.control.climb_height_m:g} m, flies to the "
+                   f"marker guess ({marker[0]:g}, {marker[1]:g}) m and cuts its motors at "
+                   f"{config.control.cut_height_m * 100:g} cm over the marker.")
+    sys.stderr.write("type y and Enter to take off, anything else to stop: ")
+    sys.stderr.flush()
+    try:
+        answer = sys.stdin.readline()
+    except (OSError, ValueError):
+        return False
+    return answer.strip().lower() in ("y", "yes")
 
 
 def _load(config_path, strategy=None, marker_id=None, marker_size=None):
@@ -51,12 +92,13 @@ LINK_SCHEMES = ("udp", "sim", "replay")
 
 
 @contextlib.contextmanager
-def open_link(uri: str, config: AutolandConfig, *, sim_seed: int = 0):
+def open_link(uri: str, config: AutolandConfig, *, sim_seed: int = 0, sim_marker_id: int | None = None):
     """(link, server or None) for a drone named by a URI, started; closed on exit.
 
       udp://HOST            the drone at HOST on its standard ports (udp:// alone: link.host)
       sim://[?seed=N]       a simulated drone started here on loopback ephemeral ports, flown over
-                            real sockets in real time (the seed defaults to `sim_seed`)
+                            real sockets in real time (the seed defaults to `sim_seed`); its
+                            marker has the id `sim_marker_id` (None: the station's marker.id)
       replay://FLIGHT.mcap  a recorded flight played at its recorded speed (commands are logged)
     """
     from urllib.parse import parse_qs, urlsplit
@@ -88,7 +130,10 @@ def open_link(uri: str, config: AutolandConfig, *, sim_seed: int = 0):
             seed = int(seeds[-1]) if seeds else sim_seed
         except ValueError:
             raise UserFacingError(f"drone URI {uri!r}: the seed must be an integer") from None
-        server = SimDroneServer(SimWorld(config, seed), host="127.0.0.1", params=config.server)
+        world_config = config
+        if sim_marker_id is not None:  # the simulated floor's marker, independent of the station's setting
+            world_config = dataclasses.replace(config, marker=dataclasses.replace(config.marker, id=sim_marker_id))
+        server = SimDroneServer(SimWorld(world_config, seed), host="127.0.0.1", params=config.server)
         server.start()
     try:
         if server is not None:
@@ -109,9 +154,11 @@ def open_link(uri: str, config: AutolandConfig, *, sim_seed: int = 0):
             server.stop()
 
 
-def _drone(config: AutolandConfig, sim: bool, host: str | None, sim_seed: int):
-    """(link, server or None): the real drone at `host`, or a simulated one started here."""
-    return open_link("sim://" if sim else f"udp://{host or config.link.host}", config, sim_seed=sim_seed)
+def _drone(config: AutolandConfig, sim: bool, host: str | None, sim_seed: int, sim_marker_id: int | None = None):
+    """(link, server or None): the real drone at `host` (or $AUTOLAND_HOST, or link.host), or a
+    simulated one started here."""
+    return open_link("sim://" if sim else f"udp://{_real_host(config, host)}", config, sim_seed=sim_seed,
+                     sim_marker_id=sim_marker_id)
 
 
 def _open_recorder(config: AutolandConfig, options: dict):
@@ -145,9 +192,9 @@ def _sim_truth_line(server) -> str | None:
             f"yaw {abs(math.degrees(touchdown.yaw_error_rad)):.1f} deg ({touchdown.cause})")
 
 
-@click.command("fly", epilog=_EPILOG)
+@click.command("fly", epilog=_KEYS_EPILOG + _EPILOG)
 @click.option("--sim", is_flag=True, help="Fly a simulated drone started here on loopback (real sockets, real time).")
-@click.option("--host", help="The drone's address (default: link.host, 192.168.1.1).")
+@click.option("--host", help=f"The drone's address (default: ${HOST_ENV}, else link.host, 192.168.1.1).")
 @click.option("--config", "config_path", type=click.Path(dir_okay=False), help="User YAML merged onto the defaults.")
 @click.option("--strategy", type=click.Choice(STRATEGY_NAMES),
               help="Landing strategy (default: control.strategy).")
@@ -159,10 +206,15 @@ def _sim_truth_line(server) -> str | None:
 @click.option("--record-dir", type=click.Path(file_okay=False),
               help="Record the flight to a timestamped .mcap here (default: record.directory, flights/).")
 @click.option("--no-record", is_flag=True, help="Do not record the flight.")
+@click.option("--yes", "-y", is_flag=True, help="Take off a real drone without asking (a terminal asks; --sim never).")
+@click.option("--sim-marker-id", type=int,
+              help="ArUco id of the simulated drone's marker (with --sim; default: marker.id of the config, "
+                   "not --marker-id, so a wrong --marker-id is rehearsed).")
 def fly(sim, host, config_path, strategy, marker_id, marker_size, dry_run, summary_json, sim_seed, record_dir,
-        no_record) -> None:
+        no_record, yes, sim_marker_id) -> None:
     """Take off, find the marker, centre, align, descend and land on it."""
     from autoland.cli import UserFacingError
+    from autoland.station.keys import KEYS_HELP, KeyReader
     from autoland.station.preflight import run_preflight
     from autoland.station.realtime import RealtimeStation
     from autoland.station.status import StatusLine
@@ -170,13 +222,26 @@ def fly(sim, host, config_path, strategy, marker_id, marker_size, dry_run, summa
     if sim and host:
         raise UserFacingError("--sim and --host exclude each other")
     config = _load(config_path, strategy, marker_id, marker_size)
+    # ---- field operation: before connecting (settings, output paths, who confirms the takeoff)
+    recording_on = not no_record and config.record.enabled
+    _check_before_connecting(config, summary_json=summary_json,
+                             record_dir=(record_dir or config.record.directory) if recording_on else None)
+    ask = not (sim or dry_run or yes)
+    if ask and not KeyReader.usable(sys.stdin):
+        raise UserFacingError("a real drone takes off only when confirmed: run on a terminal, or pass --yes")
+    if sim and sim_marker_id is None:
+        sim_marker_id = _load(config_path).marker.id
+    # ----
     status = StatusLine(sys.stderr, tty_period_s=config.station.status_tty_period_s,
                         plain_period_s=config.station.status_plain_period_s)
-    with _drone(config, sim, host, sim_seed) as (link, server):
+    with _drone(config, sim, host, sim_seed, sim_marker_id) as (link, server):
         report = run_preflight(link, config)
         for line in report.lines():
             status.message(f"preflight: {line}")
         if not report.ok:
+            _finish(summary_json, None, codes.EXIT_PREFLIGHT, status)
+        if ask and not _confirm_takeoff(config, _real_host(config, host), status):
+            status.message("takeoff not confirmed")
             _finish(summary_json, None, codes.EXIT_PREFLIGHT, status)
         if not dry_run and report.ctrl_state == "landed":
             try:
@@ -185,8 +250,8 @@ def fly(sim, host, config_path, strategy, marker_id, marker_size, dry_run, summa
                 status.message(f"warning: flat trim failed: {exc}")
         recorder = _open_recorder(config, {
             "record_dir": record_dir, "no_record": no_record, "mode": "sim" if sim else "drone",
-            "drone": ({"simulated": True, "seed": sim_seed} if sim
-                      else {"host": host or config.link.host, "known": False}),
+            "drone": ({"simulated": True, "seed": sim_seed, "marker_id": sim_marker_id} if sim
+                      else {"host": _real_host(config, host), "known": False}),
         })
         if recorder is not None:
             status.message(f"recording to {recorder.path}")
@@ -198,12 +263,25 @@ def fly(sim, host, config_path, strategy, marker_id, marker_size, dry_run, summa
             status.message("Ctrl-C again: cutting the motors" if second else
                            "abort: landing where it is (Ctrl-C again cuts the motors)")
 
-        previous = signal.signal(signal.SIGINT, on_sigint)
+        # ---- field operation: SIGTERM (kill) and SIGHUP (a closed terminal, an SSH drop) land like
+        # a first Ctrl-C; repeated, they never cut the motors (a supervisor may send them again).
+        def on_terminate(signum, frame):
+            if station._aborts == 0:
+                station.request_abort()
+            status.message(f"{signal.Signals(signum).name}: landing where it is")
+
+        previous = {sig: signal.signal(sig, handler) for sig, handler in
+                    ((signal.SIGINT, on_sigint), (signal.SIGTERM, on_terminate), (signal.SIGHUP, on_terminate))}
         recording: dict = {"path": None, "complete": False, "error": None}
         try:
-            result = station.run()
+            with KeyReader(station.operator_command, sys.stdin) as keys:
+                station.keys_on = keys.active
+                if keys.active:
+                    status.message(KEYS_HELP)
+                result = station.run()
         finally:
-            signal.signal(signal.SIGINT, previous)
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
             if recorder is not None:
                 recording["path"] = str(recorder.path)
                 try:
@@ -222,18 +300,26 @@ def fly(sim, host, config_path, strategy, marker_id, marker_size, dry_run, summa
         status.message(truth)
     for error in result.action_errors:
         status.message(f"note: {error}")
+    others = result.summary.get("other_marker_ids")
+    if others and not result.summary.get("on_marker"):
+        status.message(f"note: marker {config.marker.id} wanted; other ids seen (frames): "
+                       + ", ".join(f"{k} ({v})" for k, v in others.items()))
     _finish(summary_json, result, codes.exit_code(result.outcome), status)
 
 
 def _finish(summary_json, result, code: int, status) -> None:
     summary = result.summary if result is not None else _refused_summary()
     if summary_json:
-        Path(summary_json).write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+        try:
+            Path(summary_json).write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+        except OSError as exc:  # checked before the flight; the folder went away since
+            status.message(f"warning: --summary-json {summary_json}: cannot write: {exc.strerror or exc}")
     outcome = None if result is None else result.outcome
     what = codes.EXIT_CODE_TEXT.get(code, str(code))
     error = summary.get("final_error_m")
+    reason = None if outcome is None else (summary.get("result_reason") or outcome.reason)
     status.message(
-        f"result: {what}" + (f" ({outcome.result}: {outcome.reason})" if outcome is not None else "")
+        f"result: {what}" + (f" ({outcome.result}: {reason})" if outcome is not None else "")
         + ("" if error is None else f"; final error {error * 100:.1f} cm, yaw {summary['yaw_error_deg']:.1f} deg")
         + ("" if summary.get("duration_s") is None else f", {summary['duration_s']:.1f} s")
     )
@@ -247,7 +333,7 @@ def _refused_summary() -> dict:
 
 @click.command("check")
 @click.option("--sim", is_flag=True, help="Check a simulated drone started here on loopback.")
-@click.option("--host", help="The drone's address (default: link.host).")
+@click.option("--host", help=f"The drone's address (default: ${HOST_ENV}, else link.host).")
 @click.option("--config", "config_path", type=click.Path(dir_okay=False), help="User YAML merged onto the defaults.")
 @click.option("--reset-emergency", is_flag=True, help="Leave the emergency state first if the drone is in it.")
 def check(sim, host, config_path, reset_emergency) -> None:
@@ -259,6 +345,7 @@ def check(sim, host, config_path, reset_emergency) -> None:
     if sim and host:
         raise UserFacingError("--sim and --host exclude each other")
     config = _load(config_path)
+    _check_before_connecting(config)
     with _drone(config, sim, host, 0) as (link, _server):
         if reset_emergency:
             try:

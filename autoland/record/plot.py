@@ -54,6 +54,11 @@ class FlightSeries:
     touchdown_t: float | None = None
     marker_size_m: float = 0.13
     outcome: str | None = None
+    # The touchdown's distance from the marker centre: the recorded summary's final error (the
+    # autopilot's own figure, camera centre to marker) when there is one, else the estimate's
+    # position at touchdown. The top view and the info box both print this one value.
+    final_error_m: float | None = None
+    end_xy: tuple[float, float] | None = None  # the estimate at touchdown (or at the end)
 
     def empty(self) -> bool:
         return not (len(self.nav_t) or len(self.est_t) or len(self.fix_t) or len(self.frame_t) or len(self.cmd_t))
@@ -167,6 +172,15 @@ def flight_series(recording: Recording) -> FlightSeries:
     summaries = recording.values("summary")
     if summaries:
         series.outcome = summaries[-1][1].get("outcome")
+    if len(series.est_t):
+        at = (len(series.est_t) - 1 if series.touchdown_t is None
+              else int(np.searchsorted(series.est_t, series.touchdown_t).clip(0, len(series.est_t) - 1)))
+        series.end_xy = (float(series.est_position[at, 0]), float(series.est_position[at, 1]))
+    recorded = summaries[-1][1].get("final_error_m") if summaries else None
+    if isinstance(recorded, (int, float)) and math.isfinite(recorded):
+        series.final_error_m = float(recorded)
+    elif series.end_xy is not None and all(math.isfinite(v) for v in series.end_xy):
+        series.final_error_m = math.hypot(*series.end_xy)
     return series
 
 
@@ -197,8 +211,9 @@ def _info_lines(recording: Recording, s: FlightSeries) -> list[str]:
     summaries = recording.values("summary")
     if summaries:
         summary = summaries[-1][1]
+        if s.final_error_m is not None:
+            lines.append(f"final error: {s.final_error_m * 100:.1f} cm")
         for key, unit, scale in (
-            ("final_error_m", "cm", 100.0),
             ("yaw_error_deg", "deg", 1.0),
             ("duration_s", "s", 1.0),
         ):
@@ -216,9 +231,20 @@ def _info_lines(recording: Recording, s: FlightSeries) -> list[str]:
     return lines
 
 
-# Distinct colours for up to 20 states (matplotlib's tab20, dark shades first).
-_COLORS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf",
-           "#aec7e8", "#ffbb78", "#98df8a", "#ff9896", "#c5b0d5", "#c49c94", "#f7b6d2", "#c7c7c7", "#dbdb8d", "#9edae5"]
+# One colour per landing state (autoland/control/states.py), the same in every flight's figure:
+# the normal sequence in distinct hues, the failsafes in reds and greys (matplotlib's tab20).
+STATE_COLORS: dict[str, str] = {
+    "IDLE": "#c7c7c7", "DRY_RUN": "#dbdb8d", "TAKEOFF": "#ff7f0e", "CLIMB": "#ffbb78", "APPROACH": "#1f77b4",
+    "ACQUIRE": "#aec7e8", "CENTRE": "#2ca02c", "ALIGN": "#98df8a", "DESCEND": "#9467bd", "TOUCHDOWN": "#e377c2",
+    "LANDED": "#17becf", "HOLD": "#bcbd22", "REACQUIRE": "#8c564b", "LAND_HERE": "#ff9896", "LINK_LOST": "#d62728",
+    "EMERGENCY": "#f7b6d2", "LOST_CONTROL": "#c49c94", "DONE": "#7f7f7f",
+}
+_UNKNOWN_STATE_COLOR = "#9edae5"  # a state this version does not know (a newer recording)
+TOP_VIEW_MARKER_SIDES = 2.5  # the top view spans this many marker sides around the marker (more if it landed off)
+
+
+def state_color(state: str) -> str:
+    return STATE_COLORS.get(state.upper(), _UNKNOWN_STATE_COLOR)
 
 
 def plot_flight(recording: Recording, out_path: str | Path | None = None, *, title: str | None = None):
@@ -249,7 +275,7 @@ def plot_flight(recording: Recording, out_path: str | Path | None = None, *, tit
 
     state_colors: dict[str, str] = {}
     for _, _, state in s.states:
-        state_colors.setdefault(state, _COLORS[len(state_colors) % len(_COLORS)])
+        state_colors.setdefault(state, state_color(state))
     for ax in axes.values():
         for start, end, state in s.states:
             ax.axvspan(start, end, color=state_colors[state], alpha=0.12, lw=0)
@@ -355,27 +381,33 @@ def plot_flight(recording: Recording, out_path: str | Path | None = None, *, tit
         top.plot(
             s.est_position[:, 0], s.est_position[:, 1], color="tab:blue", lw=1.5, label="estimate", gid="top_estimate"
         )
-        top.plot(*s.est_position[0, :2], "o", color="tab:green", label="start")
-        at = (
-            len(s.est_t) - 1
-            if s.touchdown_t is None
-            else int(np.searchsorted(s.est_t, s.touchdown_t).clip(0, len(s.est_t) - 1))
-        )
-        end_xy = s.est_position[at, :2]
-        what = "end" if s.touchdown_t is None else "touchdown"
-        top.plot(
-            *end_xy,
-            "x",
-            color="tab:red",
-            ms=10,
-            mew=2,
-            label=f"{what} ({math.hypot(*end_xy) * 100:.1f} cm from centre, estimate)",
-        )
+        if s.end_xy is not None:
+            what = "end" if s.touchdown_t is None else "touchdown"
+            figure = "" if s.final_error_m is None else f" ({s.final_error_m * 100:.1f} cm from centre)"
+            top.plot(*s.end_xy, "x", color="tab:red", ms=10, mew=2, label=f"{what}{figure}", gid="top_end")
     if len(s.fix_t):
         top.plot(
             s.fix_position[:, 0], s.fix_position[:, 1], ".", color="tab:red", ms=3, label="vision", gid="top_vision"
         )
-    top.set_aspect("equal", adjustable="datalim")
+    # Zoomed on the marker; the whole path in an inset.
+    reach = TOP_VIEW_MARKER_SIDES * s.marker_size_m
+    if s.end_xy is not None and all(math.isfinite(v) for v in s.end_xy):
+        reach = max(reach, 1.3 * max(abs(s.end_xy[0]), abs(s.end_xy[1])))
+    top.set_xlim(-reach, reach)
+    top.set_ylim(-reach, reach)
+    top.set_aspect("equal", adjustable="box")
+    if len(s.est_t) or len(s.nav_t):
+        whole = top.inset_axes((0.68, 0.02, 0.3, 0.3))
+        whole.set_label("top_whole")
+        whole.add_patch(Rectangle((-half, -half), 2 * half, 2 * half, facecolor="black", alpha=0.8))
+        if len(s.nav_t):
+            whole.plot(s.imu_position[:, 0], s.imu_position[:, 1], ":", color="tab:gray", lw=0.8)
+        if len(s.est_t):
+            whole.plot(s.est_position[:, 0], s.est_position[:, 1], color="tab:blue", lw=1)
+            whole.plot(*s.est_position[0, :2], "o", color="tab:green", ms=4)
+        whole.set_aspect("equal", adjustable="datalim")
+        whole.tick_params(labelsize=6)
+        whole.set_title("whole path", fontsize=7)
     top.set_xlabel("x_G [m]")
     top.set_ylabel("y_G [m]")
     top.set_title("top view")

@@ -30,6 +30,9 @@ class StationParams:
     lockstep_frame_stride: int = field(metadata={"min": 1})
     lockstep_h264: bool
     lockstep_vision_latency_s: float = field(metadata={**NON_NEGATIVE, "max": 3600})  # detect + pose time, simulated
+    # The configured marker never seen, another id of its dictionary in this many frames while
+    # searching: say which, and land where it is (result wrong_marker); 0 = keep searching.
+    wrong_marker_frames: int = field(metadata={"min": 0})
 
     def validate(self) -> str | None:
         if self.lockstep_world_step_s > self.control_period_s:

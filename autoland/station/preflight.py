@@ -3,11 +3,17 @@
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING
+
+import cv2
 
 from autoland.ardrone.drone_link import DroneLink
 from autoland.ardrone.states import CtrlState, DroneState, ctrl_state_of, is_emergency
+from autoland.errors import AutolandError
+from autoland.vision.camera import CameraModel
 
 if TYPE_CHECKING:
     from autoland.params import AutolandConfig
@@ -103,3 +109,53 @@ def run_preflight(link: DroneLink, config: AutolandConfig, *, select_camera: boo
     except Exception as exc:  # noqa: BLE001
         report.problems.append(f"no video: {exc}")
     return report
+
+
+# --------------------------------------------------------------------------- before connecting
+# The settings and paths a flight needs, checked before the drone is contacted: a mistake is one
+# line here, never a traceback after the takeoff.
+
+
+def settings_problems(config: AutolandConfig) -> list[str]:
+    """The camera calibration and the marker setting, each problem one line naming the key."""
+    problems = []
+    camera = config.camera
+    try:
+        CameraModel.from_params(camera)
+    except (AutolandError, OSError, ValueError, cv2.error) as exc:
+        text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        problems.append(f"camera.calibration_file {camera.calibration_file}: {text}")
+    marker = config.marker
+    name = marker.dictionary
+    if not hasattr(cv2.aruco, name):
+        problems.append(f"marker.dictionary {name!r}: not an OpenCV ArUco dictionary")
+    else:
+        size = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name)).bytesList.shape[0]
+        if not 0 <= marker.id < size:
+            problems.append(f"marker.id {marker.id}: {name} has ids 0 to {size - 1}")
+    return problems
+
+
+def output_problems(summary_json: str | None, record_dir: str | None) -> list[str]:
+    """Where the flight writes, before it flies: the summary's folder exists and is writable, the
+    recording folder can be created and written (None: not written)."""
+    problems = []
+    if summary_json is not None:
+        path = Path(summary_json)
+        folder = path.parent if str(path.parent) else Path(".")
+        if path.is_dir():
+            problems.append(f"--summary-json {summary_json}: is a folder")
+        elif not folder.is_dir():
+            problems.append(f"--summary-json {summary_json}: no folder {folder}")
+        elif not os.access(folder, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+            problems.append(f"--summary-json {summary_json}: not writable")
+    if record_dir is not None:
+        folder = Path(record_dir)
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            problems.append(f"recording folder {record_dir}: cannot create: {exc.strerror or exc}")
+        else:
+            if not os.access(folder, os.W_OK):
+                problems.append(f"recording folder {record_dir}: not writable")
+    return problems

@@ -29,7 +29,9 @@ from typing import TYPE_CHECKING
 from autoland.ardrone.drone_link import DroneLink, VideoFrame
 from autoland.ardrone.navdata import Navdata
 from autoland.control.autopilot import Autopilot
+from autoland.control.operator import OperatorCommand
 from autoland.control.outcome import Outcome
+from autoland.control.states import State
 from autoland.record.messages import (
     control_message,
     estimate_message,
@@ -39,6 +41,7 @@ from autoland.record.messages import (
     transition_message,
 )
 from autoland.station.core import StationCore, VisionResult, perform
+from autoland.station.keys import KEYS_HINT, PAUSED_HINT
 from autoland.station.status import format_status
 from autoland.station.summary import flight_summary
 from autoland.types import FlightAction, NavSample, PilotCommand
@@ -48,6 +51,21 @@ if TYPE_CHECKING:
     from autoland.params import AutolandConfig
 
 log = logging.getLogger(__name__)
+
+# Where the drone searches for the marker: another id seen here, and never ours, is the wrong marker.
+SEARCHING = frozenset({State.CLIMB, State.APPROACH, State.ACQUIRE, State.HOLD, State.REACQUIRE})
+
+
+def wrong_marker_message(marker_id: int, other_ids_seen: dict[int, int], own_detections: int,
+                         frames_needed: int) -> str | None:
+    """Why to stop searching (None: keep on): the configured marker never seen, other ids of its
+    dictionary in `frames_needed` frames or more (0: never stop)."""
+    frames = max(other_ids_seen.values(), default=0)
+    if frames_needed <= 0 or own_detections > 0 or frames < frames_needed:
+        return None
+    ids = ", ".join(str(i) for i in sorted(other_ids_seen, key=lambda i: -other_ids_seen[i]))
+    return (f"marker {marker_id} not in view, but marker {ids} is: landing here "
+            f"(check --marker-id / marker.id)")
 
 # A received sample waiting for its hand-over: (sample, t_recv_s, sequence, ctrl_state_minor).
 _NavEntry = tuple[NavSample, float, int, "int | None"]
@@ -94,6 +112,11 @@ class RealtimeStation:
         self._subscribed = False
         self._failures = 0
         self._recording_error: str | None = None  # the recorder's failure, once seen
+        # Field operation: the operator's keys (station/keys.py) and the wrong-marker watch.
+        self._operator_in: collections.deque[OperatorCommand] = collections.deque(maxlen=64)
+        self.keys_on = False  # the keys are read (fly on a terminal): their hint is in the status
+        self._wrong_marker: str | None = None
+        self._t0 = 0.0  # the run's start (operator event times in the summary are relative to it)
 
     @property
     def vision(self) -> VisionPipeline:
@@ -112,6 +135,53 @@ class RealtimeStation:
 
     def stop(self) -> None:
         self._stop.set()
+
+    def operator_command(self, command: OperatorCommand) -> None:
+        """An operator key, from any thread: taken by the control loop on its next tick."""
+        self._operator_in.append(command)
+
+    def _take_operator_commands(self, now: float) -> None:
+        while self._operator_in:
+            command = self._operator_in.popleft()
+            note = self.autopilot.operator_command(command, now)
+            if self.status is not None:
+                self.status.message(f"key {command.value}: {note}")
+
+    def _watch_markers(self, now: float, state) -> None:
+        """The configured marker never seen but another id of its dictionary is: say so, land."""
+        if self._wrong_marker is not None or state not in SEARCHING:
+            return
+        detector = getattr(self.core.vision, "detector", None)
+        seen = getattr(detector, "other_ids_seen", None)
+        if not seen:
+            return
+        message = wrong_marker_message(self.config.marker.id, dict(seen), getattr(detector, "detections", 0),
+                                       self.config.station.wrong_marker_frames)
+        if message is None:
+            return
+        self._wrong_marker = message
+        if self.status is not None:
+            self.status.message(message)
+        self.autopilot.operator.request_land("wrong_marker", message)
+
+    def field_summary(self) -> dict:
+        """What the flight summary adds for field operation: the verdict's reason, the limit
+        breached, the operator's commands, the other marker ids seen."""
+        autopilot = self.autopilot
+        outcome = autopilot.outcome
+        breach = getattr(getattr(autopilot, "limits", None), "breach", None)
+        operator = getattr(autopilot, "operator", None)
+        detector = getattr(self.core.vision, "detector", None)
+        others = dict(getattr(detector, "other_ids_seen", {}) or {})
+        failsafes = getattr(autopilot, "failsafes", None)
+        return {
+            "result": None if outcome is None else outcome.result,
+            "result_reason": None if outcome is None else (getattr(failsafes, "reason", "") or outcome.reason),
+            "limit": None if breach is None else {"name": breach.limit, "reason": breach.reason},
+            "operator": [] if operator is None else [
+                {"t_s": round(e.t_s - self._t0, 3), "command": e.command, "note": e.note} for e in operator.events],
+            "other_marker_ids": {str(k): int(v) for k, v in sorted(others.items())},
+        }
 
     # ------------------------------------------------------------------ link callbacks
 
@@ -216,7 +286,7 @@ class RealtimeStation:
             worker.start()
         period = config.station.control_period_s
         on_frame = config.station.control_trigger == "frame"
-        t0 = self.clock()
+        t0 = self._t0 = self.clock()
         next_tick = t0
         seen_transitions = 0
         landing_backstop = False
@@ -237,6 +307,7 @@ class RealtimeStation:
                 if dry_run_over and not self.autopilot.finished and self._aborts_seen == 0:
                     self.autopilot.request_abort(now)  # a dry run ends like an abort before takeoff
                     self._aborts_seen = self._aborts = 1
+                self._take_operator_commands(now)
                 arrivals = self._hand_over(now)
                 next_tick = now + period if on_frame else next_tick + period
                 try:
@@ -264,6 +335,7 @@ class RealtimeStation:
                 sent = self.clock()
                 self._latencies.extend(sent - t for t in arrivals)
                 self._record(now, out, seen_transitions)
+                self._watch_markers(now, out.state)
                 self._watch_recorder()
                 seen_transitions = len(self.autopilot.transitions)
                 self._show(now, out)
@@ -292,6 +364,7 @@ class RealtimeStation:
             if self.status is not None:
                 self.status.close()
         summary = flight_summary(self.autopilot, t0_s=t0, vision_hz=self.vision_hz(), latencies_s=self._latencies)
+        summary.update(self.field_summary())
         if self.recorder is not None:
             outcome = self.autopilot.outcome
             result = outcome.result if outcome else None
@@ -369,4 +442,9 @@ class RealtimeStation:
                              None if sample is None else sample.battery_pct, self.vision_hz(), latency_ms)
         if self._recording_error is not None:
             text += "  REC FAILED"
+        operator = getattr(self.autopilot, "operator", None)
+        if operator is not None and operator.paused:
+            text = f"{PAUSED_HINT}  {text}"
+        elif self.keys_on:
+            text += f"  {KEYS_HINT}"
         self.status.update(now, out.state, text)

@@ -1,9 +1,17 @@
 """The live one-line status of a flight: rewritten in place on a TTY, plain lines at a low rate
-otherwise (a log file or a pipe must not fill with 24 lines a second)."""
+otherwise (a log file or a pipe must not fill with 24 lines a second).
+
+On a TTY the line never wraps: it is fitted to the terminal's width (`fit`), read on every
+refresh, so a resized window follows. A stream that fails (a closed terminal after SIGHUP) is
+given up quietly: the flight must go on without its status.
+"""
 
 from __future__ import annotations
 
+import re
+import shutil
 import sys
+from collections.abc import Callable
 from typing import TextIO
 
 
@@ -26,9 +34,25 @@ def format_status(
     )
 
 
+def fit(text: str, columns: int) -> str:
+    """`text` in fewer than `columns` characters (the last column is left free so the cursor never
+    wraps): runs of spaces squeezed to one first, then cut with a '>' at the end."""
+    width = max(1, columns - 1)
+    if len(text) <= width:
+        return text
+    text = re.sub(r" {2,}", " ", text)
+    if len(text) <= width:
+        return text
+    return text[: width - 1] + ">" if width > 1 else text[:width]
+
+
+def terminal_columns() -> int:
+    return shutil.get_terminal_size(fallback=(80, 24)).columns
+
+
 class StatusLine:
     def __init__(self, stream: TextIO | None = None, *, tty: bool | None = None, tty_period_s: float = 0.2,
-                 plain_period_s: float = 2.0):
+                 plain_period_s: float = 2.0, columns: Callable[[], int] = terminal_columns):
         self.stream = stream if stream is not None else sys.stderr
         if tty is None:
             isatty = getattr(self.stream, "isatty", None)
@@ -39,6 +63,17 @@ class StatusLine:
         self._last_state: str | None = None
         self._width = 0
         self.lines_written = 0
+        self.columns = columns  # the terminal's width, asked on every refresh
+        self.broken = False  # the stream failed once: nothing more is written
+
+    def _write(self, text: str) -> None:
+        if self.broken:
+            return
+        try:
+            self.stream.write(text)
+            self.stream.flush()
+        except (OSError, ValueError):  # EIO after a hang-up, a closed pipe ...
+            self.broken = True
 
     def update(self, now_s: float, state: str, text: str) -> None:
         """Show `text` if the period has passed (or, plainly, when the state changed)."""
@@ -50,24 +85,22 @@ class StatusLine:
             return
         self._last_s, self._last_state = now_s, state
         if self.tty:
-            pad = max(0, self._width - len(text))
-            self.stream.write("\r" + text + " " * pad)
+            text = fit(text, self.columns())
+            pad = max(0, min(self._width, self.columns() - 1) - len(text))
+            self._write("\r" + text + " " * pad)
             self._width = len(text)
         else:
-            self.stream.write(text + "\n")
-        self.stream.flush()
+            self._write(text + "\n")
         self.lines_written += 1
 
     def message(self, text: str) -> None:
         """A line of its own (a transition, a warning), not overwritten by the status."""
         if self.tty and self._width:
-            self.stream.write("\r" + " " * self._width + "\r")
+            self._write("\r" + " " * min(self._width, self.columns() - 1) + "\r")
             self._width = 0
-        self.stream.write(text + "\n")
-        self.stream.flush()
+        self._write(text + "\n")
 
     def close(self) -> None:
         if self.tty and self._width:
-            self.stream.write("\n")
-            self.stream.flush()
+            self._write("\n")
             self._width = 0

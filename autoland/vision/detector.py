@@ -7,6 +7,7 @@ Only the configured id is reported; every other marker of the dictionary is igno
 
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass
 
 import cv2
@@ -63,6 +64,7 @@ class MarkerDetector:
         self.frames = 0
         self.detections = 0
         self.other_ids_ignored = 0
+        self.other_ids_seen: Counter[int] = Counter()  # frames each other id of the dictionary was in
 
     def detect_all(self, gray: np.ndarray) -> list[Detection]:
         """Every marker of the dictionary (for `autoland detect`); no counters."""
@@ -82,6 +84,7 @@ class MarkerDetector:
         self.frames += 1
         self.detections += len(mine)
         self.other_ids_ignored += len(found) - len(mine)
+        self.other_ids_seen.update({d.id for d in found if d.id != self.marker.id})
         return sorted(mine, key=lambda d: d.area_px2, reverse=True)
 
 
