@@ -117,7 +117,8 @@ def run_preflight(link: DroneLink, config: AutolandConfig, *, select_camera: boo
 
 
 def settings_problems(config: AutolandConfig) -> list[str]:
-    """The camera calibration and the marker setting, each problem one line naming the key."""
+    """The camera calibration, each problem one line naming the key (the marker's dictionary and
+    id are checked when the config loads, autoland/vision/params.py)."""
     problems = []
     camera = config.camera
     try:
@@ -125,14 +126,6 @@ def settings_problems(config: AutolandConfig) -> list[str]:
     except (AutolandError, OSError, ValueError, cv2.error) as exc:
         text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         problems.append(f"camera.calibration_file {camera.calibration_file}: {text}")
-    marker = config.marker
-    name = marker.dictionary
-    if not hasattr(cv2.aruco, name):
-        problems.append(f"marker.dictionary {name!r}: not an OpenCV ArUco dictionary")
-    else:
-        size = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name)).bytesList.shape[0]
-        if not 0 <= marker.id < size:
-            problems.append(f"marker.id {marker.id}: {name} has ids 0 to {size - 1}")
     return problems
 
 
