@@ -20,8 +20,8 @@ from click.testing import CliRunner
 from hypothesis import given
 from hypothesis import strategies as st
 
-from autoland.cli import main
 from autoland.cli import fly as fly_module
+from autoland.cli import main
 from autoland.control.operator import OperatorCommand
 from autoland.params import load_config
 from autoland.record.reader import read_recording
