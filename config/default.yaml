@@ -202,9 +202,9 @@ control:
     max_distance_m: 3.0            # chosen: 3x the 1 m approach (paper, Table 1 note), from the takeoff point
     max_flight_s: 150.0            # chosen: mission_timeout_s 120 s plus 30 s to land; ~1/5 of a 12 min battery
     min_battery_pct: 10.0          # chosen: below failsafe.battery_land_pct 15 %, lands even while descending
-    min_navdata_hz: 5.0            # chosen: a third of the 15 Hz demo rate (protocol, section 2)
-    min_video_fps: 5.0             # chosen: a sixth of the 30 fps stream (protocol, section 3)
-    link_window_s: 2.0             # chosen: the rates over 2 s (30 navdata, 60 frames at the nominal rates)
+    min_navdata_hz: 2.0            # chosen: 1/7 of the 15 Hz demo rate (protocol, section 2); 15 % loss is 12.8 Hz
+    min_video_fps: 2.0             # chosen: 1/15 of the 30 fps stream (protocol, section 3); a 2.5 s stall keeps 7 fps at 15 fps
+    link_window_s: 5.0             # chosen: the rates over 5 s, longer than the 2 s video reconnect (link.video_silence_timeout_s)
   operator:                        # the keys of `autoland fly` on a terminal (README, "A real drone")
     nudge_command: 0.1             # chosen: 10 % of the maxima, ~0.4 m/s after 1 s (docs/simulator.md model)
     nudge_s: 0.3                   # chosen: one key press moves a few cm

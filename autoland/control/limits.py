@@ -55,6 +55,8 @@ class FlightLimits:
         self._last_nav: NavSample | None = None
         self._nav_times: deque[float] = deque(maxlen=4096)
         self._frame_times: deque[float] = deque(maxlen=4096)
+        self._first_nav_s: float | None = None
+        self._first_frame_s: float | None = None
 
     @property
     def distance_m(self) -> float:
@@ -62,6 +64,8 @@ class FlightLimits:
 
     def on_navdata(self, sample: NavSample) -> None:
         self._nav_times.append(sample.t_capture_s)
+        if self._first_nav_s is None:
+            self._first_nav_s = sample.t_capture_s
         last, self._last_nav = self._last_nav, sample
         if last is None or not (sample.airborne and last.airborne):
             return
@@ -77,6 +81,8 @@ class FlightLimits:
 
     def on_frame(self, t_capture_s: float) -> None:
         self._frame_times.append(t_capture_s)
+        if self._first_frame_s is None:
+            self._first_frame_s = t_capture_s
 
     @staticmethod
     def _rate(times: deque[float], now_s: float, window_s: float) -> float:
@@ -104,12 +110,20 @@ class FlightLimits:
             breach = Breach("max_flight_s", f"flying {now_s - takeoff_s:.1f} s, longer than {p.max_flight_s:g} s")
         elif p.min_battery_pct > 0 and battery_pct is not None and battery_pct < p.min_battery_pct:
             breach = Breach("min_battery_pct", f"battery {battery_pct:.0f} % below the {p.min_battery_pct:g} % floor")
-        elif takeoff_s is not None and now_s - takeoff_s >= p.link_window_s:  # the windows are full
-            navdata_hz = self._rate(self._nav_times, now_s, p.link_window_s)
-            video_fps = self._rate(self._frame_times, now_s, p.link_window_s)
-            if p.min_navdata_hz > 0 and navdata_hz < p.min_navdata_hz:
-                breach = Breach("min_navdata_hz", f"navdata {navdata_hz:.1f} Hz below {p.min_navdata_hz:g} Hz")
-            elif p.min_video_fps > 0 and video_fps < p.min_video_fps:
-                breach = Breach("min_video_fps", f"video {video_fps:.1f} fps below {p.min_video_fps:g} fps")
+        elif takeoff_s is not None:
+            # A rate counts once its window is full: from the takeoff, or from the input's first
+            # arrival if later (a stream starts at its first key frame). An input never received
+            # is not rated (the preflight refuses a flight without navdata and video).
+            for limit, minimum, times, first, what in (
+                ("min_navdata_hz", p.min_navdata_hz, self._nav_times, self._first_nav_s, "navdata {:.1f} Hz"),
+                ("min_video_fps", p.min_video_fps, self._frame_times, self._first_frame_s, "video {:.1f} fps"),
+            ):
+                if minimum <= 0 or first is None or now_s - max(takeoff_s, first) < p.link_window_s:
+                    continue
+                rate = self._rate(times, now_s, p.link_window_s)
+                if rate < minimum:
+                    unit = what.rsplit(" ", 1)[1]
+                    breach = Breach(limit, f"{what.format(rate)} below {minimum:g} {unit}")
+                    break
         self.breach = breach
         return breach
