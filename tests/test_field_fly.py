@@ -14,6 +14,7 @@ import sys
 import termios
 import threading
 import time
+from types import SimpleNamespace
 
 import pytest
 from click.testing import CliRunner
@@ -26,6 +27,7 @@ from autoland.control.operator import OperatorCommand
 from autoland.params import load_config
 from autoland.record.reader import read_recording
 from autoland.station.keys import KEYS, KeyReader, command_of
+from autoland.station.preflight import PreflightReport, check_link_rates
 from autoland.station.realtime import wrong_marker_message
 from autoland.station.status import StatusLine, fit
 
@@ -335,3 +337,43 @@ def test_a_dead_stream_does_not_stop_the_flight():
     status.message("a line")
     status.close()
     assert status.broken
+
+
+# ------------------------------------------------------------------------ the link's rates
+
+
+class _Link:
+    """A link whose video rate is unknown until `fps_after` frames were waited for."""
+
+    def __init__(self, fps, navdata_interval_s=1 / 15, fps_after=3):
+        self.fps, self.fps_after, self.waited = fps, fps_after, 0
+        self.navdata_interval_s = navdata_interval_s
+
+    @property
+    def health(self):
+        fps = self.fps if self.waited >= self.fps_after else None
+        return SimpleNamespace(video_fps=fps, navdata_interval_s=self.navdata_interval_s)
+
+    def wait_frame(self, timeout_s, after_t_recv_s=None):
+        self.waited += 1
+        return SimpleNamespace(t_recv_s=float(self.waited))
+
+
+def _report():
+    return PreflightReport(battery_pct=90.0, ctrl_state="landed", frame_size=(640, 360))
+
+
+@pytest.mark.parametrize("fps, navdata_interval_s, problem", [
+    (30.0, 1 / 15, None),
+    (1.0, 1 / 15, "video 1.0 fps below control.limits.min_video_fps 2 fps"),
+    (None, 1 / 15, "video rate unknown"),
+    (30.0, None, "navdata rate unknown"),
+])
+def test_a_link_rate_unknown_or_too_low_is_not_ready_to_fly(fps, navdata_interval_s, problem):
+    report = _report()
+    check_link_rates(_Link(fps, navdata_interval_s), load_config(), report)
+    if problem is None:
+        assert report.ok and report.video_fps == 30.0 and report.navdata_hz == pytest.approx(15.0)
+    else:
+        assert not report.ok and any(problem in p for p in report.problems), report.problems
+        assert "not ready" in report.lines()[-1]

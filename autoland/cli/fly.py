@@ -215,7 +215,7 @@ def fly(sim, host, config_path, strategy, marker_id, marker_size, dry_run, summa
     """Take off, find the marker, centre, align, descend and land on it."""
     from autoland.cli import UserFacingError
     from autoland.station.keys import KEYS_HELP, KeyReader
-    from autoland.station.preflight import run_preflight
+    from autoland.station.preflight import check_link_rates, run_preflight
     from autoland.station.realtime import RealtimeStation
     from autoland.station.status import StatusLine
 
@@ -236,6 +236,7 @@ def fly(sim, host, config_path, strategy, marker_id, marker_size, dry_run, summa
                         plain_period_s=config.station.status_plain_period_s)
     with _drone(config, sim, host, sim_seed, sim_marker_id) as (link, server):
         report = run_preflight(link, config)
+        check_link_rates(link, config, report)  # field operation: "-- fps" is not ready to fly
         for line in report.lines():
             status.message(f"preflight: {line}")
         if not report.ok:
@@ -340,7 +341,7 @@ def check(sim, host, config_path, reset_emergency) -> None:
     """Preflight: connect, read navdata and video, check battery and emergency; print what would
     stop a flight. Exit 0 when ready, 3 when a flight would be refused."""
     from autoland.cli import UserFacingError
-    from autoland.station.preflight import run_preflight
+    from autoland.station.preflight import check_link_rates, run_preflight
 
     if sim and host:
         raise UserFacingError("--sim and --host exclude each other")
@@ -353,6 +354,7 @@ def check(sim, host, config_path, reset_emergency) -> None:
             except Exception as exc:  # noqa: BLE001
                 click.echo(f"reset_emergency failed: {exc}", err=True)
         report = run_preflight(link, config)
+        check_link_rates(link, config, report)
     for line in report.lines():
         click.echo(line)
     sys.exit(codes.EXIT_LANDED if report.ok else codes.EXIT_PREFLIGHT)

@@ -152,3 +152,38 @@ def output_problems(summary_json: str | None, record_dir: str | None) -> list[st
             if not os.access(folder, os.W_OK):
                 problems.append(f"recording folder {record_dir}: not writable")
     return problems
+
+
+# --------------------------------------------------------------------------- the link's rates
+
+_RATE_FRAMES = 5  # frames waited for when the first two could not tell the video's rate
+
+
+def check_link_rates(link: DroneLink, config: AutolandConfig, report: PreflightReport) -> None:
+    """The navdata rate and the video frame rate the first frames could not tell, measured on a
+    few more; a rate still unknown, or below control.limits' link quality, refuses the flight
+    (the limit would land it right after the takeoff)."""
+    if report.emergency or report.battery_pct is None:
+        return  # refused already, or no navdata at all
+    timeout_s = config.station.preflight_video_timeout_s
+    if report.frame_size is not None and report.video_fps is None:
+        try:
+            frame = link.wait_frame(timeout_s)
+            for _ in range(_RATE_FRAMES):
+                frame = link.wait_frame(timeout_s, after_t_recv_s=frame.t_recv_s)
+        except Exception as exc:  # noqa: BLE001 - a stream that stops is a problem, not a crash
+            report.problems.append(f"video stopped after its first frames: {exc}")
+        report.video_fps = link.health.video_fps
+    if report.navdata_hz is None:
+        interval = link.health.navdata_interval_s
+        report.navdata_hz = 1.0 / interval if interval else None
+    limits = config.control.limits
+    for what, rate, minimum, unit in (("navdata", report.navdata_hz, limits.min_navdata_hz, "Hz"),
+                                      ("video", report.video_fps, limits.min_video_fps, "fps")):
+        if what == "video" and report.frame_size is None:
+            continue  # no video at all: run_preflight said so
+        if rate is None:
+            report.problems.append(f"{what} rate unknown: the link is not delivering it steadily")
+        elif limits.enabled and minimum > 0 and rate < minimum:
+            report.problems.append(f"{what} {rate:.1f} {unit} below control.limits.min_{what}_"
+                                   f"{'hz' if unit == 'Hz' else 'fps'} {minimum:g} {unit}")
