@@ -26,10 +26,10 @@ def _config(**overrides):
     return load_config(overrides=overrides)
 
 
-def _fly(config, autopilot=None, world=None, strategy="predictive", seed=0):
+def _fly(config, autopilot=None, world=None, strategy="predictive", seed=0, max_time_s=None):
     world = world if world is not None else SimWorld(config, seed)
     autopilot = autopilot if autopilot is not None else Autopilot(config, strategy)
-    result = LockstepRuntime(config, world, autopilot).run()
+    result = LockstepRuntime(config, world, autopilot).run(max_time_s=max_time_s)
     return result, autopilot
 
 
@@ -228,7 +228,7 @@ def test_pause_holds_the_machine_nudges_push_one_axis_and_resume_goes_on():
 def test_nudges_without_a_pause_and_a_pause_on_the_ground_are_refused():
     config = _config()
     autopilot = _Scripted(config, "predictive", [(0.5, OperatorCommand.PAUSE), (0.6, OperatorCommand.FORWARD)])
-    _fly(config, autopilot=autopilot)
+    _fly(config, autopilot=autopilot, max_time_s=1.0)
     assert "only while the autopilot flies" in autopilot.notes[0] and autopilot.notes[1] == "ignored: pause first"
 
 
