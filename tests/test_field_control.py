@@ -80,22 +80,15 @@ def _params(**changes):
     return LimitsParams(**base)
 
 
-def test_the_odometry_turns_the_body_velocity_by_the_heading():
+def test_the_distance_is_from_the_estimate_at_the_takeoff():
     limits = FlightLimits(_params(max_distance_m=0.9))
-    for i in range(101):  # 1 s at 100 Hz, 1 m/s forward with the nose to +y
-        limits.on_navdata(_sample(i * 0.01, vx=1.0, yaw=math.pi / 2))
-    assert limits.distance_xy_m == pytest.approx((0.0, 1.0), abs=1e-9)
-    breach = limits.check(1.0, takeoff_s=0.0, height_m=1.0, battery_pct=80.0)
-    assert breach is not None and breach.limit == "max_distance_m" and "1.00 m" in breach.reason
-
-
-def test_odometry_skips_the_ground_and_long_gaps():
-    limits = FlightLimits(_params())
-    limits.on_navdata(_sample(0.0, vx=1.0, airborne=False))
-    limits.on_navdata(_sample(0.1, vx=1.0, airborne=False))
-    limits.on_navdata(_sample(0.2, vx=1.0))
-    limits.on_navdata(_sample(2.2, vx=1.0))  # a 2 s gap: not integrated
-    assert limits.distance_m == 0.0
+    assert limits.check(0.0, takeoff_s=None, height_m=0.0, battery_pct=80.0, position_xy_m=(5.0, 5.0)) is None
+    assert limits.takeoff_xy_m is None  # before the takeoff: no takeoff point yet
+    assert limits.check(1.0, takeoff_s=1.0, height_m=0.1, battery_pct=80.0, position_xy_m=(-1.0, 0.0)) is None
+    assert limits.check(2.0, takeoff_s=1.0, height_m=1.0, battery_pct=80.0, position_xy_m=(-0.2, 0.0)) is None
+    breach = limits.check(3.0, takeoff_s=1.0, height_m=1.0, battery_pct=80.0, position_xy_m=(-1.0, 0.95))
+    assert breach is not None and breach.limit == "max_distance_m" and "0.95 m" in breach.reason
+    assert limits.check(4.0, takeoff_s=1.0, height_m=9.0, battery_pct=0.0) is None  # one breach per flight
 
 
 def test_link_rates_count_only_after_their_window_and_a_disabled_envelope_never_breaches():

@@ -207,8 +207,10 @@ class Autopilot:
         go = self.operator.guard(now_s, state, self.failsafes)
         if go is None and state in AIRBORNE and state is not State.LAND_HERE:
             nav = self._p.nav
+            xy = self._p.camera_xy(self._blind())
             breach = self.limits.check(now_s, takeoff_s=self.failsafes.mission_start_s, height_m=self._p.height_m,
-                                       battery_pct=None if nav is None else nav.battery_pct)
+                                       battery_pct=None if nav is None else nav.battery_pct,
+                                       position_xy_m=None if xy is None else (float(xy[0]), float(xy[1])))
             if breach is not None:
                 go = self.failsafes.land_here("limit", str(breach))
         return go

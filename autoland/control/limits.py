@@ -5,9 +5,10 @@ Pure: navdata samples and processed frames come in with their own times, `check(
 given the time. A breach is a `Breach` naming the limit; the autopilot lands where it is with
 the result "limit" (docs/control.md, failure table).
 
-The distance from the takeoff point is the optical-flow odometry of the navdata alone (the body
-velocity turned into the takeoff frame by the drone's heading, integrated while airborne): it does
-not jump when vision first sees the marker and the estimate re-snaps to it.
+The distance from the takeoff point is the autopilot's own estimate (frame G) against the
+estimate when the takeoff was ordered: dead reckoning from the marker guess until the marker is
+seen, then the marker's own fixes. The navdata's optical flow alone was tried and drifts: 2 m of
+false distance over a 70 s lock-step flight (pid, `autoland trials --seed 3`, trial 8).
 """
 
 from __future__ import annotations
@@ -19,8 +20,6 @@ from dataclasses import dataclass, field
 from autoland.config import NON_NEGATIVE, POSITIVE
 from autoland.types import NavSample
 
-_MAX_ODOMETRY_GAP_S = 0.5  # a longer gap between samples is not integrated (link lost: its own failsafe)
-
 
 @dataclass(frozen=True)
 class LimitsParams:
@@ -28,7 +27,7 @@ class LimitsParams:
 
     enabled: bool
     max_height_m: float = field(metadata={**NON_NEGATIVE, "max": 100})  # altitude ceiling (fused height)
-    max_distance_m: float = field(metadata={**NON_NEGATIVE, "max": 1000})  # from the takeoff point, horizontal
+    max_distance_m: float = field(metadata={**NON_NEGATIVE, "max": 1000})  # from the takeoff point, horizontal (G)
     max_flight_s: float = field(metadata={**NON_NEGATIVE, "max": 3600})  # since the takeoff was ordered
     min_battery_pct: float = field(metadata={"min": 0, "max": 100})  # battery floor (even while descending)
     min_navdata_hz: float = field(metadata={**NON_NEGATIVE, "max": 1000})  # link quality: navdata rate ...
@@ -46,38 +45,22 @@ class Breach:
 
 
 class FlightLimits:
-    """The envelope's state over one flight: odometry from the takeoff point and the input rates."""
+    """The envelope's state over one flight: the takeoff point and the input rates."""
 
     def __init__(self, params: LimitsParams):
         self.params = params
         self.breach: Breach | None = None  # the first breach of the flight
-        self.distance_xy_m = (0.0, 0.0)  # takeoff frame: x along the heading read at takeoff
-        self._last_nav: NavSample | None = None
+        self.takeoff_xy_m: tuple[float, float] | None = None  # frame G, the estimate at the takeoff
+        self.distance_m = 0.0  # horizontal, from the takeoff point, at the last check
         self._nav_times: deque[float] = deque(maxlen=4096)
         self._frame_times: deque[float] = deque(maxlen=4096)
         self._first_nav_s: float | None = None
         self._first_frame_s: float | None = None
 
-    @property
-    def distance_m(self) -> float:
-        return math.hypot(*self.distance_xy_m)
-
     def on_navdata(self, sample: NavSample) -> None:
         self._nav_times.append(sample.t_capture_s)
         if self._first_nav_s is None:
             self._first_nav_s = sample.t_capture_s
-        last, self._last_nav = self._last_nav, sample
-        if last is None or not (sample.airborne and last.airborne):
-            return
-        dt = sample.t_capture_s - last.t_capture_s
-        if not 0.0 < dt <= _MAX_ODOMETRY_GAP_S:
-            return
-        vx, vy = sample.velocity_body_m_s[0], sample.velocity_body_m_s[1]
-        if not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(sample.yaw_rad)):
-            return
-        c, s = math.cos(sample.yaw_rad), math.sin(sample.yaw_rad)
-        x, y = self.distance_xy_m
-        self.distance_xy_m = (x + (c * vx - s * vy) * dt, y + (s * vx + c * vy) * dt)
 
     def on_frame(self, t_capture_s: float) -> None:
         self._frame_times.append(t_capture_s)
@@ -94,12 +77,18 @@ class FlightLimits:
         return sum(1 for t in times if end - window_s < t <= end) / window_s
 
     def check(self, now_s: float, *, takeoff_s: float | None, height_m: float | None,
-              battery_pct: float | None) -> Breach | None:
+              battery_pct: float | None, position_xy_m: tuple[float, float] | None = None) -> Breach | None:
         """The first limit breached now (None: within the envelope). `takeoff_s`: when the flight
-        began (the takeoff order, or the start of an already airborne flight)."""
+        began (the takeoff order, or the start of an already airborne flight); `position_xy_m`:
+        the estimate's horizontal position in G (the first one after `takeoff_s` is the takeoff point)."""
         p = self.params
         if not p.enabled or self.breach is not None:
             return None
+        if takeoff_s is not None and position_xy_m is not None and all(map(math.isfinite, position_xy_m)):
+            if self.takeoff_xy_m is None:
+                self.takeoff_xy_m = (float(position_xy_m[0]), float(position_xy_m[1]))
+            self.distance_m = math.hypot(position_xy_m[0] - self.takeoff_xy_m[0],
+                                         position_xy_m[1] - self.takeoff_xy_m[1])
         breach = None
         if p.max_height_m > 0 and height_m is not None and height_m > p.max_height_m:
             breach = Breach("max_height_m", f"height {height_m:.2f} m above the {p.max_height_m:g} m ceiling")
