@@ -229,8 +229,8 @@ def fly(sim, host, config_path, strategy, marker_id, marker_size, dry_run, summa
     ask = not (sim or dry_run or yes)
     if ask and not KeyReader.usable(sys.stdin):
         raise UserFacingError("a real drone takes off only when confirmed: run on a terminal, or pass --yes")
-    if sim and sim_marker_id is None:
-        sim_marker_id = _load(config_path).marker.id
+    if sim:  # the simulated marker: the config's own id unless --sim-marker-id (validated like marker.id)
+        sim_marker_id = _load(config_path, marker_id=sim_marker_id).marker.id
     # ----
     status = StatusLine(sys.stderr, tty_period_s=config.station.status_tty_period_s,
                         plain_period_s=config.station.status_plain_period_s)
