@@ -3,12 +3,18 @@
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING
+
+import cv2
 
 from autoland.ardrone.config_file import values_match
 from autoland.ardrone.drone_link import ConfigUnavailable, DroneLink
 from autoland.ardrone.states import CtrlState, DroneState, ctrl_state_of, is_emergency
+from autoland.errors import AutolandError
+from autoland.vision.camera import CameraModel
 
 if TYPE_CHECKING:
     from autoland.params import AutolandConfig
@@ -151,3 +157,79 @@ def check_drone_config(link: DroneLink, config: AutolandConfig, report: Prefligh
             report.problems.append(f"drone configuration {key}: expected {text}, the drone's file has no such key")
         elif not values_match(text, got):
             report.problems.append(f"drone configuration {key}: expected {text}, read {got}")
+# --------------------------------------------------------------------------- before connecting
+# The settings and paths a flight needs, checked before the drone is contacted: a mistake is one
+# line here, never a traceback after the takeoff.
+
+
+def settings_problems(config: AutolandConfig) -> list[str]:
+    """The camera calibration, each problem one line naming the key (the marker's dictionary and
+    id are checked when the config loads, autoland/vision/params.py)."""
+    problems = []
+    camera = config.camera
+    try:
+        CameraModel.from_params(camera)
+    except (AutolandError, OSError, ValueError, cv2.error) as exc:
+        text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        problems.append(f"camera.calibration_file {camera.calibration_file}: {text}")
+    return problems
+
+
+def output_problems(summary_json: str | None, record_dir: str | None) -> list[str]:
+    """Where the flight writes, before it flies: the summary's folder exists and is writable, the
+    recording folder can be created and written (None: not written)."""
+    problems = []
+    if summary_json is not None:
+        path = Path(summary_json)
+        folder = path.parent if str(path.parent) else Path(".")
+        if path.is_dir():
+            problems.append(f"--summary-json {summary_json}: is a folder")
+        elif not folder.is_dir():
+            problems.append(f"--summary-json {summary_json}: no folder {folder}")
+        elif not os.access(folder, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+            problems.append(f"--summary-json {summary_json}: not writable")
+    if record_dir is not None:
+        folder = Path(record_dir)
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            problems.append(f"recording folder {record_dir}: cannot create: {exc.strerror or exc}")
+        else:
+            if not os.access(folder, os.W_OK):
+                problems.append(f"recording folder {record_dir}: not writable")
+    return problems
+
+
+# --------------------------------------------------------------------------- the link's rates
+
+_RATE_FRAMES = 5  # frames waited for when the first two could not tell the video's rate
+
+
+def check_link_rates(link: DroneLink, config: AutolandConfig, report: PreflightReport) -> None:
+    """The navdata rate and the video frame rate the first frames could not tell, measured on a
+    few more; a rate still unknown, or below control.limits' link quality, refuses the flight
+    (the limit would land it right after the takeoff)."""
+    if report.emergency or report.battery_pct is None:
+        return  # refused already, or no navdata at all
+    timeout_s = config.station.preflight_video_timeout_s
+    if report.frame_size is not None and report.video_fps is None:
+        try:
+            frame = link.wait_frame(timeout_s)
+            for _ in range(_RATE_FRAMES):
+                frame = link.wait_frame(timeout_s, after_t_recv_s=frame.t_recv_s)
+        except Exception as exc:  # noqa: BLE001 - a stream that stops is a problem, not a crash
+            report.problems.append(f"video stopped after its first frames: {exc}")
+        report.video_fps = link.health.video_fps
+    if report.navdata_hz is None:
+        interval = link.health.navdata_interval_s
+        report.navdata_hz = 1.0 / interval if interval else None
+    limits = config.control.limits
+    for what, rate, minimum, unit in (("navdata", report.navdata_hz, limits.min_navdata_hz, "Hz"),
+                                      ("video", report.video_fps, limits.min_video_fps, "fps")):
+        if what == "video" and report.frame_size is None:
+            continue  # no video at all: run_preflight said so
+        if rate is None:
+            report.problems.append(f"{what} rate unknown: the link is not delivering it steadily")
+        elif limits.enabled and minimum > 0 and rate < minimum:
+            report.problems.append(f"{what} {rate:.1f} {unit} below control.limits.min_{what}_"
+                                   f"{'hz' if unit == 'Hz' else 'fps'} {minimum:g} {unit}")

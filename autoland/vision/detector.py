@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections import Counter
 from dataclasses import dataclass
 
 import cv2
@@ -198,6 +199,7 @@ class MarkerDetector:
         self.detections = 0
         self.other_ids_ignored = 0
         self.ids_reread = 0  # detections whose id changed on the exact re-read
+        self.other_ids_seen: Counter[int] = Counter()  # frames each other id of the dictionary was in
 
     def detect_all(self, gray: np.ndarray) -> list[Detection]:
         """Every marker of the dictionary (for `autoland detect`); no counters."""
@@ -287,6 +289,7 @@ class MarkerDetector:
         self.frames += 1
         self.detections += len(mine)
         self.other_ids_ignored += len(found) - len(mine)
+        self.other_ids_seen.update({d.id for d in found if d.id != self.marker.id})
         return sorted(mine, key=lambda d: d.area_px2, reverse=True)
 
 
