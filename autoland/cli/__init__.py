@@ -5,7 +5,7 @@ from __future__ import annotations
 import click
 
 from autoland import __version__
-from autoland.cli import bench, config_cmd, decode, detect, fly, record_cmds, sim, trials
+from autoland.cli import bench, config_cmd, decode, detect, field, fly, record_cmds, sim, trials
 from autoland.cli.output import UserFacingError, write_output
 
 __all__ = ["UserFacingError", "main", "run", "write_output"]
@@ -27,6 +27,7 @@ main.add_command(bench.bench_group)
 main.add_command(trials.trials_command)
 main.add_command(fly.fly)
 main.add_command(fly.check)
+main.add_command(field.field_group)
 
 
 def run() -> None:  # python -m autoland
