@@ -209,6 +209,7 @@ def field_report(campaign, config_path, predict_trials, seed, profile, workers, 
         variant_label,
     )
     from autoland.params import load_config
+    from autoland.trials.progress import Progress
 
     try:
         config = load_config(config_path)
@@ -224,15 +225,15 @@ def field_report(campaign, config_path, predict_trials, seed, profile, workers, 
         raise UserFacingError(f"{campaign}: no flights yet (autoland field fly {campaign} ...)")
     criteria = config.control.outcome
     predictions = {}
-    if predict_trials:
-        for variant in group_variants(flights):
-            if not any(f.measurement is not None for f in variant.flights):
-                continue
+    to_predict = [v for v in group_variants(flights) if any(f.measurement is not None for f in v.flights)]
+    if predict_trials and to_predict:
+        progress = Progress(predict_trials * len(to_predict), sys.stderr)
+        for variant in to_predict:
             label = variant_label({"index": variant.index, "simulated": variant.simulated})
             click.echo(f"predicting {label} ({variant.name}): {predict_trials} lock-step trials, seed {seed}", err=True)
             try:
                 predictions[variant.index] = predict(variant, criteria, trials=predict_trials, seed=seed,
-                                                     profile=profile, workers=workers)
+                                                     profile=profile, workers=workers, on_result=progress.update)
             except ConfigError as exc:
                 raise UserFacingError(str(exc)) from None
     run = {"campaign": str(campaign), "config": config_path, "predict_trials": predict_trials, "seed": seed,
