@@ -119,6 +119,20 @@ def test_a_bad_stored_measurement_names_file_and_field(tmp_path):
     assert str(measure_path(recording)) in run.output and "distance_cm" in run.output and "far" in run.output
 
 
+@pytest.mark.parametrize(("name", "text", "expected"), [
+    ("summary.json", "{not json", "not JSON"),
+    ("summary.json", "[1, 2]", "expected a JSON object"),
+    ("config.yaml", "control: [unclosed", "not YAML"),
+    ("config.yaml", "- a list", "expected a mapping"),
+])
+def test_a_damaged_flight_folder_is_one_line_naming_the_file(tmp_path, name, text, expected):
+    recording = _fake_flight(tmp_path / "c", _config(), measured=(1.0, 1.0))
+    (recording.parent / name).write_text(text, encoding="utf-8")
+    run = CliRunner().invoke(main, ["field", "report", str(tmp_path / "c"), "--predict-trials", "0"])
+    assert run.exit_code == 1 and run.output.count("\n") == 1, run.output
+    assert str(recording.parent / name) in run.output and expected in run.output
+
+
 _TEXT = st.one_of(st.text(max_size=30), st.floats(allow_nan=True, allow_infinity=True), st.integers(), st.none(),
                   st.booleans())
 
