@@ -297,6 +297,7 @@ def test_a_campaign_of_five_simulated_flights_with_two_configs(tmp_path):
         # Each folder: the recording, the effective config (the recording's own), the summary with
         # the simulated truth, and the measurement that truth gives.
         assert flight.recording is not None and flight.recording.stat().st_size > 0
+        assert flight.exit_code == (0 if flight.summary["on_marker"] else 7)
         assert flight.measurement is not None and flight.measurement.source == "sim_truth"
         truth = flight.summary["sim_truth"]
         assert flight.measurement.distance_cm == pytest.approx(100 * truth["distance_m"], abs=1e-6)

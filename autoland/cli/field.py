@@ -45,7 +45,8 @@ def _parse_fly_options(fly_args: tuple[str, ...]) -> dict:
 @click.argument("campaign", type=click.Path(file_okay=False))
 @click.option("--lockstep", is_flag=True,
               help="Fly the simulated drone in simulated time (no sockets, seconds not minutes) to rehearse a "
-                   "campaign; takes --config, --strategy, --marker-id, --marker-size, --sim-seed.")
+                   "campaign; takes --config, --strategy, --marker-id, --marker-size, --sim-seed; exits as "
+                   "autoland fly would.")
 @click.argument("fly_args", nargs=-1, type=click.UNPROCESSED)
 def field_fly(campaign, lockstep, fly_args) -> None:
     """Fly one flight into the next numbered folder of CAMPAIGN (created if need be): its
@@ -67,7 +68,7 @@ def field_fly(campaign, lockstep, fly_args) -> None:
         click.echo(f"{flight.name}: {summary.get('result')}, estimated {_cm(summary.get('final_error_m'))}; "
                    f"recorded {flight.recording}", err=True)
         _tell_measurement(flight.recording, flight.measurement)
-        sys.exit(0)
+        sys.exit(flight.exit_code if flight.exit_code is not None else 0)
     sys.exit(_fly_realtime(campaign, config, fly_args, params))
 
 
@@ -87,6 +88,7 @@ def _tell_measurement(recording, measurement) -> None:
 
 def _fly_realtime(campaign, config, fly_args, params) -> int:
     from autoland.field.campaign import (
+        CONFIG_NAME,
         SUMMARY_NAME,
         CampaignError,
         new_flight_folder,
@@ -111,7 +113,7 @@ def _fly_realtime(campaign, config, fly_args, params) -> int:
     finally:
         recording = recording_of(folder)
         if recording is None:  # nothing flew (refused, or an error before the takeoff): keep no folder
-            for leftover in (summary_path, folder / "config.yaml"):
+            for leftover in (summary_path, folder / CONFIG_NAME):
                 leftover.unlink(missing_ok=True)
             try:
                 folder.rmdir()

@@ -39,7 +39,7 @@ from autoland.record.metadata import flight_metadata
 from autoland.record.recorder import FlightRecorder, flight_file_path
 from autoland.sim.world import SimWorld
 from autoland.station.lockstep import LockstepRuntime
-from autoland.station.summary import sim_truth
+from autoland.station.summary import exit_code, sim_truth
 
 if TYPE_CHECKING:
     from autoland.params import AutolandConfig
@@ -62,6 +62,7 @@ class CampaignFlight:
     summary: dict[str, Any]
     config: dict[str, Any]  # the effective config, as a mapping
     measurement: Measurement | None
+    exit_code: int | None = None  # what `autoland fly` exits with for it (known only right after the flight)
 
     @property
     def simulated(self) -> bool:
@@ -196,4 +197,6 @@ def fly_lockstep(campaign: str | Path, config: AutolandConfig, *, seed: int = 0,
     measurement = from_sim_truth(summary["sim_truth"])
     if measurement is not None:
         write_measurement(recorder.path, measurement)
-    return read_flight(folder)
+    flight = read_flight(folder)
+    flight.exit_code = exit_code(outcome)
+    return flight
