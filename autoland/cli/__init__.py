@@ -11,6 +11,7 @@ from autoland.cli import (
     config_cmd,
     decode,
     detect,
+    field,
     fly,
     frames,
     marker,
@@ -44,6 +45,7 @@ main.add_command(fly.check)
 main.add_command(calibrate.calibrate_command)
 main.add_command(marker.marker_command)
 main.add_command(frames.frames_command)
+main.add_command(field.field_group)
 
 
 def run() -> None:  # python -m autoland
