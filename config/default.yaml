@@ -375,6 +375,8 @@ record:
   flush_interval_s: 1.0            # a killed process loses at most ~1 s of flight
   compression: zstd                # zstd | lz4 | none (mcap's own choices)
   max_chunk_bytes: 33554432        # reading: 32 MiB, 128 times chunk_size_bytes; a chunk declaring more is skipped
+  foxglove_channels: true          # chosen: video, annotations, 3D and log in Foxglove's schemas (docs/recording.md)
+  foxglove_live_backlog: 1024      # foxglove-sdk's default per-client backlog; the oldest is dropped past it
 
 trials:
   # `autoland trials` (issue 7): seeded lock-step landings; each trial draws every value below

@@ -25,3 +25,9 @@ class RecordParams:
     # Reading: a chunk declaring more than this uncompressed is skipped (autoland/record/reader.py),
     # so a small hostile file cannot make the reader allocate gigabytes.
     max_chunk_bytes: int = field(metadata={"min": 1024, "max": 2**32})
+    # Foxglove's well-known channels (video, annotations, transforms, scene, log) beside the raw and
+    # JSON ones, converted on a thread of their own (autoland/record/foxglove_feed.py).
+    foxglove_channels: bool = True
+    # `fly --live`: messages the WebSocket server keeps per client before dropping the oldest.
+    foxglove_live_backlog: int = field(default=1024, metadata={"min": 16, "max": 1_000_000})
+

@@ -14,7 +14,10 @@ Channels (see docs/recording.md):
   message), /raw/video_in (TCP bytes exactly as received, PaVE framing intact), /raw/at_out (one
   UDP datagram per message);
 - derived, JSON with a JSON Schema: /navdata, /marker, /estimate, /control, /transition, /summary
-  (autoland.record.messages builds them), and any other topic with a permissive schema.
+  (autoland.record.messages builds them), and any other topic with a permissive schema;
+- Foxglove's well-known messages, protobuf with foxglove-sdk's schemas: /camera/bottom/video,
+  /camera/bottom/calibration, /camera/bottom/annotations, /tf, /scene, /log, built from the two
+  above by autoland.record.foxglove_channels on a FoxgloveFeed's thread and given to `foxglove()`.
 Every message's log_time (and publish_time) is the caller's monotonic time in nanoseconds.
 """
 
@@ -37,8 +40,16 @@ from mcap.opcode import Opcode
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
+from autoland.record.foxglove_channels import FoxgloveMessage, foxglove_schema
 from autoland.record.metadata import flight_metadata, software_versions
-from autoland.record.schemas import RAW_CHANNELS, RAW_ENCODING, derived_schema, derived_topic, raw_topic
+from autoland.record.schemas import (
+    FOXGLOVE_ENCODING,
+    RAW_CHANNELS,
+    RAW_ENCODING,
+    derived_schema,
+    derived_topic,
+    raw_topic,
+)
 
 if TYPE_CHECKING:
     from autoland.params import AutolandConfig
@@ -169,6 +180,10 @@ class FlightRecorder:
         """A JSON message; encoded on the writer thread, so don't mutate `message` afterwards."""
         self._put(("json", topic, t_s, message))
 
+    def foxglove(self, message: FoxgloveMessage) -> None:
+        """An encoded Foxglove message (autoland.record.foxglove_feed hands them over); its own log time."""
+        self._put(("foxglove", message.topic, message.log_time_ns / 1e9, message))
+
     def add_metadata(self, name: str, values: Mapping[str, Any]) -> None:
         """Another metadata record, e.g. the drone's versions once the link learns them."""
         self._put(("meta", name, 0.0, values))
@@ -234,7 +249,15 @@ class FlightRecorder:
 
     # -- writer thread --------------------------------------------------------------------
 
-    def _channel_id(self, kind: str, name: str) -> int:
+    def _foxglove_schema_id(self, schema_name: str) -> int:
+        schema_id = self._schemas.get(schema_name)
+        if schema_id is None:
+            schema = foxglove_schema(schema_name)
+            schema_id = self._writer.register_schema(schema.name, schema.encoding, schema.data)
+            self._schemas[schema_name] = schema_id
+        return schema_id
+
+    def _channel_id(self, kind: str, name: str, foxglove_schema_name: str = "") -> int:
         key = f"{kind}:{name}"
         channel_id = self._channels.get(key)
         if channel_id is None:
@@ -242,6 +265,9 @@ class FlightRecorder:
                 channel_id = self._writer.register_channel(
                     raw_topic(name), RAW_ENCODING, schema_id=0, metadata=RAW_CHANNELS[name]
                 )
+            elif kind == "foxglove":
+                schema_id = self._foxglove_schema_id(foxglove_schema_name)
+                channel_id = self._writer.register_channel(name, FOXGLOVE_ENCODING, schema_id)
             else:
                 schema_name, schema = derived_schema(name)
                 schema_id = self._schemas.get(schema_name)
@@ -272,9 +298,13 @@ class FlightRecorder:
         if kind == "meta":
             self._writer.add_metadata(name, metadata_strings(payload))
             return
-        data = payload if kind == "raw" else encode_json(payload)
-        t_ns = max(0, int(round(t_s * 1e9)))
-        self._writer.add_message(self._channel_id(kind, name), log_time=t_ns, data=data, publish_time=t_ns)
+        if kind == "foxglove":
+            channel_id, data, t_ns = self._channel_id(kind, name, payload.schema), payload.data, payload.log_time_ns
+        else:
+            data = payload if kind == "raw" else encode_json(payload)
+            t_ns = max(0, int(round(t_s * 1e9)))
+            channel_id = self._channel_id(kind, name)
+        self._writer.add_message(channel_id, log_time=t_ns, data=data, publish_time=t_ns)
         with self._lock:
             self._stats.written += 1
             if kind == "raw":

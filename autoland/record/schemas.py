@@ -157,3 +157,27 @@ def derived_schema(name: str) -> tuple[str, dict]:
 
 
 KNOWN_TOPICS = frozenset([raw_topic(c) for c in RAW_CHANNELS] + [derived_topic(n) for n in DERIVED_SCHEMAS])
+
+
+# -- Foxglove's well-known channels (autoland/record/foxglove_channels.py builds them) ---------------
+# Protobuf, with the schemas foxglove-sdk ships; beside the raw and JSON channels above.
+
+VIDEO_TOPIC = "/camera/bottom/video"
+CALIBRATION_TOPIC = "/camera/bottom/calibration"
+ANNOTATIONS_TOPIC = "/camera/bottom/annotations"
+TF_TOPIC = "/tf"
+SCENE_TOPIC = "/scene"
+LOG_TOPIC = "/log"
+FOXGLOVE_ENCODING = "protobuf"
+
+# topic -> schema name
+FOXGLOVE_TOPICS: dict[str, str] = {
+    VIDEO_TOPIC: "foxglove.CompressedVideo",
+    CALIBRATION_TOPIC: "foxglove.CameraCalibration",
+    ANNOTATIONS_TOPIC: "foxglove.ImageAnnotations",
+    TF_TOPIC: "foxglove.FrameTransforms",
+    SCENE_TOPIC: "foxglove.SceneUpdate",
+    LOG_TOPIC: "foxglove.Log",
+}
+
+KNOWN_TOPICS = KNOWN_TOPICS | frozenset(FOXGLOVE_TOPICS)

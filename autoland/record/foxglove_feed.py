@@ -1,0 +1,165 @@
+"""FoxgloveFeed: the station's records turned into Foxglove messages on a thread of their own.
+
+The station's threads (link receive threads, the control loop) call `raw()` / `derived()` as they
+call the FlightRecorder's: a tuple goes on a bounded queue and the caller returns; a full queue drops
+the input and counts it (`.dropped`), so no caller ever waits for the conversion, the disk or a
+viewer. One worker thread runs `FoxgloveChannels` on each input and hands every message it makes to
+the sinks, in order: the FlightRecorder (`recorder.foxglove`, which queues it again for its own writer)
+and the live WebSocket server (autoland.station.live). A sink that raises is counted and left out from
+then on; the others go on.
+
+`RecorderFanout` gives the station one object with the recorder's interface over several of them
+(the recorder and the feed), so the station's code does not change.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import queue
+import threading
+import time
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from autoland.record.foxglove_channels import FoxgloveChannels, FoxgloveMessage
+
+log = logging.getLogger(__name__)
+
+Sink = Callable[[FoxgloveMessage], None]
+_STOP = object()
+
+
+@dataclasses.dataclass
+class FeedStats:
+    queued: int = 0
+    dropped: int = 0  # inputs the full queue refused
+    messages: int = 0  # Foxglove messages handed to the sinks
+    sink_errors: int = 0
+    first_sink_error: str = ""
+    busy_s: float = 0.0  # worker time spent converting and handing over
+    queue_high_water: int = 0
+
+
+class FoxgloveFeed:
+    """Converts on its own thread; thread-safe, never blocks the caller."""
+
+    def __init__(self, channels: FoxgloveChannels, sinks: list[Sink], *, queue_max_messages: int = 20000) -> None:
+        self.channels = channels
+        self._sinks = list(sinks)
+        self._queue: queue.Queue = queue.Queue(maxsize=queue_max_messages)
+        self._lock = threading.Lock()
+        self._stats = FeedStats()
+        self._closed = False
+        self._thread = threading.Thread(target=self._run, name="foxglove-feed", daemon=True)
+        self._thread.start()
+
+    # -- callers' side ----------------------------------------------------------------------
+
+    def raw(self, channel: str, t_s: float, data: bytes) -> None:
+        if channel == "video_in":  # the only raw channel the conversion reads
+            self._put(("raw", channel, t_s, bytes(data)))
+
+    def derived(self, topic: str, t_s: float, message: Mapping) -> None:
+        self._put(("derived", topic, t_s, message))
+
+    def log(self, t_s: float, text: str, level: str = "info") -> None:
+        """A line of the station's own for /log (preflight, warnings, the recording's path)."""
+        self._put(("log", level, t_s, text))
+
+    def add_metadata(self, name: str, values: Mapping[str, Any]) -> None:
+        """The recorder's interface; metadata has no Foxglove channel."""
+
+    @property
+    def error(self) -> str | None:
+        return None  # the feed never stops the flight; sink failures are in stats
+
+    def _put(self, item: tuple) -> None:
+        with self._lock:
+            if self._closed:
+                return
+            try:
+                self._queue.put_nowait(item)
+            except queue.Full:
+                self._stats.dropped += 1
+                return
+            self._stats.queued += 1
+            self._stats.queue_high_water = max(self._stats.queue_high_water, self._queue.qsize())
+
+    @property
+    def stats(self) -> FeedStats:
+        with self._lock:
+            return dataclasses.replace(self._stats)
+
+    def close(self, timeout_s: float = 10.0) -> FeedStats:
+        """Convert what is queued, then stop. Idempotent."""
+        with self._lock:
+            already, self._closed = self._closed, True
+        deadline = time.monotonic() + timeout_s
+        while not already and self._thread.is_alive() and time.monotonic() < deadline:
+            try:
+                self._queue.put(_STOP, timeout=0.1)
+                break
+            except queue.Full:
+                continue
+        self._thread.join(max(0.0, deadline - time.monotonic()))
+        return self.stats
+
+    # -- worker -----------------------------------------------------------------------------
+
+    def _convert(self, item: tuple) -> list[FoxgloveMessage]:
+        kind, name, t_s, payload = item
+        if kind == "raw":
+            return self.channels.raw(name, t_s, payload)
+        if kind == "log":
+            return self.channels.log(t_s, payload, level=name)
+        return self.channels.derived(name, t_s, payload)
+
+    def _run(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is _STOP:
+                return
+            started = time.perf_counter()
+            messages = self._convert(item)
+            for message in messages:
+                for sink in list(self._sinks):
+                    try:
+                        sink(message)
+                    except Exception as exc:  # noqa: BLE001 - a failing viewer must not stop the recording
+                        log.warning("foxglove sink failed: %s", exc)
+                        with self._lock:
+                            self._stats.sink_errors += 1
+                            if not self._stats.first_sink_error:
+                                self._stats.first_sink_error = f"{type(exc).__name__}: {exc}"
+                        self._sinks.remove(sink)
+            with self._lock:
+                self._stats.messages += len(messages)
+                self._stats.busy_s += time.perf_counter() - started
+
+
+class RecorderFanout:
+    """The recorder's interface (raw, derived, add_metadata, error) over several recorders and feeds."""
+
+    def __init__(self, *targets: Any) -> None:
+        self.targets = [t for t in targets if t is not None]
+
+    def raw(self, channel: str, t_s: float, data: bytes) -> None:
+        for target in self.targets:
+            target.raw(channel, t_s, data)
+
+    def derived(self, topic: str, t_s: float, message: Mapping) -> None:
+        for target in self.targets:
+            target.derived(topic, t_s, message)
+
+    def add_metadata(self, name: str, values: Mapping[str, Any]) -> None:
+        for target in self.targets:
+            target.add_metadata(name, values)
+
+    @property
+    def error(self) -> str | None:
+        for target in self.targets:
+            error = getattr(target, "error", None)
+            if error is not None:
+                return error
+        return None
