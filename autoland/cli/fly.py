@@ -145,6 +145,44 @@ def _sim_truth_line(server) -> str | None:
             f"yaw {abs(math.degrees(touchdown.yaw_error_rad)):.1f} deg ({touchdown.cause})")
 
 
+# -- Foxglove: the well-known channels in the recording, and the live view (`--live`) ----------------
+
+LIVE_DEFAULT = "127.0.0.1:8765"  # autoland.station.live.DEFAULT_LIVE_ADDRESS (not imported: the SDK loads late)
+
+
+class _Foxglove:
+    """The FoxgloveFeed (and LiveServer, with --live) beside the recorder; `recorder` and `status` are
+    what the station is given: the recorder's interface over both, the status line with a /log copy."""
+
+    def __init__(self, config: AutolandConfig, recorder, live: str | None, status, clock) -> None:
+        from autoland.cli import UserFacingError
+        from autoland.record.foxglove_feed import RecorderFanout
+        from autoland.station.live import LiveError, LiveSession, StatusLog, open_feed, parse_address
+
+        self.session = None
+        if live is not None:
+            try:
+                host, port = parse_address(live)
+                self.session = LiveSession(config, host, port, recorder=recorder)
+            except LiveError as exc:
+                raise UserFacingError(str(exc)) from None
+            status.message(f"live: serving {self.session.server.url} (Foxglove: Open connection, "
+                           "Foxglove WebSocket; layout config/foxglove-layout.json)")
+        self.feed = self.session.feed if self.session is not None else open_feed(config, recorder)
+        self.recorder = RecorderFanout(recorder, self.feed) if self.feed is not None else recorder
+        self.status = StatusLog(status, self.feed, clock) if self.feed is not None else status
+
+    def close(self) -> None:
+        """Before the recorder closes: what the feed still holds goes into the recording."""
+        if self.session is not None:
+            self.session.close()
+        elif self.feed is not None:
+            self.feed.close()
+
+
+# -- end of the Foxglove block ------------------------------------------------------------------------
+
+
 @click.command("fly", epilog=_EPILOG)
 @click.option("--sim", is_flag=True, help="Fly a simulated drone started here on loopback (real sockets, real time).")
 @click.option("--host", help="The drone's address (default: link.host, 192.168.1.1).")
@@ -159,8 +197,10 @@ def _sim_truth_line(server) -> str | None:
 @click.option("--record-dir", type=click.Path(file_okay=False),
               help="Record the flight to a timestamped .mcap here (default: record.directory, flights/).")
 @click.option("--no-record", is_flag=True, help="Do not record the flight.")
+@click.option("--live", "live", is_flag=False, flag_value=LIVE_DEFAULT, default=None, metavar="[HOST:PORT]",
+              help=f"Serve the flight to Foxglove over WebSocket while flying (default {LIVE_DEFAULT}; port 0: any).")
 def fly(sim, host, config_path, strategy, marker_id, marker_size, dry_run, summary_json, sim_seed, record_dir,
-        no_record) -> None:
+        no_record, live) -> None:
     """Take off, find the marker, centre, align, descend and land on it."""
     from autoland.cli import UserFacingError
     from autoland.station.preflight import run_preflight
@@ -190,7 +230,9 @@ def fly(sim, host, config_path, strategy, marker_id, marker_size, dry_run, summa
         })
         if recorder is not None:
             status.message(f"recording to {recorder.path}")
-        station = RealtimeStation(config, link, strategy=strategy, recorder=recorder, status=status, dry_run=dry_run)
+        foxglove = _Foxglove(config, recorder, live, status, link.clock)
+        station = RealtimeStation(config, link, strategy=strategy, recorder=foxglove.recorder, status=foxglove.status,
+                                  dry_run=dry_run)
 
         def on_sigint(signum, frame):
             station.request_abort()
@@ -204,6 +246,7 @@ def fly(sim, host, config_path, strategy, marker_id, marker_size, dry_run, summa
             result = station.run()
         finally:
             signal.signal(signal.SIGINT, previous)
+            foxglove.close()
             if recorder is not None:
                 recording["path"] = str(recorder.path)
                 try:

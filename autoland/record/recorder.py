@@ -266,8 +266,9 @@ class FlightRecorder:
                     raw_topic(name), RAW_ENCODING, schema_id=0, metadata=RAW_CHANNELS[name]
                 )
             elif kind == "foxglove":
-                schema_id = self._foxglove_schema_id(foxglove_schema_name)
-                channel_id = self._writer.register_channel(name, FOXGLOVE_ENCODING, schema_id)
+                channel_id = self._writer.register_channel(
+                    name, FOXGLOVE_ENCODING, self._foxglove_schema_id(foxglove_schema_name)
+                )
             else:
                 schema_name, schema = derived_schema(name)
                 schema_id = self._schemas.get(schema_name)

@@ -1,11 +1,11 @@
 """The live view: the recording's Foxglove channels served over the Foxglove WebSocket protocol.
 
-`autoland fly --live [HOST:PORT]` opens a `LiveServer` (foxglove-sdk's WebSocket server, protocol
+`autoland fly --live [HOST:PORT]` opens a `LiveServer` (the Foxglove WebSocket protocol,
 `foxglove.websocket.v1`) and a `FoxgloveFeed` that the station feeds like its recorder; the feed's
 thread converts (autoland.record.foxglove_channels) and logs every message to the server, and to
 the recorder. The station's threads only put a tuple on the feed's bounded queue: a viewer, slow or
-not, never makes the control loop wait (the server itself keeps at most `message_backlog` messages
-per client and drops the oldest for a slow one).
+not, never makes the control loop wait (the server keeps at most `message_backlog` messages per
+client and drops the oldest for a slow one).
 
 `play_recording` plays a recording to a LiveServer at its recorded speed (`autoland replay --live`):
 the recorded raw video and derived channels go through the same conversion, so old recordings,
@@ -14,14 +14,22 @@ made before the well-known channels existed, play the same as new ones.
 
 from __future__ import annotations
 
+import asyncio
+import base64
+import collections
+import concurrent.futures
+import json
 import re
+import struct
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-import foxglove
+from websockets.asyncio.server import ServerConnection, serve
+from websockets.exceptions import ConnectionClosed
+from websockets.typing import Subprotocol
 
 from autoland.control.states import State
 from autoland.errors import AutolandError
@@ -41,6 +49,11 @@ if TYPE_CHECKING:
     from autoland.params import AutolandConfig
 
 DEFAULT_LIVE_ADDRESS = "127.0.0.1:8765"
+# The Foxglove WebSocket protocol under its first name and under the one foxglove-sdk gave it (identical).
+SUBPROTOCOLS = ("foxglove.websocket.v1", "foxglove.sdk.v1")
+_OP_MESSAGE_DATA = 0x01
+_OP_ID = struct.Struct("<BI")  # a message-data frame: opcode, subscription id ...
+_LOG_TIME = struct.Struct("<Q")  # ... the log time (ns), then the payload; little-endian
 _STATE_NAMES = frozenset(state.value for state in State)
 
 
@@ -86,48 +99,194 @@ def flight_view(config: AutolandConfig) -> FlightView:
 
 
 class LiveServer:
-    """foxglove-sdk's WebSocket server with the recording's Foxglove channels advertised from the start.
+    """A Foxglove WebSocket server (subprotocol `foxglove.websocket.v1`, or its new name `foxglove.sdk.v1`,
+    the same protocol) with the recording's Foxglove channels advertised from the start.
 
-    Its own foxglove Context, so nothing else logged through the SDK in this process reaches it.
-    `publish` is a FoxgloveFeed sink: it hands the encoded bytes to the SDK, which queues them per
-    subscribed client and returns.
+    foxglove-sdk 0.30's own server accepts only `foxglove.sdk.v1`, which older Foxglove and Lichtblick
+    releases and the ws-protocol client libraries do not offer; this one, on the `websockets` package,
+    speaks both names. It runs an asyncio loop on a daemon thread. `publish` (a FoxgloveFeed
+    sink) may be called from any thread: it returns at once when nobody subscribed to the topic, and
+    otherwise hands the frame to the loop, which queues it for each subscriber (at most `message_backlog`
+    per client: the oldest is dropped for a slow one, counted in `dropped`).
     """
 
     def __init__(self, host: str = "127.0.0.1", port: int = 8765, *, name: str = "autoland",
                  message_backlog: int = 1024) -> None:
-        self.context = foxglove.Context()
-        self._channels: dict[str, foxglove.Channel] = {}
-        for topic, schema_name in FOXGLOVE_TOPICS.items():
-            self._channels[topic] = foxglove.Channel(topic, schema=foxglove_schema(schema_name),
-                                                     message_encoding=FOXGLOVE_ENCODING, context=self.context)
-        try:
-            self.server = foxglove.start_server(name=name, host=host, port=port, context=self.context,
-                                                message_backlog_size=message_backlog)
-        except Exception as exc:  # noqa: BLE001 - the SDK raises its own error types (address in use ...)
-            raise LiveError(f"live view: cannot serve on {host}:{port}: {exc}") from None
-        self.host = host
-        self.port = int(self.server.port)
+        self.name = name
+        self.message_backlog = message_backlog
+        self._channels: list[dict] = []
+        self._channel_ids: dict[str, int] = {}
+        for channel_id, (topic, schema_name) in enumerate(FOXGLOVE_TOPICS.items(), start=1):
+            schema = foxglove_schema(schema_name)
+            self._channels.append({"id": channel_id, "topic": topic, "encoding": FOXGLOVE_ENCODING,
+                                   "schemaName": schema.name, "schemaEncoding": schema.encoding,
+                                   "schema": base64.b64encode(schema.data).decode("ascii")})
+            self._channel_ids[topic] = channel_id
+        # channel id -> subscriptions, read by publish() on the caller's thread
+        self._subscribed: collections.Counter[int] = collections.Counter()
+        self._clients: set[_LiveClient] = set()
+        self._lock = threading.Lock()
         self.published = 0
+        self.dropped = 0
+        self.clients_served = 0
+        self._loop = asyncio.new_event_loop()
+        self._server: Any = None
+        self._ready = threading.Event()
+        self._failure: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, args=(host, port), name="live-server", daemon=True)
+        self._thread.start()
+        self._ready.wait()
+        if self._failure is not None:
+            self._thread.join()
+            raise LiveError(f"live view: cannot serve on {host}:{port}: {self._failure}")
+        self.host = host
+        server: Any = self._server
+        self.port = int(next(iter(server.sockets)).getsockname()[1])
 
     @property
     def url(self) -> str:
         host = f"[{self.host}]" if ":" in self.host else self.host
         return f"ws://{host}:{self.port}"
 
+    @property
+    def clients(self) -> int:
+        with self._lock:
+            return len(self._clients)
+
+    # -- any thread -------------------------------------------------------------------------
+
     def publish(self, message: FoxgloveMessage) -> None:
-        self._channels[message.topic].log(message.data, log_time=message.log_time_ns)
-        self.published += 1
+        channel_id = self._channel_ids[message.topic]
+        with self._lock:
+            self.published += 1
+            if not self._subscribed[channel_id]:
+                return
+        try:
+            self._loop.call_soon_threadsafe(self._deliver, channel_id, _LOG_TIME.pack(message.log_time_ns),
+                                            message.data)
+        except RuntimeError:  # the loop has stopped: the server is closing
+            pass
 
     def close(self) -> None:
-        self.server.stop()
-        for channel in self._channels.values():
-            channel.close()
+        if self._loop.is_closed():
+            return
+        try:
+            future = asyncio.run_coroutine_threadsafe(self._shutdown(), self._loop)
+            future.result(timeout=5.0)
+        except (RuntimeError, TimeoutError, concurrent.futures.TimeoutError):
+            pass
+        self._thread.join(timeout=5.0)
 
     def __enter__(self) -> LiveServer:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+    # -- the loop's thread ------------------------------------------------------------------
+
+    def _run(self, host: str, port: int) -> None:
+        asyncio.set_event_loop(self._loop)
+        try:
+            self._server = self._loop.run_until_complete(self._start(host, port))
+        except Exception as exc:  # noqa: BLE001 - address in use, bad host ...: reported by __init__
+            self._failure = exc
+            self._ready.set()
+            self._loop.close()
+            return
+        self._ready.set()
+        try:
+            self._loop.run_forever()
+        finally:
+            self._loop.close()
+
+    async def _start(self, host: str, port: int) -> Any:
+        return await serve(self._handle, host, port, subprotocols=[Subprotocol(p) for p in SUBPROTOCOLS],
+                           compression=None, max_size=1 << 20)
+
+    async def _shutdown(self) -> None:
+        self._server.close()
+        await self._server.wait_closed()
+        self._loop.stop()
+
+    def _deliver(self, channel_id: int, time_header: bytes, data: bytes) -> None:
+        for client in list(self._clients):
+            for subscription_id in client.subscriptions.get(channel_id, ()):
+                if len(client.outbox) == client.outbox.maxlen:
+                    with self._lock:
+                        self.dropped += 1
+                client.outbox.append(_OP_ID.pack(_OP_MESSAGE_DATA, subscription_id) + time_header + data)
+                client.wake.set()
+
+    async def _handle(self, connection: ServerConnection) -> None:
+        client = _LiveClient(connection, self.message_backlog)
+        await connection.send(json.dumps({
+            "op": "serverInfo", "name": self.name, "capabilities": [], "supportedEncodings": [], "metadata": {},
+            "sessionId": f"autoland-{id(self):x}",
+        }))
+        await connection.send(json.dumps({"op": "advertise", "channels": self._channels}))
+        with self._lock:
+            self._clients.add(client)
+            self.clients_served += 1
+        sender = asyncio.ensure_future(client.send_loop())
+        try:
+            async for frame in connection:
+                if isinstance(frame, str):
+                    self._control(client, frame)
+        except ConnectionClosed:
+            pass
+        finally:
+            sender.cancel()
+            with self._lock:
+                self._clients.discard(client)
+                for channel_id, subscription_ids in client.subscriptions.items():
+                    self._subscribed[channel_id] -= len(subscription_ids)
+
+    def _control(self, client: _LiveClient, frame: str) -> None:
+        """subscribe / unsubscribe; anything else (or malformed) is ignored, as the protocol allows."""
+        try:
+            request = json.loads(frame)
+        except ValueError:
+            return
+        if not isinstance(request, dict):
+            return
+        op = request.get("op")
+        with self._lock:
+            if op == "subscribe":
+                for subscription in request.get("subscriptions", []):
+                    try:
+                        subscription_id, channel_id = int(subscription["id"]), int(subscription["channelId"])
+                    except (KeyError, TypeError, ValueError):
+                        continue
+                    if channel_id in self._channel_ids.values() and subscription_id not in client.channel_of:
+                        client.subscriptions.setdefault(channel_id, []).append(subscription_id)
+                        client.channel_of[subscription_id] = channel_id
+                        self._subscribed[channel_id] += 1
+            elif op == "unsubscribe":
+                for subscription_id in request.get("subscriptionIds", []):
+                    if subscription_id in client.channel_of:
+                        channel_id = client.channel_of.pop(subscription_id)
+                        client.subscriptions[channel_id].remove(subscription_id)
+                        self._subscribed[channel_id] -= 1
+
+
+class _LiveClient:
+    def __init__(self, connection: ServerConnection, backlog: int) -> None:
+        self.connection = connection
+        self.subscriptions: dict[int, list[int]] = {}  # channel id -> subscription ids
+        self.channel_of: dict[int, int] = {}  # subscription id -> channel id
+        self.outbox: collections.deque[bytes] = collections.deque(maxlen=backlog)
+        self.wake = asyncio.Event()
+
+    async def send_loop(self) -> None:
+        try:
+            while True:
+                await self.wake.wait()
+                self.wake.clear()
+                while self.outbox:
+                    await self.connection.send(self.outbox.popleft())
+        except ConnectionClosed:
+            pass
 
 
 class LiveSession:
