@@ -59,28 +59,69 @@ def export_cmd(flight: str, fmt: str, output: str) -> None:
         click.echo(f"{path}  ({counts.get(topic, 0)} messages from {topic})")
 
 
+LIVE_DEFAULT = "127.0.0.1:8765"  # autoland.station.live.DEFAULT_LIVE_ADDRESS (not imported at CLI start)
+
+
 @click.command("replay")
 @click.argument("flight", type=click.Path(dir_okay=False))
 @click.option("--fast", is_flag=True, help="As fast as possible instead of at the recorded speed.")
 @click.option("--config", "config_path", type=click.Path(dir_okay=False),
               help="YAML merged onto the flight's recorded config (offline tuning).")
-def replay_cmd(flight: str, fast: bool, config_path: str | None) -> None:
+@click.option("--live", "live", is_flag=False, flag_value=LIVE_DEFAULT, default=None, metavar="[HOST:PORT]",
+              help=f"Instead: play the recording to Foxglove over WebSocket at its recorded speed, from the "
+                   f"first viewer's connection (default {LIVE_DEFAULT}; port 0: any).")
+def replay_cmd(flight: str, fast: bool, config_path: str | None, live: str | None) -> None:
     """Re-run vision and estimation over FLIGHT.mcap's raw channels; report how the new
-    estimates differ from the recorded ones."""
+    estimates differ from the recorded ones. With --live, play it to Foxglove instead."""
     from autoland.cli import UserFacingError
     from autoland.station.replay import ReplayError, replay_recording
 
+    if live is not None and fast:
+        raise UserFacingError("--live plays at the recorded speed: it excludes --fast")
     recording = _open(flight)
     try:
         config = load_config(config_path, base=recording.config(), base_name=f"{recording.path} (recorded config)")
     except ConfigError as exc:
         raise UserFacingError(str(exc)) from None
+    if live is not None:
+        _play_live(recording, config, live)
+        return
     try:
         report = replay_recording(recording, config, realtime=not fast)
     except ReplayError as exc:
         raise UserFacingError(str(exc)) from None
     for line in report.lines():
         click.echo(line)
+
+
+def _play_live(recording, config, address: str) -> None:
+    """`replay --live`: the recording's Foxglove channels (made again from its raw video and derived
+    channels, so files older than those channels play too) to a live server, at the recorded speed."""
+    import time
+
+    from autoland.cli import UserFacingError
+    from autoland.record.foxglove_channels import FoxgloveChannels
+    from autoland.station.live import LiveError, LiveServer, flight_view, parse_address, play_recording
+
+    try:
+        host, port = parse_address(address)
+        server = LiveServer(host, port, message_backlog=config.record.foxglove_live_backlog)
+    except LiveError as exc:
+        raise UserFacingError(str(exc)) from None
+    with server:
+        click.echo(f"live: serving {server.url}; waiting for a Foxglove client (Open connection, Foxglove "
+                   "WebSocket; layout config/foxglove-layout.json)", err=True)
+        while server.clients == 0:
+            time.sleep(0.05)
+        time.sleep(0.5)  # the client's subscriptions follow its connection
+        click.echo(f"live: playing {recording.path} ({recording.duration_s():.1f} s) at the recorded speed", err=True)
+        try:
+            result = play_recording(recording, FoxgloveChannels(flight_view(config)), server.publish)
+        except KeyboardInterrupt:
+            click.echo("live: stopped", err=True)
+            return
+    click.echo(f"live: played {result.inputs} recorded messages as {result.published} Foxglove messages "
+               f"in {result.wall_s:.1f} s ({server.dropped} dropped for slow clients)")
 
 
 COMMANDS = (plot_cmd, export_cmd, replay_cmd)

@@ -157,17 +157,23 @@ class FoxgloveCounters:
     first_bad_input: str = ""
 
 
-def _stamp(t_s: float):
-    t_ns = max(0, int(round(t_s * 1e9)))
-    return fg.Timestamp(sec=t_ns // 1_000_000_000, nsec=t_ns % 1_000_000_000)
-
-
-def _stamp_ns(t_ns: int):
-    return fg.Timestamp(sec=t_ns // 1_000_000_000, nsec=t_ns % 1_000_000_000)
+_MAX_NS = (1 << 32) * 1_000_000_000 - 1  # a Foxglove timestamp's seconds are a u32 (and MCAP's log times fit)
 
 
 def _ns(t_s: float) -> int:
-    return max(0, int(round(t_s * 1e9)))
+    """Nanoseconds of a time in seconds, within what a timestamp can carry (non-finite: 0)."""
+    if not math.isfinite(t_s):
+        return 0
+    return min(_MAX_NS, max(0, int(round(t_s * 1e9))))
+
+
+def _stamp_ns(t_ns: int):
+    t_ns = min(_MAX_NS, max(0, t_ns))
+    return fg.Timestamp(sec=t_ns // 1_000_000_000, nsec=t_ns % 1_000_000_000)
+
+
+def _stamp(t_s: float):
+    return _stamp_ns(_ns(t_s))
 
 
 def quaternion_from_rotation(rotation: np.ndarray) -> tuple[float, float, float, float]:
@@ -265,7 +271,7 @@ class FoxgloveChannels:
             return []
         try:
             return handler(self, t_s, message)
-        except (TypeError, ValueError, KeyError, IndexError) as exc:  # one odd message, not the view
+        except (TypeError, ValueError, KeyError, IndexError, OverflowError) as exc:  # one odd message, not the view
             self._bad(f"{name} at t={t_s:.3f} s: {type(exc).__name__}: {exc}")
             return []
 

@@ -69,7 +69,7 @@ def parse_address(text: str) -> tuple[str, int]:
         host, port_text = match.group(1), match.group(2)
     elif text.count(":") == 1:
         host, port_text = text.split(":")
-    elif text.isdigit():
+    elif re.fullmatch(r"[0-9]+", text):
         host, port_text = "", text
     elif ":" in text:
         raise LiveError(f"live address {text!r}: an IPv6 host goes in brackets, [::1]:8765")
@@ -78,7 +78,7 @@ def parse_address(text: str) -> tuple[str, int]:
     host = host or DEFAULT_LIVE_ADDRESS.split(":")[0]
     if port_text is None or port_text == "":
         port_text = DEFAULT_LIVE_ADDRESS.split(":")[1]
-    if not port_text.isdigit() or not 0 <= int(port_text) <= 65535:
+    if not re.fullmatch(r"[0-9]{1,5}", port_text) or not 0 <= int(port_text) <= 65535:
         raise LiveError(f"live address {text!r}: the port must be a number in 0..65535")
     if not re.fullmatch(r"[A-Za-z0-9.:_-]+", host):
         raise LiveError(f"live address {text!r}: not a host name or address")
@@ -171,9 +171,12 @@ class LiveServer:
         if self._loop.is_closed():
             return
         try:
-            future = asyncio.run_coroutine_threadsafe(self._shutdown(), self._loop)
-            future.result(timeout=5.0)
+            asyncio.run_coroutine_threadsafe(self._shutdown(), self._loop).result(timeout=5.0)
         except (RuntimeError, TimeoutError, concurrent.futures.TimeoutError):
+            pass
+        try:
+            self._loop.call_soon_threadsafe(self._loop.stop)
+        except RuntimeError:  # already closed
             pass
         self._thread.join(timeout=5.0)
 
@@ -207,7 +210,6 @@ class LiveServer:
     async def _shutdown(self) -> None:
         self._server.close()
         await self._server.wait_closed()
-        self._loop.stop()
 
     def _deliver(self, channel_id: int, time_header: bytes, data: bytes) -> None:
         for client in list(self._clients):
