@@ -289,7 +289,7 @@ def test_live_server_sends_only_what_is_subscribed():
         assert all(c["encoding"] == "protobuf" and c["schemaEncoding"] == "protobuf" for c in client.channels.values())
         client.subscribe([TF_TOPIC])
         deadline = time.monotonic() + 5
-        while server._subscribed[server._channel_ids[TF_TOPIC]] == 0 and time.monotonic() < deadline:
+        while server.subscribed_topics() != {TF_TOPIC} and time.monotonic() < deadline:
             time.sleep(0.01)
         for i in range(5):
             server.publish(_message(TF_TOPIC, 1_000 + i, b"tf%d" % i))

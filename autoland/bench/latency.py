@@ -13,11 +13,20 @@ objects (the station's code is not changed):
                       (woken by it with `station.control_trigger: frame`; up to one period with
                       `period`, the paper's fixed rate)
   step + send         autopilot step, PCMD handed to the sender, datagram sent
+
+With `live=True` (`autoland bench latency --live`) every flight is flown twice, alike (same seed),
+once as above and once with the live view on: the station feeds a FoxgloveFeed as it would a
+recorder, the feed's thread converts and hands every message to a LiveServer, and a viewer in a
+process of its own (autoland.bench.live_client, as Foxglove would be) is subscribed to every channel
+before the takeoff. The two are reported side by side.
 """
 
 from __future__ import annotations
 
+import json
 import math
+import subprocess
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -26,8 +35,12 @@ from typing import TYPE_CHECKING, cast
 import numpy as np
 
 from autoland.ardrone.link import ArDroneLink
+from autoland.record.foxglove_channels import FoxgloveChannels
+from autoland.record.foxglove_feed import FoxgloveFeed
+from autoland.record.schemas import FOXGLOVE_TOPICS
 from autoland.sim.server import SimDroneServer
 from autoland.sim.world import SimWorld
+from autoland.station.live import LiveServer, flight_view
 from autoland.station.preflight import run_preflight
 from autoland.station.realtime import RealtimeStation
 from autoland.vision.pipeline import VisionPipeline
@@ -74,10 +87,51 @@ class _TimedVision:
         return fix
 
 
+class _LiveViewer:
+    """A LiveServer on a free loopback port, the FoxgloveFeed that fills it, and a viewer process
+    subscribed to every channel (started, and connected, before the flight)."""
+
+    def __init__(self, config: AutolandConfig, *, connect_timeout_s: float = 20.0) -> None:
+        self.server = LiveServer("127.0.0.1", 0, message_backlog=config.record.foxglove_live_backlog)
+        self.feed = FoxgloveFeed(FoxgloveChannels(flight_view(config)), [self.server.publish],
+                                 queue_max_messages=config.record.queue_max_messages)
+        self.viewer = subprocess.Popen([sys.executable, "-m", "autoland.bench.live_client", self.server.url],
+                                       stdout=subprocess.PIPE, text=True)
+        assert self.viewer.stdout is not None
+        line = self.viewer.stdout.readline()  # {"event": "subscribed", ...} once its subscriptions are sent
+        if not line:
+            self.close()
+            raise RuntimeError("the live viewer did not connect")
+        deadline = time.monotonic() + connect_timeout_s
+        while self.server.subscribed_topics() != set(FOXGLOVE_TOPICS):
+            if time.monotonic() > deadline:
+                self.close()
+                raise RuntimeError("the live viewer did not subscribe")
+            time.sleep(0.01)
+
+    def close(self) -> dict:
+        """Stop; what the viewer received and what the feed and the server counted."""
+        feed = self.feed.close()
+        self.server.close()  # the viewer sees the connection end and reports
+        try:
+            out, _ = self.viewer.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            self.viewer.kill()
+            out, _ = self.viewer.communicate()
+        report: dict = next((json.loads(line) for line in out.splitlines() if '"done"' in line), {})
+        topics = report.get("topics", {})
+        return {"viewer_messages": sum(t["messages"] for t in topics.values()),
+                "viewer_bytes": sum(t["bytes"] for t in topics.values()),
+                "viewer_subprotocol": report.get("subprotocol"),
+                "feed_messages": feed.messages, "feed_dropped": feed.dropped,
+                "feed_busy_s": round(feed.busy_s, 3), "server_dropped": self.server.dropped}
+
+
 def fly_once(config: AutolandConfig, *, strategy: str | None, seed: int, max_s: float | None = None,
-             dry_run_s: float | None = None) -> FlightLatency:
+             dry_run_s: float | None = None, live: bool = False) -> FlightLatency:
     """One real-time flight of the station against a SimDroneServer on loopback ephemeral ports
-    (`dry_run_s`: the station's dry run instead, everything but the takeoff, for this long)."""
+    (`dry_run_s`: the station's dry run instead, everything but the takeoff, for this long; `live`:
+    with the live view on and a viewer subscribed to every channel)."""
     world = SimWorld(config, seed)
     server = SimDroneServer(world, host="127.0.0.1", params=config.server)
     server.start()
@@ -91,7 +145,9 @@ def fly_once(config: AutolandConfig, *, strategy: str | None, seed: int, max_s: 
                 raise RuntimeError("preflight refused the simulated drone: " + "; ".join(report.problems))
             if report.ctrl_state == "landed" and dry_run_s is None:
                 link.flat_trim()
-            station = RealtimeStation(config, link, strategy=strategy, dry_run=dry_run_s is not None)
+            viewer = _LiveViewer(config) if live else None
+            station = RealtimeStation(config, link, strategy=strategy, dry_run=dry_run_s is not None,
+                                      recorder=None if viewer is None else viewer.feed)
             frames: dict[float, _FrameTimes] = {}
             # A timing wrapper with the pipeline's interface (it delegates everything else).
             station.vision = cast(
@@ -105,7 +161,10 @@ def fly_once(config: AutolandConfig, *, strategy: str | None, seed: int, max_s: 
                 on_frame(t_capture_s, fix)
 
             station.autopilot.on_frame = timed_on_frame
-            result = station.run(max_s=max_s, dry_run_s=dry_run_s)
+            try:
+                result = station.run(max_s=max_s, dry_run_s=dry_run_s)
+            finally:
+                live_stats = viewer.close() if viewer is not None else {}
         finally:
             link.close()
     finally:
@@ -127,7 +186,7 @@ def fly_once(config: AutolandConfig, *, strategy: str | None, seed: int, max_s: 
     if touchdown is not None:
         truth = {"final_error_m": round(touchdown.distance_to_marker_m, 4),
                  "yaw_error_deg": round(abs(math.degrees(touchdown.yaw_error_rad)), 2)}
-    return FlightLatency(totals, parts, result.summary, result.frames_dropped, truth)
+    return FlightLatency(totals, parts, result.summary, result.frames_dropped, truth, live_stats)
 
 
 def _ms_stats(values_s: list[float]) -> dict:
@@ -143,40 +202,62 @@ def _ms_stats(values_s: list[float]) -> dict:
     }
 
 
-def run_latency_bench(config: AutolandConfig, *, flights: int = 1, strategy: str | None = None, seed: int = 0,
-                      dry_run_s: float | None = None, progress: Callable[[str], None] = lambda message: None) -> dict:
+def _flight_record(flight: FlightLatency, seed: int) -> dict:
+    summary = flight.summary
+    return {"seed": seed, "landed": summary["landed"], "on_marker": summary["on_marker"],
+            "duration_s": summary["duration_s"], "frames_processed": summary["frames_processed"],
+            "vision_hz": summary["vision_hz"], "latency_ms_p50": summary["latency_ms_p50"],
+            "latency_ms_p95": summary["latency_ms_p95"], "frames_dropped": flight.frames_dropped,
+            "sim_truth": flight.sim_truth, **({"live": flight.extra} if flight.extra else {})}
+
+
+def _aggregate(flights: list[FlightLatency]) -> dict:
     totals: list[float] = []
     parts: dict[str, list[float]] = {name: [] for name in PARTS}
-    runs = []
-    start = time.perf_counter()
-    for i in range(flights):
-        progress(f"bench latency: flight {i + 1}/{flights} (real time, simulated drone on loopback)")
-        flight = fly_once(config, strategy=strategy, seed=seed + i, dry_run_s=dry_run_s)
+    for flight in flights:
         totals.extend(flight.totals_s)
         for name in PARTS:
             parts[name].extend(flight.parts_s[name])
-        summary = flight.summary
-        runs.append({"seed": seed + i, "landed": summary["landed"], "on_marker": summary["on_marker"],
-                     "duration_s": summary["duration_s"], "frames_processed": summary["frames_processed"],
-                     "vision_hz": summary["vision_hz"], "latency_ms_p50": summary["latency_ms_p50"],
-                     "latency_ms_p95": summary["latency_ms_p95"], "frames_dropped": flight.frames_dropped,
-                     "sim_truth": flight.sim_truth})
     # What the same frames would see without the wait for the step (the processing alone).
     event_driven = [
         a + b + c for a, b, c in zip(parts["decode_handoff"], parts["vision"], parts["step_send"], strict=True)
     ]
-    return {
+    return {"latency": _ms_stats(totals), "parts": {name: _ms_stats(values) for name, values in parts.items()},
+            "event_driven_bound": _ms_stats(event_driven)}
+
+
+def run_latency_bench(config: AutolandConfig, *, flights: int = 1, strategy: str | None = None, seed: int = 0,
+                      dry_run_s: float | None = None, live: bool = False,
+                      progress: Callable[[str], None] = lambda message: None) -> dict:
+    """`flights` real-time flights; with `live`, each flown again with a live viewer connected (the
+    two alternate, which one first changing every flight, so a drift of the machine's load shows in
+    both alike)."""
+    plain: list[FlightLatency] = []
+    viewed: list[FlightLatency] = []
+    runs: list[dict] = []
+    live_runs: list[dict] = []
+    start = time.perf_counter()
+    for i in range(flights):
+        order = ([False, True] if i % 2 == 0 else [True, False]) if live else [False]
+        for with_live in order:
+            what = "with a live viewer" if with_live else "real time"
+            progress(f"bench latency: flight {i + 1}/{flights} ({what}, simulated drone on loopback)")
+            flight = fly_once(config, strategy=strategy, seed=seed + i, dry_run_s=dry_run_s, live=with_live)
+            (viewed if with_live else plain).append(flight)
+            (live_runs if with_live else runs).append(_flight_record(flight, seed + i))
+    result = {
         "flights": runs,
         "strategy": strategy or config.control.strategy,
         "dry_run_s": dry_run_s,
         "control_period_s": config.station.control_period_s,
         "control_trigger": config.station.control_trigger,
         "at_interval_s": config.link.at_interval_s,
-        "latency": _ms_stats(totals),
-        "parts": {name: _ms_stats(values) for name, values in parts.items()},
-        "event_driven_bound": _ms_stats(event_driven),
-        "wall_s": round(time.perf_counter() - start, 1),
+        **_aggregate(plain),
     }
+    if live:
+        result["live"] = {"flights": live_runs, **_aggregate(viewed)}
+    result["wall_s"] = round(time.perf_counter() - start, 1)
+    return result
 
 
 def markdown_report(result: dict) -> str:
@@ -202,12 +283,46 @@ def markdown_report(result: dict) -> str:
         lines.append(row(labels[name], result["parts"][name]))
     lines.append(row("without that wait (processing alone)", result["event_driven_bound"]))
     lines.append("")
-    for run in result["flights"]:
+    if "live" in result:
+        lines += ["", *_live_table(result)]
+    for run in result["flights"] + result.get("live", {}).get("flights", []):
         truth = run["sim_truth"] or {}
         lines.append(
             f"- seed {run['seed']}: landed {run['landed']}, on marker {run['on_marker']}, "
             f"{run['frames_processed']} frames at {run['vision_hz']} Hz, {run['frames_dropped']} dropped by vision; "
             f"station's own p50/p95 {run['latency_ms_p50']} / {run['latency_ms_p95']} ms"
             + (f"; touchdown {100 * truth['final_error_m']:.1f} cm, yaw {truth['yaw_error_deg']:.1f}°" if truth else "")
+            + (_live_note(run["live"]) if "live" in run else "")
         )
     return "\n".join(lines) + "\n"
+
+
+def _live_note(stats: dict) -> str:
+    return (f"; live viewer got {stats['viewer_messages']} messages ({stats['viewer_bytes'] / 1e6:.1f} MB, "
+            f"{stats['viewer_subprotocol']}), feed busy {stats['feed_busy_s']:.2f} s, "
+            f"{stats['feed_dropped']} dropped by the feed, {stats['server_dropped']} by the server")
+
+
+def _live_table(result: dict) -> list[str]:
+    """Without and with a live viewer, side by side (the same seeds, flown in the same run)."""
+    live = result["live"]
+    lines = [f"Without and with a live viewer subscribed to every channel ({len(result['flights'])} + "
+             f"{len(live['flights'])} flights, {result['latency']['n']} + {live['latency']['n']} frames):", "",
+             "| | p50 without | p50 with viewer | p95 without | p95 with viewer |", "|---|---|---|---|---|"]
+
+    def cell(stats: dict, key: str) -> str:
+        return "–" if stats[key] is None else f"{stats[key]:.2f} ms"
+
+    def row(name: str, without: dict, with_viewer: dict) -> str:
+        return (f"| {name} | {cell(without, 'p50_ms')} | {cell(with_viewer, 'p50_ms')} | {cell(without, 'p95_ms')} | "
+                f"{cell(with_viewer, 'p95_ms')} |")
+
+    lines.append(row("**arrival → datagram sent**", result["latency"], live["latency"]))
+    labels = {"decode_handoff": "arrival → vision starts", "vision": "vision (detect + pose)",
+              "wait_tick": "vision done → control step", "step_send": "control step + send"}
+    for name in PARTS:
+        lines.append(row(labels[name], result["parts"][name], live["parts"][name]))
+    p95, p95_live = result["latency"]["p95_ms"], live["latency"]["p95_ms"]
+    if p95 is not None and p95_live is not None:
+        lines += ["", f"p95 with the viewer minus without: {p95_live - p95:+.2f} ms."]
+    return lines

@@ -202,7 +202,9 @@ def bench_pipeline(config_path, frames, rounds, sizes, seed, cpu, json_path, mar
               help="Dry runs of this length instead of landings (everything but the takeoff).")
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), help="Write the results as JSON here.")
 @click.option("--markdown", "markdown_path", type=click.Path(dir_okay=False), help="Write the Markdown report here.")
-def bench_latency(config_path, flights, strategy, seed, dry_run_s, json_path, markdown_path) -> None:
+@click.option("--live", is_flag=True,
+              help="Fly each flight again with the live view on and a viewer subscribed to all channels; side by side.")
+def bench_latency(config_path, flights, strategy, seed, dry_run_s, json_path, markdown_path, live) -> None:
     """Frame arrival -> AT datagram sent in the real-time station, against the simulated drone."""
     from autoland.bench import latency as latency_bench
 
@@ -214,6 +216,7 @@ def bench_latency(config_path, flights, strategy, seed, dry_run_s, json_path, ma
             strategy=strategy,
             seed=seed,
             dry_run_s=dry_run_s,
+            live=live,
             progress=lambda m: click.echo(m, err=True),
         )
     except (OSError, RuntimeError) as exc:

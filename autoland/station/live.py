@@ -153,6 +153,11 @@ class LiveServer:
         with self._lock:
             return len(self._clients)
 
+    def subscribed_topics(self) -> set[str]:
+        """The topics some client is subscribed to now."""
+        with self._lock:
+            return {topic for topic, channel_id in self._channel_ids.items() if self._subscribed[channel_id]}
+
     # -- any thread -------------------------------------------------------------------------
 
     def publish(self, message: FoxgloveMessage) -> None:
