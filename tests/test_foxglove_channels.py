@@ -336,3 +336,19 @@ def test_play_recording_keeps_the_recorded_pace():
 def test_replay_live_refuses_fast():
     result = CliRunner().invoke(cli_main, ["replay", str(DATA / "clean.mcap"), "--live", "--fast"])
     assert result.exit_code != 0 and "excludes --fast" in result.output
+
+
+def test_the_feed_converts_after_the_control_step_not_before(channels_factory):
+    received: list[FoxgloveMessage] = []
+    feed = FoxgloveFeed(channels_factory(), [received.append], max_delay_s=30.0)
+    feed.derived("transition", 1.0, {"t_s": 1.0, "state": "CENTRE", "reason": "in view"})
+    time.sleep(0.3)
+    assert received == []  # waits for the batch's end: the control loop has a frame in hand
+    feed.derived("control", 1.01, {"t_s": 1.01, "state": "CENTRE", "action": "none", "command": {}})
+    deadline = time.monotonic() + 5
+    while not received and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert [m.topic for m in received] == ["/log"]
+    feed.derived("transition", 2.0, {"t_s": 2.0, "state": "DESCEND", "reason": "centred"})
+    feed.close()  # what is queued goes out on close
+    assert len(received) == 2

@@ -4,7 +4,14 @@ The station's threads (link receive threads, the control loop) call `raw()` / `d
 call the FlightRecorder's: a tuple goes on a bounded queue and the caller returns; a full queue drops
 the input and counts it (`.dropped`), so no caller ever waits for the conversion, the disk or a
 viewer. One worker thread runs `FoxgloveChannels` on each input and hands every message it makes to
-the sinks, in order: the FlightRecorder (`recorder.foxglove`, which queues it again for its own writer)
+the sinks, in order.
+
+The worker converts in batches, each ended by a `/control` message (the control loop records it
+just after sending the command: the quiet part of the cycle, before the next frame arrives) or
+`max_delay_s` after the batch's first input (no control loop: replay, after the flight). Converting
+while a frame is on its way from the socket to the command would hold the interpreter's lock
+against it (up to its 5 ms switch interval); after the command it costs the control path nothing.
+The sinks: the FlightRecorder (`recorder.foxglove`, which queues it again for its own writer)
 and the live WebSocket server (autoland.station.live). A sink that raises is counted and left out from
 then on; the others go on.
 
@@ -14,9 +21,9 @@ then on; the others go on.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import logging
-import queue
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -27,13 +34,12 @@ from autoland.record.foxglove_channels import FoxgloveChannels, FoxgloveMessage
 log = logging.getLogger(__name__)
 
 Sink = Callable[[FoxgloveMessage], None]
-_STOP = object()
 
 
 @dataclasses.dataclass
 class FeedStats:
     queued: int = 0
-    dropped: int = 0  # inputs the full queue refused
+    dropped: int = 0  # inputs refused: `queue_max_messages` were waiting already
     messages: int = 0  # Foxglove messages handed to the sinks
     sink_errors: int = 0
     first_sink_error: str = ""
@@ -44,10 +50,15 @@ class FeedStats:
 class FoxgloveFeed:
     """Converts on its own thread; thread-safe, never blocks the caller."""
 
-    def __init__(self, channels: FoxgloveChannels, sinks: list[Sink], *, queue_max_messages: int = 20000) -> None:
+    def __init__(self, channels: FoxgloveChannels, sinks: list[Sink], *, queue_max_messages: int = 20000,
+                 batch_on: frozenset[str] = frozenset({"control", "/control"}), max_delay_s: float = 0.1) -> None:
         self.channels = channels
+        self.batch_on = batch_on
+        self.max_delay_s = max_delay_s
         self._sinks = list(sinks)
-        self._queue: queue.Queue = queue.Queue(maxsize=queue_max_messages)
+        self._max_items = queue_max_messages
+        self._items: collections.deque[tuple] = collections.deque()  # the next batch, under _lock
+        self._wake = threading.Event()  # set by a batch's end (a /control message) and by close()
         self._lock = threading.Lock()
         self._stats = FeedStats()
         self._closed = False
@@ -61,7 +72,7 @@ class FoxgloveFeed:
             self._put(("raw", channel, t_s, bytes(data)))
 
     def derived(self, topic: str, t_s: float, message: Mapping) -> None:
-        self._put(("derived", topic, t_s, message))
+        self._put(("derived", topic, t_s, message), ends_batch=topic in self.batch_on)
 
     def log(self, t_s: float, text: str, level: str = "info") -> None:
         """A line of the station's own for /log (preflight, warnings, the recording's path)."""
@@ -74,17 +85,20 @@ class FoxgloveFeed:
     def error(self) -> str | None:
         return None  # the feed never stops the flight; sink failures are in stats
 
-    def _put(self, item: tuple) -> None:
+    def _put(self, item: tuple, *, ends_batch: bool = False) -> None:
+        """Queue without waking the worker (a wake-up would take the interpreter's lock now), unless
+        the item ends a batch."""
         with self._lock:
             if self._closed:
                 return
-            try:
-                self._queue.put_nowait(item)
-            except queue.Full:
+            if len(self._items) >= self._max_items:
                 self._stats.dropped += 1
                 return
+            self._items.append(item)
             self._stats.queued += 1
-            self._stats.queue_high_water = max(self._stats.queue_high_water, self._queue.qsize())
+            self._stats.queue_high_water = max(self._stats.queue_high_water, len(self._items))
+        if ends_batch:
+            self._wake.set()
 
     @property
     def stats(self) -> FeedStats:
@@ -94,15 +108,9 @@ class FoxgloveFeed:
     def close(self, timeout_s: float = 10.0) -> FeedStats:
         """Convert what is queued, then stop. Idempotent."""
         with self._lock:
-            already, self._closed = self._closed, True
-        deadline = time.monotonic() + timeout_s
-        while not already and self._thread.is_alive() and time.monotonic() < deadline:
-            try:
-                self._queue.put(_STOP, timeout=0.1)
-                break
-            except queue.Full:
-                continue
-        self._thread.join(max(0.0, deadline - time.monotonic()))
+            self._closed = True
+        self._wake.set()
+        self._thread.join(timeout_s)
         return self.stats
 
     # -- worker -----------------------------------------------------------------------------
@@ -117,25 +125,36 @@ class FoxgloveFeed:
 
     def _run(self) -> None:
         while True:
-            item = self._queue.get()
-            if item is _STOP:
-                return
-            started = time.perf_counter()
-            messages = self._convert(item)
-            for message in messages:
-                for sink in list(self._sinks):
-                    try:
-                        sink(message)
-                    except Exception as exc:  # noqa: BLE001 - a failing viewer must not stop the recording
-                        log.warning("foxglove sink failed: %s", exc)
-                        with self._lock:
-                            self._stats.sink_errors += 1
-                            if not self._stats.first_sink_error:
-                                self._stats.first_sink_error = f"{type(exc).__name__}: {exc}"
-                        self._sinks.remove(sink)
+            self._wake.wait(self.max_delay_s)
+            self._wake.clear()
             with self._lock:
-                self._stats.messages += len(messages)
-                self._stats.busy_s += time.perf_counter() - started
+                batch = list(self._items)
+                self._items.clear()
+                closing = self._closed
+            for item in batch:
+                self._hand_over(item)
+            if closing:
+                with self._lock:
+                    if not self._items:
+                        return
+
+    def _hand_over(self, item: tuple) -> None:
+        started = time.perf_counter()
+        messages = self._convert(item)
+        for message in messages:
+            for sink in list(self._sinks):
+                try:
+                    sink(message)
+                except Exception as exc:  # noqa: BLE001 - a failing viewer must not stop the recording
+                    log.warning("foxglove sink failed: %s", exc)
+                    with self._lock:
+                        self._stats.sink_errors += 1
+                        if not self._stats.first_sink_error:
+                            self._stats.first_sink_error = f"{type(exc).__name__}: {exc}"
+                    self._sinks.remove(sink)
+        with self._lock:
+            self._stats.messages += len(messages)
+            self._stats.busy_s += time.perf_counter() - started
 
 
 class RecorderFanout:
