@@ -1,6 +1,6 @@
 """Recorder load measurement: the traffic of a real flight, at real rates, from real threads.
 
-    python -m autoland.bench.recorder_load [--seconds 20] [--out FILE.mcap]
+    python -m autoland.bench.recorder_load [--seconds 20] [--out FILE.mcap] [--no-foxglove]
 
 Three producer threads play the link and the station: navdata at 200 Hz (a 500-byte datagram
 on /raw/navdata_in plus its /navdata message), video at 30 fps (a PaVE+H.264 frame of ~6 KB,
@@ -8,6 +8,9 @@ cut into TCP reads of at most 1460 bytes, on /raw/video_in, plus a /marker messa
 control loop at 33 Hz (/raw/at_out, /control, /estimate). It prints drops, queue depth, CPU
 load of the writer and the cost of one call on the caller's side (docs/recording.md has the
 figures). Payloads are fresh random bytes: they don't compress, the worst case for the writer.
+The video frames are PaVE frames around one H.264 NAL unit each (an IDR with SPS and PPS every
+30th), so that, as in `autoland fly`, a FoxgloveFeed turns them, the /marker, /estimate and
+/transition messages into Foxglove's well-known channels in the same file (`--no-foxglove`: not).
 
 `synthetic_flight()` writes the same channels with a plausible flight in them, at no real
 time, for tests of the plot and export code.
@@ -25,7 +28,12 @@ import time
 from pathlib import Path
 from typing import Any
 
+from autoland.ardrone.pave import FRAME_TYPE_IDR, FRAME_TYPE_P, encode_pave
+from autoland.params import load_config
+from autoland.record.foxglove_channels import FoxgloveChannels
+from autoland.record.foxglove_feed import FoxgloveFeed, RecorderFanout
 from autoland.record.recorder import FlightRecorder
+from autoland.station.live import flight_view
 
 NAVDATA_HZ = 200.0
 VIDEO_FPS = 30.0
@@ -45,13 +53,28 @@ def _pace(period_s: float, stop: threading.Event, body, calls: list) -> None:
             time.sleep(delay)
 
 
-def measure_load(path: str | Path, seconds: float = 20.0, **recorder_kwargs) -> dict:
+_SPS_PPS = b"\x00\x00\x00\x01\x67" + bytes(12) + b"\x00\x00\x00\x01\x68" + bytes(4)
+
+
+def _video_frame(number: int) -> bytes:
+    """A PaVE frame of ~VIDEO_FRAME_BYTES: one NAL unit of fresh random bytes (an IDR every 30th)."""
+    idr = number % 30 == 0
+    nal = (b"\x00\x00\x00\x01\x65" if idr else b"\x00\x00\x00\x01\x41") + os.urandom(VIDEO_FRAME_BYTES)
+    payload = (_SPS_PPS + nal) if idr else nal
+    return encode_pave(payload=payload, frame_number=number, frame_type=FRAME_TYPE_IDR if idr else FRAME_TYPE_P)
+
+
+def measure_load(path: str | Path, seconds: float = 20.0, *, foxglove: bool = True, **recorder_kwargs) -> dict:
     # Fresh OS random bytes for every message: nothing for zstd to find.
     at_payload = b"AT*REF=1,290718208\rAT*PCMD=2,1,0,-1110651699,0,0\r"
     call_costs: list[float] = []
     stop = threading.Event()
+    frames = [0]
 
-    with FlightRecorder(path, {"purpose": "load test"}, **recorder_kwargs) as recorder:
+    with FlightRecorder(path, {"purpose": "load test"}, **recorder_kwargs) as file_recorder:
+        feed = FoxgloveFeed(FoxgloveChannels(flight_view(load_config(None))), [file_recorder.foxglove]) \
+            if foxglove else None
+        recorder = RecorderFanout(file_recorder, feed)
 
         def timed(calls, fn, *args):
             started = time.perf_counter()
@@ -66,15 +89,19 @@ def measure_load(path: str | Path, seconds: float = 20.0, **recorder_kwargs) -> 
                 "yaw_rad": 0.1, "height_m": 1.3, "velocity_body_m_s": [0.1, 0.0, 0.0]})
 
         def video(t, calls):
-            frame_payload = os.urandom(VIDEO_FRAME_BYTES)
+            frame_payload = _video_frame(frames[0])
             for start in range(0, len(frame_payload), TCP_READ_BYTES):
                 timed(calls, recorder.raw, "video_in", t, frame_payload[start : start + TCP_READ_BYTES])
             timed(calls, recorder.derived, "marker", t, {"t_capture_s": t - 0.1, "seen": True,
-                  "position_g_m": [0.1, 0.2, 1.3], "yaw_rad": 0.05, "corners_px": [[1.0, 2.0]] * 4})
+                  "frame_number": frames[0], "position_g_m": [0.1, 0.2, 1.3], "roll_rad": 0.01, "pitch_rad": 0.0,
+                  "yaw_rad": 0.05, "center_px": [320.0, 180.0],
+                  "corners_px": [[290.0, 150.0], [350.0, 150.0], [350.0, 210.0], [290.0, 210.0]]})
+            frames[0] += 1
 
         def control(t, calls):
             timed(calls, recorder.raw, "at_out", t, at_payload)
-            timed(calls, recorder.derived, "estimate", t, {"t_s": t, "position_g_m": [0.1, 0.2, 1.3],
+            position = [0.5 * math.cos(0.3 * t), 0.5 * math.sin(0.3 * t), 1.3]  # a path that keeps growing
+            timed(calls, recorder.derived, "estimate", t, {"t_s": t, "position_g_m": position,
                   "velocity_g_m_s": [0.0, 0.0, 0.0], "yaw_rad": 0.05, "covariance": [[0.01] * 6] * 6})
             timed(calls, recorder.derived, "control", t, {"t_s": t, "state": "approach", "action": "none",
                   "command": {"hover": False, "roll": 0.0, "pitch": -0.1, "gaz": 0.0, "yaw": 0.0}})
@@ -93,7 +120,8 @@ def measure_load(path: str | Path, seconds: float = 20.0, **recorder_kwargs) -> 
         for thread in threads:
             thread.join()
         wall = time.monotonic() - wall0
-        stats = recorder.close()
+        feed_stats = feed.close() if feed is not None else None
+        stats = file_recorder.close()
         cpu = time.process_time() - cpu0
     for calls in per_thread:
         call_costs.extend(calls)
@@ -113,6 +141,9 @@ def measure_load(path: str | Path, seconds: float = 20.0, **recorder_kwargs) -> 
         "caller_call_max_us": call_costs[-1] * 1e6,
         "file_mb": size / 1e6,
         "file_mb_per_min": size / 1e6 / wall * 60,
+        "foxglove_messages": feed_stats.messages if feed_stats else 0,
+        "foxglove_dropped": feed_stats.dropped if feed_stats else 0,
+        "foxglove_busy_fraction": feed_stats.busy_s / wall if feed_stats else 0.0,
     }
 
 
@@ -211,8 +242,9 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=20.0)
     parser.add_argument("--out", default=str(Path(tempfile.gettempdir()) / "autoland-recorder-load.mcap"))
     parser.add_argument("--compression", default="zstd", choices=("zstd", "lz4", "none"))
+    parser.add_argument("--no-foxglove", action="store_true", help="without the Foxglove channels")
     args = parser.parse_args()
-    result = measure_load(args.out, args.seconds, compression=args.compression)
+    result = measure_load(args.out, args.seconds, foxglove=not args.no_foxglove, compression=args.compression)
     for key, value in result.items():
         print(f"{key}: {value:.4g}" if isinstance(value, float) else f"{key}: {value}")
     tp = measure_throughput(args.out + ".throughput", compression=args.compression)
