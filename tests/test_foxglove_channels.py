@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import threading
 import time
@@ -261,6 +262,18 @@ def test_feed_never_blocks_and_counts_what_it_drops(channels_factory):
     assert len(received) == stats.queued == stats.messages
 
 
+def test_the_feed_hands_derived_inputs_to_its_derived_sinks_as_json(channels_factory):
+    wellknown: list[FoxgloveMessage] = []
+    derived: list[FoxgloveMessage] = []
+    feed = FoxgloveFeed(channels_factory(), [wellknown.append], derived_sinks=[derived.append])
+    message = {"t_s": 3.0, "state": "ALIGN", "reason": "centred"}
+    feed.derived("transition", 3.0, message)
+    feed.close()
+    assert [m.topic for m in wellknown] == ["/log"]
+    assert [(m.topic, m.schema, m.log_time_ns, json.loads(m.data)) for m in derived] == [
+        ("/transition", "autoland.Transition", 3_000_000_000, message)]
+
+
 def test_a_failing_sink_is_left_out_and_the_others_go_on(channels_factory):
     received: list[FoxgloveMessage] = []
 
@@ -285,8 +298,12 @@ def test_live_server_sends_only_what_is_subscribed():
         client = LiveClient(server.url, keep=10)
         assert client.subprotocol == "foxglove.websocket.v1"
         client.wait_for_channels(list(FOXGLOVE_TOPICS))
-        assert {c["topic"]: c["schemaName"] for c in client.channels.values()} == FOXGLOVE_TOPICS
-        assert all(c["encoding"] == "protobuf" and c["schemaEncoding"] == "protobuf" for c in client.channels.values())
+        advertised = {topic: channel["schemaName"] for topic, channel in client.channels.items()}
+        assert {t: advertised[t] for t in FOXGLOVE_TOPICS} == FOXGLOVE_TOPICS
+        assert all(client.channels[t]["encoding"] == "protobuf" for t in FOXGLOVE_TOPICS)
+        # The derived JSON channels too, with their JSON Schemas, for the layout's plots.
+        assert advertised["/estimate"] == "autoland.Estimate" and client.channels["/estimate"]["encoding"] == "json"
+        assert json.loads(client.channels["/marker"]["schema"])["title"] == "autoland.MarkerFix"
         client.subscribe([TF_TOPIC])
         deadline = time.monotonic() + 5
         while server.subscribed_topics() != {TF_TOPIC} and time.monotonic() < deadline:
@@ -326,10 +343,15 @@ def test_play_recording_keeps_the_recorded_pace():
         now[0] += seconds
 
     published: list[FoxgloveMessage] = []
-    result = play_recording(recording, _channels_for(recording), published.append, clock=lambda: now[0], sleep=sleep)
+    result = play_recording(recording, _channels_for(recording), published.append, clock=lambda: now[0], sleep=sleep,
+                            derived=True)
     assert result.wall_s == pytest.approx(result.duration_s, abs=1e-6)
     assert result.duration_s > 20 and published
-    assert {m.topic for m in published} == set(FOXGLOVE_TOPICS)
+    derived = {"/navdata", "/marker", "/estimate", "/control", "/transition", "/summary"}
+    assert {m.topic for m in published} == set(FOXGLOVE_TOPICS) | derived
+    estimates = [m for m in published if m.topic == "/estimate"]
+    assert [json.loads(m.data) for m in estimates] == [v for _, v in recording.values("estimate")]
+    assert all(m.schema == "autoland.Estimate" for m in estimates)
     assert all(s > 0 for s in sleeps)
 
 

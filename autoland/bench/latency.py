@@ -37,7 +37,6 @@ import numpy as np
 from autoland.ardrone.link import ArDroneLink
 from autoland.record.foxglove_channels import FoxgloveChannels
 from autoland.record.foxglove_feed import FoxgloveFeed
-from autoland.record.schemas import FOXGLOVE_TOPICS
 from autoland.sim.server import SimDroneServer
 from autoland.sim.world import SimWorld
 from autoland.station.live import LiveServer, flight_view
@@ -94,7 +93,8 @@ class _LiveViewer:
     def __init__(self, config: AutolandConfig, *, connect_timeout_s: float = 20.0) -> None:
         self.server = LiveServer("127.0.0.1", 0, message_backlog=config.record.foxglove_live_backlog)
         self.feed = FoxgloveFeed(FoxgloveChannels(flight_view(config)), [self.server.publish],
-                                 queue_max_messages=config.record.queue_max_messages)
+                                 queue_max_messages=config.record.queue_max_messages,
+                                 derived_sinks=[self.server.publish])
         self.viewer = subprocess.Popen([sys.executable, "-m", "autoland.bench.live_client", self.server.url],
                                        stdout=subprocess.PIPE, text=True)
         assert self.viewer.stdout is not None
@@ -103,7 +103,7 @@ class _LiveViewer:
             self.close()
             raise RuntimeError("the live viewer did not connect")
         deadline = time.monotonic() + connect_timeout_s
-        while self.server.subscribed_topics() != set(FOXGLOVE_TOPICS):
+        while self.server.subscribed_topics() != self.server.topics:
             if time.monotonic() > deadline:
                 self.close()
                 raise RuntimeError("the live viewer did not subscribe")

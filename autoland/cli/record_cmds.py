@@ -116,7 +116,7 @@ def _play_live(recording, config, address: str) -> None:
         time.sleep(0.5)  # the client's subscriptions follow its connection
         click.echo(f"live: playing {recording.path} ({recording.duration_s():.1f} s) at the recorded speed", err=True)
         try:
-            result = play_recording(recording, FoxgloveChannels(flight_view(config)), server.publish)
+            result = play_recording(recording, FoxgloveChannels(flight_view(config)), server.publish, derived=True)
         except KeyboardInterrupt:
             click.echo("live: stopped", err=True)
             return

@@ -30,6 +30,8 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 from autoland.record.foxglove_channels import FoxgloveChannels, FoxgloveMessage
+from autoland.record.recorder import encode_json
+from autoland.record.schemas import derived_schema, derived_topic
 
 log = logging.getLogger(__name__)
 
@@ -51,8 +53,12 @@ class FoxgloveFeed:
     """Converts on its own thread; thread-safe, never blocks the caller."""
 
     def __init__(self, channels: FoxgloveChannels, sinks: list[Sink], *, queue_max_messages: int = 20000,
-                 batch_on: frozenset[str] = frozenset({"control", "/control"}), max_delay_s: float = 0.1) -> None:
+                 batch_on: frozenset[str] = frozenset({"control", "/control"}), max_delay_s: float = 0.1,
+                 derived_sinks: list[Sink] | None = None) -> None:
+        """`sinks` get the Foxglove messages; `derived_sinks` (the live server) also get each derived
+        input itself, JSON-encoded as the recorder writes it, on its own topic (/navdata, /estimate ...)."""
         self.channels = channels
+        self._derived_sinks = list(derived_sinks or [])
         self.batch_on = batch_on
         self.max_delay_s = max_delay_s
         self._sinks = list(sinks)
@@ -123,6 +129,12 @@ class FoxgloveFeed:
             return self.channels.log(t_s, payload, level=name)
         return self.channels.derived(name, t_s, payload)
 
+    @staticmethod
+    def _as_json(item: tuple) -> FoxgloveMessage:
+        _, topic, t_s, message = item
+        schema_name, _ = derived_schema(topic)
+        return FoxgloveMessage(derived_topic(topic), schema_name, max(0, int(round(t_s * 1e9))), encode_json(message))
+
     def _run(self) -> None:
         while True:
             self._wake.wait(self.max_delay_s)
@@ -140,9 +152,11 @@ class FoxgloveFeed:
 
     def _hand_over(self, item: tuple) -> None:
         started = time.perf_counter()
-        messages = self._convert(item)
-        for message in messages:
-            for sink in list(self._sinks):
+        messages = [(message, self._sinks) for message in self._convert(item)]
+        if self._derived_sinks and item[0] == "derived":
+            messages.append((self._as_json(item), self._derived_sinks))
+        for message, sinks in messages:
+            for sink in list(sinks):
                 try:
                     sink(message)
                 except Exception as exc:  # noqa: BLE001 - a failing viewer must not stop the recording
@@ -151,7 +165,7 @@ class FoxgloveFeed:
                         self._stats.sink_errors += 1
                         if not self._stats.first_sink_error:
                             self._stats.first_sink_error = f"{type(exc).__name__}: {exc}"
-                    self._sinks.remove(sink)
+                    sinks.remove(sink)
         with self._lock:
             self._stats.messages += len(messages)
             self._stats.busy_s += time.perf_counter() - started

@@ -42,7 +42,15 @@ from autoland.record.foxglove_channels import (
 )
 from autoland.record.foxglove_feed import FoxgloveFeed
 from autoland.record.reader import Recording, iter_time_ordered
-from autoland.record.schemas import FOXGLOVE_ENCODING, FOXGLOVE_TOPICS, RAW_PREFIX, topic_name
+from autoland.record.schemas import (
+    DERIVED_SCHEMAS,
+    FOXGLOVE_ENCODING,
+    FOXGLOVE_TOPICS,
+    RAW_PREFIX,
+    derived_schema,
+    derived_topic,
+    topic_name,
+)
 from autoland.vision.camera import CameraModel
 
 if TYPE_CHECKING:
@@ -116,12 +124,12 @@ class LiveServer:
         self.message_backlog = message_backlog
         self._channels: list[dict] = []
         self._channel_ids: dict[str, int] = {}
-        for channel_id, (topic, schema_name) in enumerate(FOXGLOVE_TOPICS.items(), start=1):
+        for topic, schema_name in FOXGLOVE_TOPICS.items():
             schema = foxglove_schema(schema_name)
-            self._channels.append({"id": channel_id, "topic": topic, "encoding": FOXGLOVE_ENCODING,
-                                   "schemaName": schema.name, "schemaEncoding": schema.encoding,
-                                   "schema": base64.b64encode(schema.data).decode("ascii")})
-            self._channel_ids[topic] = channel_id
+            self._advertise(topic, FOXGLOVE_ENCODING, schema.name, schema.encoding,
+                            base64.b64encode(schema.data).decode("ascii"))
+        for name, json_schema in DERIVED_SCHEMAS.items():  # the derived JSON channels, for the plots
+            self._advertise(derived_topic(name), "json", json_schema["title"], "jsonschema", json.dumps(json_schema))
         # channel id -> subscriptions, read by publish() on the caller's thread
         self._subscribed: collections.Counter[int] = collections.Counter()
         self._clients: set[_LiveClient] = set()
@@ -143,10 +151,21 @@ class LiveServer:
         server: Any = self._server
         self.port = int(next(iter(server.sockets)).getsockname()[1])
 
+    def _advertise(self, topic: str, encoding: str, schema_name: str, schema_encoding: str, schema: str) -> None:
+        channel_id = len(self._channels) + 1
+        self._channels.append({"id": channel_id, "topic": topic, "encoding": encoding, "schemaName": schema_name,
+                               "schemaEncoding": schema_encoding, "schema": schema})
+        self._channel_ids[topic] = channel_id
+
     @property
     def url(self) -> str:
         host = f"[{self.host}]" if ":" in self.host else self.host
         return f"ws://{host}:{self.port}"
+
+    @property
+    def topics(self) -> set[str]:
+        """Every advertised topic: the Foxglove channels and the derived JSON ones."""
+        return set(self._channel_ids)
 
     @property
     def clients(self) -> int:
@@ -161,7 +180,9 @@ class LiveServer:
     # -- any thread -------------------------------------------------------------------------
 
     def publish(self, message: FoxgloveMessage) -> None:
-        channel_id = self._channel_ids[message.topic]
+        channel_id = self._channel_ids.get(message.topic)
+        if channel_id is None:  # a derived channel without a schema of its own: not advertised
+            return
         with self._lock:
             self.published += 1
             if not self._subscribed[channel_id]:
@@ -305,7 +326,8 @@ class LiveSession:
         if recorder is not None and config.record.foxglove_channels:
             sinks.insert(0, recorder.foxglove)
         self.feed = FoxgloveFeed(FoxgloveChannels(flight_view(config)), sinks,
-                                 queue_max_messages=config.record.queue_max_messages)
+                                 queue_max_messages=config.record.queue_max_messages,
+                                 derived_sinks=[self.server.publish])
 
     def close(self) -> None:
         self.feed.close()
@@ -353,10 +375,12 @@ class PlayResult:
 
 def play_recording(recording: Recording, channels: FoxgloveChannels, publish: Callable[[FoxgloveMessage], None], *,
                    speed: float = 1.0, clock: Callable[[], float] = time.monotonic,
-                   sleep: Callable[[float], None] = time.sleep, stop: threading.Event | None = None) -> PlayResult:
+                   sleep: Callable[[float], None] = time.sleep, stop: threading.Event | None = None,
+                   derived: bool = False) -> PlayResult:
     """Every recorded input (raw video, derived channels) through `channels`, to `publish`, at
-    `speed` times the recorded pace (log times kept as recorded). The recording's own well-known
-    channels, if it has them, are not replayed: the conversion makes them again, alike for any file."""
+    `speed` times the recorded pace (log times kept as recorded); with `derived`, each derived
+    message itself too, as recorded. The recording's own well-known channels, if it has them, are
+    not replayed: the conversion makes them again, alike for any file."""
     result = PlayResult()
     messages = [m for m in iter_time_ordered(recording.messages) if m.topic not in FOXGLOVE_TOPICS]
     if not messages:
@@ -373,6 +397,9 @@ def play_recording(recording: Recording, channels: FoxgloveChannels, publish: Ca
             out = channels.raw(topic_name(message.topic), message.t_s, message.data)
         elif message.value is not None:
             out = channels.derived(message.topic, message.t_s, message.value)
+            if derived:
+                out.append(FoxgloveMessage(message.topic, derived_schema(message.topic)[0],
+                                           int(round(message.t_s * 1e9)), message.data))
         else:
             continue
         result.inputs += 1
