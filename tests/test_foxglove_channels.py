@@ -374,3 +374,8 @@ def test_the_feed_converts_after_the_control_step_not_before(channels_factory):
     feed.derived("transition", 2.0, {"t_s": 2.0, "state": "DESCEND", "reason": "centred"})
     feed.close()  # what is queued goes out on close
     assert len(received) == 2
+
+
+def test_fly_refuses_a_bad_live_address_before_connecting():
+    result = CliRunner().invoke(cli_main, ["fly", "--sim", "--live", "somewhere:99999"])
+    assert result.exit_code == 2 and "the port must be a number in 0..65535" in result.output

@@ -165,6 +165,8 @@ class _Foxglove:
                 host, port = parse_address(live)
                 self.session = LiveSession(config, host, port, recorder=recorder)
             except LiveError as exc:
+                if recorder is not None:
+                    recorder.close()  # nothing flown: the file ends whole
                 raise UserFacingError(str(exc)) from None
             status.message(f"live: serving {self.session.server.url} (Foxglove: Open connection, "
                            "Foxglove WebSocket; layout config/foxglove-layout.json)")
@@ -178,6 +180,19 @@ class _Foxglove:
             self.session.close()
         elif self.feed is not None:
             self.feed.close()
+
+
+def _check_live(ctx, param, value: str | None) -> str | None:
+    """--live HOST:PORT checked before anything connects (a bad one is a usage error, exit 2)."""
+    if value is None:
+        return None
+    from autoland.station.live import LiveError, parse_address
+
+    try:
+        parse_address(value)
+    except LiveError as exc:
+        raise click.BadParameter(str(exc)) from None
+    return value
 
 
 # -- end of the Foxglove block ------------------------------------------------------------------------
@@ -198,6 +213,7 @@ class _Foxglove:
               help="Record the flight to a timestamped .mcap here (default: record.directory, flights/).")
 @click.option("--no-record", is_flag=True, help="Do not record the flight.")
 @click.option("--live", "live", is_flag=False, flag_value=LIVE_DEFAULT, default=None, metavar="[HOST:PORT]",
+              callback=_check_live,
               help=f"Serve the flight to Foxglove over WebSocket while flying (default {LIVE_DEFAULT}; port 0: any).")
 def fly(sim, host, config_path, strategy, marker_id, marker_size, dry_run, summary_json, sim_seed, record_dir,
         no_record, live) -> None:
