@@ -379,3 +379,31 @@ def test_the_feed_converts_after_the_control_step_not_before(channels_factory):
 def test_fly_refuses_a_bad_live_address_before_connecting():
     result = CliRunner().invoke(cli_main, ["fly", "--sim", "--live", "somewhere:99999"])
     assert result.exit_code == 2 and "the port must be a number in 0..65535" in result.output
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.one_of(
+    st.text(max_size=80),
+    st.builds(json.dumps, st.fixed_dictionaries({"op": st.sampled_from(["subscribe", "unsubscribe", "advertise"])},
+                                                optional={"subscriptions": _JSONISH, "subscriptionIds": _JSONISH})),
+    st.builds(lambda ids: json.dumps({"op": "subscribe", "subscriptions": [{"id": i, "channelId": c} for i, c in ids]}),
+              st.lists(st.tuples(st.integers(-2, 40), st.integers(-2, 40)), max_size=5)),
+))
+def test_live_server_control_messages_never_raise(live_server, frame):
+    client = _LiveClientForTest()
+    live_server._control(client, frame)  # what a client sends: the server must shrug anything off
+    live_server._control(client, json.dumps({"op": "unsubscribe", "subscriptionIds": list(client.channel_of)}))
+    assert client.channel_of == {} and all(not ids for ids in client.subscriptions.values())
+    assert live_server.subscribed_topics() == set()
+
+
+class _LiveClientForTest:
+    def __init__(self):
+        self.subscriptions: dict[int, list[int]] = {}
+        self.channel_of: dict[int, int] = {}
+
+
+@pytest.fixture(scope="module")
+def live_server():
+    with LiveServer("127.0.0.1", 0) as server:
+        yield server

@@ -68,7 +68,7 @@ _CLASSES: dict[str, Any] = {
 }
 
 # Drawing choices (chosen, for legibility; none feeds back into the flight).
-_DRONE_BODY_M = (0.45, 0.45, 0.10)  # the AR.Drone 2.0's frame without hull, about 45 cm across
+_DRONE_BODY_M = (0.45, 0.45, 0.10)  # about the AR.Drone 2.0 with its outdoor hull, 45 cm across
 _PATH_STEP_M = 0.02  # a path point every 2 cm of travel ...
 _PATH_MAX_POINTS = 4000  # ... at most this many (older ones thinned out by half)
 _SCENE_PERIOD_S = 0.1  # the scene at most 10 times a second (the path is resent whole each time)

@@ -279,23 +279,32 @@ class LiveServer:
         if not isinstance(request, dict):
             return
         op = request.get("op")
+        entries = request.get("subscriptions" if op == "subscribe" else "subscriptionIds")
+        if not isinstance(entries, list):
+            return
         with self._lock:
             if op == "subscribe":
-                for subscription in request.get("subscriptions", []):
-                    try:
-                        subscription_id, channel_id = int(subscription["id"]), int(subscription["channelId"])
-                    except (KeyError, TypeError, ValueError):
+                for subscription in entries:
+                    if not isinstance(subscription, dict):
                         continue
+                    if not (_is_id(subscription.get("id")) and _is_id(subscription.get("channelId"))):
+                        continue
+                    subscription_id, channel_id = int(subscription["id"]), int(subscription["channelId"])
                     if channel_id in self._channel_ids.values() and subscription_id not in client.channel_of:
                         client.subscriptions.setdefault(channel_id, []).append(subscription_id)
                         client.channel_of[subscription_id] = channel_id
                         self._subscribed[channel_id] += 1
             elif op == "unsubscribe":
-                for subscription_id in request.get("subscriptionIds", []):
-                    if subscription_id in client.channel_of:
+                for subscription_id in entries:
+                    if _is_id(subscription_id) and subscription_id in client.channel_of:
                         channel_id = client.channel_of.pop(subscription_id)
                         client.subscriptions[channel_id].remove(subscription_id)
                         self._subscribed[channel_id] -= 1
+
+
+def _is_id(value: Any) -> bool:
+    """A protocol id: an unsigned 32-bit integer (JSON true is not one)."""
+    return isinstance(value, int) and not isinstance(value, bool) and 0 <= value < 1 << 32
 
 
 class _LiveClient:
