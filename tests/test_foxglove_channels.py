@@ -4,6 +4,11 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import re
+import signal
+import subprocess
+import sys
 import threading
 import time
 from collections import Counter
@@ -407,3 +412,27 @@ class _LiveClientForTest:
 def live_server():
     with LiveServer("127.0.0.1", 0) as server:
         yield server
+
+
+def test_replay_live_plays_an_old_recording_to_a_viewer():
+    root = Path(__file__).resolve().parents[1]
+    process = subprocess.Popen(
+        [sys.executable, "-m", "autoland", "replay", str(DATA / "navdata_loss.mcap"), "--live", "127.0.0.1:0"],
+        env={**os.environ, "PYTHONPATH": str(root)}, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert process.stderr is not None
+        line = process.stderr.readline()
+        url = re.search(r"ws://127\.0\.0\.1:\d+", line)
+        assert url, line
+        client = LiveClient(url.group(0))
+        client.wait_for_channels([VIDEO_TOPIC, "/estimate"])
+        client.subscribe([VIDEO_TOPIC, "/estimate"])
+        client.receive(4.0)  # playback starts half a second after the connection, at the recorded pace
+        assert "playing" in process.stderr.readline()
+        video, estimate = client.tallies[VIDEO_TOPIC], client.tallies["/estimate"]
+        assert 10 < video.messages < 5 * 15 and 30 < estimate.messages < 5 * 35  # real time, not all at once
+        client.close()
+    finally:
+        process.send_signal(signal.SIGINT)
+        process.communicate(timeout=20)
+    assert process.returncode == 0
