@@ -400,3 +400,44 @@ def test_a_non_finite_demand_is_a_hover_and_counted(config):
     assert pilot.counters["nonfinite_demands"] == 3
     assert not pilot._command(np.array([0.1, 0.0]), 0.2).hover
     assert pilot.counters["nonfinite_demands"] == 3
+
+
+def test_navdata_back_during_a_takeoff_lands_the_drone_and_never_leaves_it_flying(config):
+    # Navdata stops just after the takeoff command and comes back while the drone is still taking
+    # off (ctrl state 6, motors on): the drone is landed, not left to finish a takeoff nobody watches.
+    class FinishesItsTakeoff(KinematicDrone):
+        """Like the firmware: a land asked during the takeoff waits until the climb is done."""
+
+        land_asked = False
+
+        def apply(self, action, command):
+            if action is FlightAction.LAND and self.major == 6:
+                self.land_asked = True
+                return
+            super().apply(action, command)
+
+        def step(self, dt):
+            super().step(dt)
+            if self.land_asked and self.major == 4:
+                self.land_asked = False
+                super().apply(FlightAction.LAND, PilotCommand.hovering())
+
+    drone = FinishesItsTakeoff()
+    pilot = Autopilot(config, "slicing", estimator=TruthEstimator(drone))
+    gap = {}
+    t = 0.0
+    while t < 20.0 and not pilot.finished:
+        if "from" not in gap and pilot.state == "TAKEOFF" and drone.major == 6:
+            gap["from"] = t
+        in_gap = "from" in gap and t < gap["from"] + config.control.failsafe.link_lost_s + 0.3
+        if not in_gap:
+            pilot.on_navdata(drone.nav())
+        out = pilot.step(t)
+        drone.apply(out.action, out.command)
+        drone.step(DT)
+        t += DT
+    lost = transition_to(pilot, "LINK_LOST")
+    land_here = transition_to(pilot, "LAND_HERE")
+    assert land_here.t_s > lost.t_s and "taking_off, not on the ground" in land_here.reason
+    assert pilot.outcome.result == "link_lost"
+    assert drone.major == 2 and drone.position[2] == 0.0  # landed, not hovering unwatched

@@ -533,7 +533,13 @@ class Autopilot:
             if p.nav.state_flags & DroneState.NAVDATA_BOOTSTRAP:
                 return self.failsafes.finish("link_lost", "navdata back in bootstrap: the drone restarted; "
                                                           "not taking off again")
-            return self.failsafes.finish("link_lost", "navdata back, the drone is on the ground; not taking off again")
+            if p.nav.landed:
+                return self.failsafes.finish("link_lost", "navdata back, the drone is on the ground; "
+                                                          "not taking off again")
+            # Neither flying nor landed: still taking off (or in a state not known), motors on. It
+            # is landed, never left to finish a takeoff nobody watches.
+            return self.failsafes.land_here("link_lost", f"navdata back; {p.nav.ctrl_state.name.lower()}, "
+                                                         "not on the ground: landing where it is")
         return PilotCommand.hovering()
 
     def _step_lost_control(self, now_s: float) -> PilotCommand | Go:

@@ -241,19 +241,23 @@ class RealtimeStation:
                 log.warning("%s failed: %s", action.value, exc)
 
     def _dispatch(self, action: FlightAction) -> None:
-        if action is FlightAction.EMERGENCY:
-            # A cut must not wait behind a blocking land or takeoff: send it from here.
-            threading.Thread(target=self._emergency_now, daemon=True).start()
+        if action in (FlightAction.EMERGENCY, FlightAction.LAND):
+            # A cut or a landing must not wait behind a blocking takeoff (the link holds the takeoff
+            # bit until the drone flies, up to link.takeoff_timeout_s): what is queued is dropped,
+            # and the command goes out from its own thread now, clearing the takeoff bit.
+            with self._action_cond:
+                self._actions.clear()
+            threading.Thread(target=self._perform_now, args=(action,), daemon=True).start()
             return
         with self._action_cond:
             self._actions.append(action)
             self._action_cond.notify()
 
-    def _emergency_now(self) -> None:
+    def _perform_now(self, action: FlightAction) -> None:
         try:
-            perform(self.link, FlightAction.EMERGENCY)
+            perform(self.link, action)
         except Exception as exc:  # noqa: BLE001
-            self._action_errors.append(f"emergency: {exc}")
+            self._action_errors.append(f"{action.value}: {exc}")
 
     # ------------------------------------------------------------------ the loop
 
