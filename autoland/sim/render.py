@@ -256,13 +256,61 @@ class FloorRenderer:
         `rng=None`: no sensor noise. `velocity_g_m_s` (body origin, in G) and
         `angular_rate_body_rad_s` (in B) during the exposure give the motion blur; None: still.
         """
+        frame = self._render(
+            ground_from_body, body_position_g_m, rng, velocity_g_m_s, angular_rate_body_rad_s, floor_alone=True
+        )
+        assert frame is not None  # floor_alone: always a frame
+        return frame
+
+    def render_with_marker(
+        self,
+        ground_from_body: np.ndarray,
+        body_position_g_m: np.ndarray,
+        rng: np.random.Generator | None = None,
+        velocity_g_m_s: np.ndarray | None = None,
+        angular_rate_body_rad_s: np.ndarray | None = None,
+    ) -> np.ndarray | None:
+        """`render`'s frame, or None when not one texel of the marker sheet reaches it (the frame would
+        show the floor alone, never marker-like: tests/test_sim_render.py), without making its pixels.
+
+        The random draws are the same either way, so every later frame is too.
+        """
+        return self._render(
+            ground_from_body, body_position_g_m, rng, velocity_g_m_s, angular_rate_body_rad_s, floor_alone=False
+        )
+
+    def _render(
+        self,
+        ground_from_body: np.ndarray,
+        body_position_g_m: np.ndarray,
+        rng: np.random.Generator | None,
+        velocity_g_m_s: np.ndarray | None,
+        angular_rate_body_rad_s: np.ndarray | None,
+        *,
+        floor_alone: bool,
+    ) -> np.ndarray | None:
+        """The frame; None instead of one of the floor alone unless `floor_alone`."""
         r_gc, centre = self.camera_pose(ground_from_body, body_position_g_m)
         centre = centre.copy()
         centre[2] = max(centre[2], _MIN_CAMERA_HEIGHT_M)
         rw, rh = self.render_size_px
-        image = self._render_floor(r_gc, centre)
-        self._draw_marker(image, r_gc, centre)
+        n = rw * rh
         p = self.params
+        # The frame's random draws, first and always in this order: low light's shot noise, sensor noise.
+        shot_start = noise_start = None
+        if rng is not None and p.light_level < 1.0:
+            shot_start = int(rng.integers(0, self._unit_noise.size - n + 1))
+        if rng is not None and p.noise_std > 0:
+            noise_start = int(rng.integers(0, self._noise.size - n + 1))
+        sheet = self._marker_layer(r_gc, centre)
+        if sheet is None and not floor_alone:
+            return None
+        image = self._render_floor(r_gc, centre)
+        if sheet is not None:
+            (x0, y0, x1, y1), premultiplied, alpha = sheet
+            region = image[y0:y1, x0:x1]
+            region *= 1.0 - alpha
+            region += premultiplied
         streak = self.motion_streak_px(ground_from_body, body_position_g_m, velocity_g_m_s, angular_rate_body_rad_s)
         if math.hypot(*streak) >= _MIN_STREAK_PX:
             image = cv2.filter2D(image, -1, line_kernel(*streak), borderType=cv2.BORDER_REFLECT)
@@ -272,13 +320,11 @@ class FloorRenderer:
             taps = 2 * max(1, math.ceil(3.0 * sigma)) + 1
             image = cv2.GaussianBlur(image, (taps, taps), sigma)
         image *= self._gain
-        n = rw * rh
         gain = 1.0
         if p.light_level < 1.0:
-            image, gain = self._low_light(image, rng)
-        if rng is not None and p.noise_std > 0:
-            start = int(rng.integers(0, self._noise.size - n + 1))
-            noise = self._noise[start : start + n].reshape(rh, rw)
+            image, gain = self._low_light(image, shot_start)
+        if noise_start is not None:
+            noise = self._noise[noise_start : noise_start + n].reshape(rh, rw)
             image += noise if gain == 1.0 else noise * np.float32(gain)
         np.clip(image, 0.0, 255.0, out=image)
         frame: np.ndarray = image.astype(np.uint8)
@@ -339,17 +385,17 @@ class FloorRenderer:
             du, dv = du * _MAX_STREAK_PX / length, dv * _MAX_STREAK_PX / length
         return (du, dv)
 
-    def _low_light(self, image: np.ndarray, rng: np.random.Generator | None) -> tuple[np.ndarray, float]:
-        """Fewer photons: shot noise at the dimmer signal, auto gain (capped), gamma; (image, gain)."""
+    def _low_light(self, image: np.ndarray, shot_start: int | None) -> tuple[np.ndarray, float]:
+        """Fewer photons: shot noise (from `shot_start` in the unit noise; None: none) at the dimmer signal,
+        auto gain (capped), gamma; (image, gain)."""
         p = self.params
         gain = min(1.0 / p.light_level, p.auto_gain_max)
         linear = np.power(np.clip(image, 0.0, 255.0) * np.float32(1.0 / 255.0), np.float32(p.gamma))
         electrons = linear * np.float32(p.full_well_electrons * p.light_level)
-        if rng is not None:
+        if shot_start is not None:
             rh, rw = image.shape
-            n = rw * rh
-            start = int(rng.integers(0, self._unit_noise.size - n + 1))
-            electrons += np.sqrt(electrons) * self._unit_noise[start : start + n].reshape(rh, rw)
+            window = self._unit_noise[shot_start : shot_start + rw * rh].reshape(rh, rw)
+            electrons += np.sqrt(electrons) * window
         linear = np.clip(electrons * np.float32(gain / p.full_well_electrons), 0.0, 1.0)
         return np.power(linear, np.float32(1.0 / p.gamma)) * np.float32(255.0), gain
 
@@ -391,7 +437,11 @@ class FloorRenderer:
         out.reshape(-1)[~ok] = self.params.floor_mean
         return out
 
-    def _draw_marker(self, image: np.ndarray, r_gc: np.ndarray, centre: np.ndarray) -> None:
+    def _marker_layer(
+        self, r_gc: np.ndarray, centre: np.ndarray
+    ) -> tuple[tuple[int, int, int, int], np.ndarray, np.ndarray] | None:
+        """The marker sheet over its bounding box (x0, y0, x1, y1): (box, premultiplied gray, alpha) to
+        composite onto the floor; None when not one of its texels reaches the frame."""
         corners_c = (self._sheet_corners_g - centre) @ r_gc
         if np.any(corners_c[:, 2] <= 1e-3):
             box = (0, 0, self.render_size_px[0], self.render_size_px[1])  # sheet partly behind: all
@@ -410,7 +460,7 @@ class FloorRenderer:
             )
         x0, y0, x1, y1 = box
         if x1 <= x0 or y1 <= y0:
-            return
+            return None
         distance = float(np.linalg.norm(centre))
         level = self._level(distance, self._marker_texel_m, len(self._marker_levels))
         texel = self._marker_texel_m * 2**level
@@ -423,6 +473,8 @@ class FloorRenderer:
             cv2.remap(texture, maps, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
             for texture in self._marker_levels[level]
         )
-        region = image[y0:y1, x0:x1]
-        region *= 1.0 - alpha
-        region += premultiplied
+        # Weights and texels are >= 0 and premultiplied gray is 0 wherever alpha is: alpha 0 throughout
+        # composites nothing.
+        if not alpha.any():
+            return None
+        return box, premultiplied, alpha

@@ -750,6 +750,18 @@ class SimWorld:
         """Gray uint8 (height, width) of the bottom camera as delivered at `t_s` (default now)."""
         return self.bottom_frame(t_s).gray
 
+    def render_bottom_with_marker(self, t_s: float | None = None) -> np.ndarray | None:
+        """`render_bottom`, or None when the frame would show the floor alone (no texel of the marker
+        sheet in it; FloorRenderer.render_with_marker), without making its pixels. The random draws
+        are the same either way. A board (sim.board) is always rendered."""
+        renderer = self.renderer
+        if not isinstance(renderer, FloorRenderer):
+            return self.render_bottom(t_s)
+        t_capture = self._delivery_time(t_s, "bottom_frame") - self.scenario.video_delay_s
+        r_gb, position = self.pose_at(t_capture)
+        velocity, rates = self._motion_at(t_capture)
+        return renderer.render_with_marker(r_gb, position, self._render_rng, velocity, rates)
+
     def with_scenario(self, **changes) -> Scenario:
         """This world's scenario with some fields changed (for building another world)."""
         return replace(self.scenario, **changes)

@@ -5,7 +5,11 @@ The autopilot gets the same inputs as over the link, delayed as the world delays
   parsed back and converted by `station.inputs` exactly as the real-time station does, at the
   simulated server's rate (demo ~15 Hz, or full ~200 Hz when `link.navdata_demo` is false);
 - video: `SimWorld.render_bottom()` at the camera rate (optionally through the real H.264 codec),
-  then the VisionPipeline; its result reaches the autopilot after the configured vision latency;
+  then the VisionPipeline; its result reaches the autopilot after the configured vision latency.
+  A frame that would show the floor alone (no texel of the marker sheet in it) is neither made nor
+  looked at: it is counted and handed over as a frame without a fix, which is what the vision
+  finds on it (the floor is never marker-like); the renderer's random draws are made all the same,
+  so every result and every record is the one of rendering it (`skip_marker_free=False`);
 - control: as the real-time station steps it (`station.control_trigger`): on every vision result
   and at the latest `station.control_period_s` after the previous step (`frame`), or every
   `control_period_s` (`period`); its command and action applied to the world at once (the world
@@ -86,6 +90,7 @@ class LockstepRuntime:
         navdata_gate: Callable[[float], bool] | None = None,
         trace: bool = False,
         flat_trim: bool = True,
+        skip_marker_free: bool = True,
     ):
         self.config = config
         self.world = world
@@ -111,6 +116,13 @@ class LockstepRuntime:
                 bitrate_kbps=config.sim.render.video_bitrate_kbps,
             )
             self._codec = (encoder, H264Decoder())
+        # Skipping marker-free frames needs the simulated world's renderer and the plain pipeline: a
+        # frame through the H.264 codec changes its state, a test's transform or vision sees every frame.
+        self.skip_marker_free = (
+            skip_marker_free and self._codec is None and frame_transform is None
+            and hasattr(world, "render_bottom_with_marker")
+        )
+        self.frames_skipped = 0  # marker-free frames neither rendered nor looked at
         self._trace_enabled = trace
         self.flat_trim = flat_trim
         self.trace: list[TracePoint] = []
@@ -154,7 +166,13 @@ class LockstepRuntime:
         self._frames_seen += 1
         if (self._frames_seen - 1) % self.frame_stride:
             return
-        gray = self.world.render_bottom()
+        if self.skip_marker_free and type(self.core.vision) is VisionPipeline:
+            gray = self.world.render_bottom_with_marker()
+            if gray is None:
+                self._marker_free_frame(t_s)
+                return
+        else:
+            gray = self.world.render_bottom()
         if self._codec is not None:
             encoder, decoder = self._codec
             decoded = []
@@ -166,6 +184,14 @@ class LockstepRuntime:
         if self.frame_transform is not None:
             gray = self.frame_transform(t_s, gray)
         result = self.core.process_frame(gray, t_s)  # the frame "arrives" as it is rendered
+        self._vision_queue.append((t_s + self.vision_latency_s, result))
+
+    def _marker_free_frame(self, t_s: float) -> None:
+        """What `core.process_frame` gives a frame of the floor alone: counted, no fix."""
+        camera = self.world.config.camera  # the world's camera makes the frames (the stream's size)
+        self.core.vision.skip_marker_free(camera.width_px, camera.height_px)
+        self.frames_skipped += 1
+        result = VisionResult(self.core.capture_time(t_s), None, t_s)
         self._vision_queue.append((t_s + self.vision_latency_s, result))
 
     def _deliver_vision(self, t_s: float) -> bool:

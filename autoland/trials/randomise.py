@@ -213,6 +213,12 @@ class JitteredWorld:
         self._last_video_t = self._late(self.video_jitter_s, self._last_video_t)
         return self._world.render_bottom(self._last_video_t)
 
+    def render_bottom_with_marker(self, t_s: float | None = None):
+        if t_s is not None or self.video_jitter_s <= 0.0:
+            return self._world.render_bottom_with_marker(t_s)
+        self._last_video_t = self._late(self.video_jitter_s, self._last_video_t)
+        return self._world.render_bottom_with_marker(self._last_video_t)
+
     def _send(self, kind: str, payload) -> None:
         if self.command_jitter_s <= 0.0:
             getattr(self._world, kind)(payload)

@@ -49,15 +49,24 @@ class VisionPipeline:
             self._pose_by_size[key] = PoseEstimator(self.camera.scaled_to(*key), self.marker, self.vision)
         return self._pose_by_size[key]
 
+    def _count_frame(self, width_px: int, height_px: int) -> None:
+        self.counters.frames += 1
+        if (width_px, height_px) != (self.camera.width_px, self.camera.height_px):
+            self.counters.rescaled_frames += 1
+
+    def skip_marker_free(self, width_px: int, height_px: int) -> None:
+        """A frame its maker knows holds no marker (the simulator's floor alone): counted as `process`
+        counts a frame without detections, its pixels never made nor looked at."""
+        self._count_frame(width_px, height_px)
+        self.detector.frames += 1
+
     def process(
         self, gray: np.ndarray, t_capture_s: float, attitude_hint: tuple[float, float] | None = None
     ) -> MarkerFix | None:
         """The marker's fix in this frame, or None when it is not (reliably) seen."""
         c = self.counters
-        c.frames += 1
         height, width = gray.shape[:2]
-        if (width, height) != (self.camera.width_px, self.camera.height_px):
-            c.rescaled_frames += 1
+        self._count_frame(width, height)
         ignored_before = self.detector.other_ids_ignored
         detections = self.detector.detect(gray)
         c.other_ids_ignored += self.detector.other_ids_ignored - ignored_before
