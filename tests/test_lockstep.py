@@ -23,6 +23,7 @@ from autoland.control.autopilot import Autopilot
 from autoland.params import load_config
 from autoland.sim.world import SimWorld
 from autoland.station.lockstep import LockstepRuntime
+from autoland.trials.randomise import JitteredWorld
 
 TRIALS = 10
 STRATEGIES = ("slicing", "pid", "predictive")
@@ -209,3 +210,27 @@ def test_the_control_step_follows_the_configured_trigger(trigger):
     else:
         assert max(runtime._latencies) > 2 * latency  # some results wait for the tick
         assert np.allclose(gaps, period)
+
+
+def test_marker_free_frames_skipped_give_the_flight_of_rendering_them():
+    """Frames of the floor alone are neither rendered nor detected, yet the flight, its summary and
+    the vision's counters are those of rendering every frame (through video jitter's draws too)."""
+    config = load_config()
+
+    def fly_once(skip: bool):
+        world = JitteredWorld(SimWorld(config, 6), 6, command_jitter_s=0.01, navdata_jitter_s=0.01,
+                              video_jitter_s=0.02)
+        runtime = LockstepRuntime(config, world, Autopilot(config, "predictive"), trace=True, skip_marker_free=skip)
+        result = runtime.run(max_time_s=14.0)
+        return runtime, result
+
+    skipped, fast = fly_once(True)
+    rendered, slow = fly_once(False)
+    assert rendered.frames_skipped == 0
+    assert skipped.vision.counters.fixes >= 50  # and the marker in view for a while
+    assert 20 <= skipped.frames_skipped < skipped.vision.counters.frames  # the takeoff, the marker out of view
+    assert fast.summary == slow.summary
+    assert fast.trace == slow.trace
+    assert fast.sim_time_s == slow.sim_time_s
+    assert dataclasses.asdict(skipped.vision.counters) == dataclasses.asdict(rendered.vision.counters)
+    assert skipped.vision.detector.frames == rendered.vision.detector.frames

@@ -192,3 +192,31 @@ def test_extreme_tilt_still_renders(config, camera):
         assert frame.shape == (camera.height_px, camera.width_px) and frame.dtype == np.uint8
     landed = renderer.render(np.eye(3), np.array([0.0, 0.0, 0.0]), None)
     assert landed.shape == (camera.height_px, camera.width_px)
+
+
+def test_render_with_marker_is_render_or_none_for_the_floor_alone_with_the_same_draws(config, camera):
+    """None exactly where the frame shows no texel of the sheet: there it equals the frame of another
+    marker (whose code would differ where the sheet is in view); elsewhere it is `render`'s frame.
+    Every call makes the same random draws as `render`, so later frames are the same either way."""
+    params = dict(light_level=0.5)  # low light: the shot noise's draw too
+    renderer = renderer_for(config, camera, **params)
+    other_marker = FloorRenderer(
+        camera, dataclasses.replace(config.marker, id=config.marker.id + 1),
+        dataclasses.replace(config.sim.render, **params),
+    )
+    motion = (np.array([0.4, -0.2, -0.1]), np.array([0.1, -0.2, 0.3]))
+    rng_full, rng_maybe, rng_other = (np.random.default_rng(5) for _ in range(3))
+    counts = {"none": 0, "frame": 0}
+    poses = random_poses(21, 60, heights=(0.3, 2.0), tilt=0.3, spread=(1.2, 1.2))
+    for r_gb, position in poses:
+        full = renderer.render(r_gb, position, rng_full, *motion)
+        maybe = renderer.render_with_marker(r_gb, position, rng_maybe, *motion)
+        other = other_marker.render(r_gb, position, rng_other, *motion)
+        assert rng_maybe.bit_generator.state == rng_full.bit_generator.state
+        if maybe is None:
+            counts["none"] += 1
+            assert np.array_equal(full, other)  # the floor alone
+        else:
+            counts["frame"] += 1
+            assert np.array_equal(maybe, full)
+    assert counts["none"] >= 10 and counts["frame"] >= 10
