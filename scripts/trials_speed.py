@@ -4,8 +4,9 @@
 Each checkout (`--tree DIR`, default: this one) runs the same seeded trials on one core (one
 process, `workers=1`) after a warm-up trial; rounds alternate between the checkouts so that a
 machine whose load changes weighs on each alike. Printed: simulated seconds per wall second of
-every strategy and checkout (the sum over trials and rounds of `sim_time_s` over `wall_s`), and
-whether the per-trial records (all but `wall_s`) are equal across checkouts.
+every strategy and checkout (the sum over trials and rounds of `sim_time_s` over `wall_s`; and over
+the process's CPU time per trial, steadier on a shared machine), and whether the per-trial records
+(all but `wall_s`) are equal across checkouts.
 
     .venv/bin/python scripts/trials_speed.py --tree OLD_CHECKOUT --tree . --trials 2 --rounds 2
 
@@ -25,7 +26,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 # Run inside each checkout (its own autoland on sys.path): one warm-up trial, then the trials.
 _CHILD = """
-import json, sys
+import json, sys, time
 import cv2
 from autoland.params import load_config
 from autoland.trials.runner import run_trials
@@ -33,7 +34,13 @@ cv2.setNumThreads(1)
 strategies, trials, seed = sys.argv[1].split(","), int(sys.argv[2]), int(sys.argv[3])
 config = load_config()
 run_trials(config, strategies[:1], 1, seed=seed + 1, workers=1)  # caches, lazy imports
-json.dump(run_trials(config, strategies, trials, seed=seed, workers=1), sys.stdout)
+cpu = {}
+def on_result(record, last=[time.process_time()]):
+    now = time.process_time()
+    cpu[record["strategy"], record["index"]] = now - last[0]
+    last[0] = now
+records = run_trials(config, strategies, trials, seed=seed, workers=1, on_result=on_result)
+json.dump([dict(r, cpu_s=cpu[r["strategy"], r["index"]]) for r in records], sys.stdout)
 """
 
 
@@ -57,6 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     strategies = args.strategy.split(",")
     sim = {(t, s): 0.0 for t in trees for s in strategies}
     wall = dict.fromkeys(sim, 0.0)
+    cpu = dict.fromkeys(sim, 0.0)
     records: dict[Path, list[dict]] = {}
     for _ in range(args.rounds):
         for tree in trees:
@@ -64,14 +72,19 @@ def main(argv: list[str] | None = None) -> int:
             for record in got:
                 sim[tree, record["strategy"]] += record["outcome"]["sim_time_s"]
                 wall[tree, record["strategy"]] += record["wall_s"]
-            records[tree] = [{k: v for k, v in r.items() if k != "wall_s"} for r in got]
+                cpu[tree, record["strategy"]] += record["cpu_s"]
+            records[tree] = [{k: v for k, v in r.items() if k not in ("wall_s", "cpu_s")} for r in got]
+    print("sim s per wall s / per CPU s")
     print("| strategy | " + " | ".join(str(t) for t in trees) + " |")
     print("|---|" + "---:|" * len(trees))
-    for strategy in strategies:
-        cells = [f"x{sim[t, strategy] / wall[t, strategy]:.1f}" for t in trees]
+    for strategy in [*strategies, "all"]:
+        names = strategies if strategy == "all" else [strategy]
+        cells = []
+        for t in trees:
+            simulated = sum(sim[t, s] for s in names)
+            cells.append(f"x{simulated / sum(wall[t, s] for s in names):.1f} / "
+                         f"x{simulated / sum(cpu[t, s] for s in names):.1f}")
         print(f"| {strategy} | " + " | ".join(cells) + " |")
-    total = [sum(sim[t, s] for s in strategies) / sum(wall[t, s] for s in strategies) for t in trees]
-    print("| all | " + " | ".join(f"x{v:.1f}" for v in total) + " |")
     first = records[trees[0]]
     equal = all(records[t] == first for t in trees)
     print(f"per-trial records equal across checkouts: {equal} ({len(first)} records each)")
