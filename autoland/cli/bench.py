@@ -228,3 +228,26 @@ def bench_latency(config_path, flights, strategy, seed, dry_run_s, json_path, ma
     write_output(json_path, json.dumps(result, indent=1) + "\n")
     write_output(markdown_path, text)
     click.echo(text, nl=False)
+
+
+@bench_group.command("scale")
+@click.option("--config", "config_path", type=click.Path(dir_okay=False), help="User YAML merged onto the defaults.")
+@click.option("--trials", type=click.IntRange(1, 10000), default=6, show_default=True,
+              help="Trials per strategy in each measurement.")
+@click.option("--strategy", "strategy", metavar="LIST", default=None,
+              help="Comma-separated strategies [default: trials.strategies of the config].")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--json", "json_path", type=click.Path(dir_okay=False), help="Write the results as JSON here.")
+@click.option("--markdown", "markdown_path", type=click.Path(dir_okay=False), help="Write the Markdown report here.")
+def bench_scale(config_path, trials, strategy, seed, json_path, markdown_path) -> None:
+    """Trial throughput per core, on 1 and 2 local processes and a local Dask cluster, in one run."""
+    from autoland.bench import scale as scale_bench
+
+    config = _config(config_path)
+    names = tuple(s for s in (strategy or ",".join(config.trials.strategies)).split(",") if s)
+    result = scale_bench.measure(config, names, trials, seed, progress=lambda m: click.echo(m, err=True))
+    result["machine"] = machine_info()
+    text = scale_bench.markdown(result)
+    write_output(json_path, json.dumps(result, indent=1) + "\n")
+    write_output(markdown_path, text)
+    click.echo(text, nl=False)
