@@ -248,13 +248,19 @@ sim:
   control_yaw_rad_s: 1.745         # protocol: control:control_yaw default 100 deg/s
   camera_fps: 30.0                 # protocol, section 3
   # docs/simulator.md states the model these constants feed and where each comes from.
-  dynamics:                        # tum_ardrone DroneKalmanFilter.cpp (Engel et al.), c1..c8
-    tilt_time_constant_s: 0.1      # tum_ardrone c3 = 10 /s
-    velocity_time_constant_s: 1.724  # tum_ardrone 1/c1, c1 = 0.58 /s (issue 3: "about 1.7 s")
-    velocity_per_sin_tilt_m_s: 17.8  # tum_ardrone c2 (issue 3: "about 17.5 m/s")
-    yaw_rate_time_constant_s: 0.1  # tum_ardrone c5 = 10 /s
-    vertical_time_constant_s: 0.714  # tum_ardrone 1/c7, c7 = 1.4 /s
-    hover_brake_gain: 2.5          # chosen: flag-0 braking tau = 1.724 / 3.5 = 0.49 s
+  # Real figures: the shared real-flight page (UFV open-loop PCMD runs with OptiTrack, TUD navdata
+  # with OptiTrack, tum_ardrone, the Escobar-Sanabria & Mosterman Simulink kit, ASU); each key's
+  # real figure and source is in the table of docs/simulator.md.
+  dynamics:
+    tilt_gain_rad_per_unit: 0.4712 # 27 deg/unit, small commands: median of UFV 38.6 (pitch 36.7, roll 40.5), tum 24, kit 19.5 (23/16), ASU 30 (25-35)
+    tilt_time_constant_s: 0.17     # UFV 0.16 pitch / 0.20 roll, tum 0.14: their mean
+    command_dead_time_s: 0.1       # firmware part; with scenario.command_delay_s 0.1 the whole is 0.2 s (kit 0.26, tum 0.10, UFV fastest 0.08-0.12)
+    velocity_time_constant_s: 2.2  # UFV tau_v 2.0-2.6 s (tum 1/c1 1.72 s)
+    velocity_per_sin_tilt_m_s: 22.0  # UFV K 22-25 (tum c2 17.5 as it runs); K / tau_v = 10 m/s^2 ~ g as in both
+    yaw_rate_time_constant_s: 0.1  # UFV ~0.05 s starting, 0.20 s stopping; tum 1/c5 0.1 s
+    climb_rate_per_gaz_m_s: 0.86   # UFV 0.86 m/s (up 0.83, down 0.88); kit 0.885 (at control_vz_max 0.7 assumed)
+    vertical_time_constant_s: 0.2  # UFV 0.20 s on / 0.25 s off; kit 0.17 s
+    hover_brake_time_constant_s: 0.68  # ASU median 0.68 s (0.38-1.15)
     max_substep_s: 0.005           # chosen: 200 Hz, the firmware's full-navdata rate
   flight:
     takeoff_spinup_s: 1.0          # estimate: motors spin up before the AR.Drone leaves the floor
@@ -263,7 +269,7 @@ sim:
     land_descent_speed_m_s: 0.4    # estimate: the firmware's own landing
     altitude_min_m: 0.05           # SDK control:altitude_min default 50 mm (assumed, not in docs/protocol.md)
     altitude_max_m: 3.0            # protocol: control:altitude_max default 3000 mm
-    altitude_hold_gain_1_s: 0.8    # chosen: with the 0.71 s vertical lag, damping 0.66 (6 % overshoot)
+    altitude_hold_gain_1_s: 1.2    # UFV release: overshoot ~0.45 s x speed, about half back within 1.8 s (docs/simulator.md)
     ground_effect_height_m: 0.2    # paper, section 4.4: near-ground effect below 20 cm
     ground_effect_lift_m_s: 0.25   # chosen: descent slowed by this much on the floor itself
     ground_effect_turbulence_m_s_sqrt_s: 0.1  # chosen: random slip near the floor (cm at takeoff)
@@ -272,12 +278,17 @@ sim:
     flow_noise_m_s: 0.03           # chosen, ~ paper eq. 7 R_velocity 0.05 (m/s)^2 is a looser bound
     flow_bias_m_s: 0.02            # chosen: slow hover drift of a few cm/s
     flow_bias_walk_m_s_sqrt_s: 0.003  # chosen
-    flow_scale_error: 0.03         # chosen: optical flow scaled by the ultrasound height
-    height_noise_m: 0.01           # chosen: ultrasound ~1 cm
+    flow_scale: 0.81               # TUD: scale 0.77 (x) / 0.85 (y), 3 s odometry median 0.81
+    flow_scale_error: 0.05         # TUD: x / y 0.77 / 0.85 = 0.81 +- 5 % (the per-flight, per-axis spread)
+    height_noise_m: 0.0075         # TUD residual 7.5 mm (10.9 mm in another flight)
+    height_lag_s: 0.055            # TUD lag 45-70 ms
+    height_outlier_fraction: 0.013 # TUD: 1.3 % of the readings beyond 5 sigma
+    height_outlier_m: 0.06         # chosen: beyond TUD's 5 sigma (37 mm); the page gives no size
     ground_effect_noise_factor: 3.0  # paper, section 4.4 and its ref. 17: wrong readings near the floor
     attitude_noise_rad: 0.001      # chosen: 0.06 deg
     yaw_noise_rad: 0.002           # chosen
-    yaw_drift_rad_s: 0.001         # chosen: ~3 deg/min gyro drift
+    yaw_drift_rad_s: 0.0026        # TUD 0.15 deg/s
+    yaw_drift_offset_rad_s: 0.0    # none known; the field trials profile sets one per drone
     trim_error_rad: 0.003          # chosen: level error before AT*FTRIM
     battery_flying_drain_pct_s: 0.139  # 100 % in 12 min, Parrot's quoted AR.Drone 2.0 flight time
     battery_idle_drain_pct_s: 0.005    # chosen
@@ -402,6 +413,34 @@ trials:
       principal_point_error_px: [-3.0, 3.0]  # chosen
       mount_tilt_error_rad: [-0.0087, 0.0087]  # chosen: +-0.5 deg camera mounting
       marker_size_error: [-0.01, 0.01] # chosen: printer scaling, +-1.3 mm on 13 cm
+    field:                         # the default's conditions flown by drones drawn over the real spread (docs/simulator.md)
+      start_distance_m: [0.95, 1.05]
+      start_bearing_rad: [-0.0873, 0.0873]
+      start_heading_rad: [-3.1416, 3.1416]
+      marker_yaw_rad: [1.4835, 1.6581]
+      noise_scale: [0.8, 1.2]
+      image_noise_scale: [0.8, 1.2]
+      command_delay_s: [0.1, 0.12]
+      navdata_delay_s: [0.04, 0.07]
+      video_delay_s: [0.075, 0.12]
+      command_jitter_s: [0.0, 0.01]
+      navdata_jitter_s: [0.0, 0.01]
+      video_jitter_s: [0.0, 0.01]
+      wind_speed_m_s: [0.0, 0.1]
+      gust_std_m_s: [0.0, 0.0]
+      focal_error: [-0.01, 0.01]
+      principal_point_error_px: [-3.0, 3.0]
+      mount_tilt_error_rad: [-0.0087, 0.0087]
+      marker_size_error: [-0.01, 0.01]
+      tilt_gain_rad_per_unit: [0.2094, 0.6981]  # 12-40 deg/unit: kit roll 16, tum 24, ASU 25-35, UFV 36.7-40.5 (12: the protocol's linear euler_angle_max)
+      tilt_time_constant_s: [0.1, 0.2]          # tum 0.14, UFV 0.16-0.20 (0.1: tum's constructor)
+      command_dead_time_s: [0.0, 0.25]          # firmware part: with command_delay_s the whole is 0.1-0.37 s (tum 0.10 ... UFV median 0.33-0.37)
+      velocity_per_sin_tilt_m_s: [17.0, 25.0]   # tum 17.5-17.8, UFV 22-25
+      velocity_time_constant_s: [1.5, 2.6]      # tum 1.72, UFV 2.0-2.6
+      climb_rate_per_gaz_m_s: [0.55, 0.9]       # tum 0.6 up, UFV 0.83-0.88, kit 0.885
+      hover_brake_time_constant_s: [0.45, 0.9]  # ASU 0.38-1.15, median 0.68
+      flow_scale: [0.75, 1.03]                  # TUD 0.77 / 0.85, odometry 0.57-1.03
+      yaw_drift_rad_s: [-0.0035, 0.0035]        # up to 0.2 deg/s either way (TUD 0.15 deg/s)
     harsh:                         # issue 7: the default with delays and noise doubled, plus gusts
       start_distance_m: [0.95, 1.05]
       start_bearing_rad: [-0.0873, 0.0873]

@@ -57,8 +57,9 @@ def test_pitch_step_gives_the_configured_time_constant_and_speed(config):
     world = airborne_world(config, noise_scale=0.0, start_yaw_rad=0.0, start_position_g_m=(0.0, 0.0, 0.0))
     run(world, 2.0)  # settle the takeoff
     assert horizontal_speed(world) < 0.01
-    fraction = 0.5
-    expected_speed = dyn.velocity_per_sin_tilt_m_s * math.sin(fraction * sim.euler_angle_max_rad)
+    fraction = 0.2  # a small command: below the tilt limit
+    assert dyn.tilt_gain_rad_per_unit * fraction < sim.euler_angle_max_rad
+    expected_speed = dyn.velocity_per_sin_tilt_m_s * math.sin(fraction * dyn.tilt_gain_rad_per_unit)
     t0 = world.t_s
     world.pcmd(PilotCommand(hover=False, pitch=-fraction))  # nose down: forward
     times, speeds = [], []
@@ -69,12 +70,15 @@ def test_pitch_step_gives_the_configured_time_constant_and_speed(config):
     times, speeds = np.array(times), np.array(speeds)
     final = speeds[-1]
     assert final == pytest.approx(expected_speed, rel=0.10)
-    # Response of delay + tilt lag + velocity lag: the 63 % point sits at delay + tau_tilt + tau_v.
+    # Response of delays + tilt lag + velocity lag: the 63 % point sits at delays + tau_tilt + tau_v.
+    dead_s = world.scenario.command_delay_s + dyn.command_dead_time_s
     t63 = times[np.argmax(speeds >= (1 - math.exp(-1)) * final)]
-    measured_tau = t63 - world.scenario.command_delay_s - dyn.tilt_time_constant_s
+    measured_tau = t63 - dead_s - dyn.tilt_time_constant_s
     assert measured_tau == pytest.approx(dyn.velocity_time_constant_s, rel=0.10)
-    # Nothing happens before the command delay has passed.
-    assert np.all(np.abs(speeds[times < world.scenario.command_delay_s - DT]) < 1e-6)
+    # Nothing happens before the link's delay and the firmware's dead time have passed ...
+    assert np.all(np.abs(speeds[times < dead_s - DT]) < 1e-6)
+    # ... and it has started one substep later.
+    assert np.all(np.abs(speeds[times > dead_s + 2 * DT]) > 0.0)
 
 
 @pytest.mark.parametrize(
@@ -103,7 +107,7 @@ def test_yaw_and_gaz_follow_their_maxima(config):
     run(world, 2.5)
     truth = world.truth
     assert truth.yaw_rate_rad_s == pytest.approx(-0.5 * config.sim.control_yaw_rad_s, rel=0.02)
-    assert truth.velocity_g_m_s[2] == pytest.approx(0.5 * config.sim.control_vz_max_m_s, rel=0.02)
+    assert truth.velocity_g_m_s[2] == pytest.approx(0.5 * config.sim.dynamics.climb_rate_per_gaz_m_s, rel=0.02)
     assert truth.height_m > z0 + 0.8
 
 
@@ -270,7 +274,14 @@ def test_ground_effect_cushions_descents_below_its_height(config):
 # -- sensors, delays, config ------------------------------------------------------------------
 
 
+def perfect_sensors(config):
+    """The config with the sensors' systematic errors off too (noise_scale 0 removes the random ones)."""
+    sensors = dataclasses.replace(config.sim.sensors, flow_scale=1.0, height_lag_s=0.0)
+    return dataclasses.replace(config, sim=dataclasses.replace(config.sim, sensors=sensors))
+
+
 def test_navdata_reports_the_state_of_the_navdata_delay_ago_in_frame_d(config):
+    config = perfect_sensors(config)
     world = airborne_world(config, noise_scale=0.0, start_yaw_rad=0.7, reported_yaw_at_start_rad=0.2)
     world.pcmd(PilotCommand(hover=False, pitch=-0.4, roll=0.2, gaz=0.3, yaw=0.2))
     past = {}

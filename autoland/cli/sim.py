@@ -1,4 +1,10 @@
-"""`autoland sim`: serve a simulated AR.Drone 2.0 until Ctrl-C, for any AR.Drone client."""
+"""`autoland sim`: serve a simulated AR.Drone 2.0 until Ctrl-C, for any AR.Drone client.
+
+`autoland sim` is a group: with no sub-command it serves (the options below); sub-commands work on
+the flight model. `--profile P --seed N` serves the drone of trial N of `autoland trials --profile P`
+(run seed 0): its flight-model constants, start, delays, wind and calibration errors, so that one
+drawn drone can be flown in real time (docs/simulator.md).
+"""
 
 from __future__ import annotations
 
@@ -29,6 +35,25 @@ def touchdown_line(touchdown) -> str:
     )
 
 
+def profile_world_config(config, profile: str, trial: int):
+    """(world config, conditions) of trial `trial` of profile `profile` (run seed 0); a bad name is one line."""
+    from autoland.trials.randomise import profile_configs
+
+    try:
+        world_config, _station_config, conditions = profile_configs(config, profile, trial)
+    except KeyError as exc:
+        raise UserFacingError(str(exc.args[0])) from None
+    return world_config, conditions
+
+
+def flight_model_line(conditions) -> str:
+    """The drawn flight-model constants of a trial, one line (those the profile leaves at the default say so)."""
+    drawn = conditions.flight_model_dict()
+    if not drawn:
+        return "the configured flight model"
+    return ", ".join(f"{name} {value:g}" for name, value in drawn.items())
+
+
 class FlightEvents:
     """Turns the server's takeoff and touchdown lists into lines, each event once, in time order."""
 
@@ -44,7 +69,7 @@ class FlightEvents:
         return [line for _, line in sorted(events, key=lambda event: event[0])]
 
 
-@click.command("sim")
+@click.group("sim", invoke_without_command=True)
 @click.option("--host", default=None, help="Address to listen on [config server.host: 127.0.0.1].")
 @click.option(
     "--at-port", type=click.IntRange(0, 65535), default=None, help="AT commands, UDP [5556; 0 = any free port]."
@@ -52,16 +77,24 @@ class FlightEvents:
 @click.option("--navdata-port", type=click.IntRange(0, 65535), default=None, help="Navdata, UDP [5554].")
 @click.option("--video-port", type=click.IntRange(0, 65535), default=None, help="Video, TCP [5555].")
 @click.option("--config", "config_path", type=click.Path(dir_okay=False), help="User YAML merged onto the defaults.")
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the world's noise and wind.")
+@click.option("--seed", type=int, default=0, show_default=True,
+              help="Seed of the world's noise and wind; with --profile also the trial whose drone is served.")
+@click.option("--profile", default=None,
+              help="Serve the drone of trial SEED of `autoland trials --profile PROFILE` (e.g. field).")
+@click.pass_context
 def sim_command(
+    ctx: click.Context,
     host: str | None,
     at_port: int | None,
     navdata_port: int | None,
     video_port: int | None,
     config_path: str | None,
     seed: int,
+    profile: str | None,
 ) -> None:
     """Serve a simulated AR.Drone 2.0 (AT, navdata and video) until Ctrl-C."""
+    if ctx.invoked_subcommand is not None:
+        return  # a sub-command does its own work
     from autoland.params import load_config
     from autoland.sim.server import SimDroneServer
     from autoland.sim.world import SimWorld
@@ -70,6 +103,9 @@ def sim_command(
         config = load_config(config_path)
     except ConfigError as exc:
         raise UserFacingError(str(exc)) from None
+    if profile is not None:
+        config, conditions = profile_world_config(config, profile, seed)
+        click.echo(f"profile {profile}, trial {seed}: {flight_model_line(conditions)}")
     defaults = config.server
     host = defaults.host if host is None else host
     ports = {

@@ -16,17 +16,26 @@ RenderDetail = Literal["sensor", "stream"]
 
 @dataclass(frozen=True)
 class DynamicsParams:
-    """The identified AR.Drone model of tum_ardrone (Engel, Sturm & Cremers), first-order lags."""
+    """The flight model's constants (autoland/sim/flight_model.py), fitted to real AR.Drone 2.0 flights.
 
+    The tilt gain and the climb rate are the figures at the section's `euler_angle_max_rad` and
+    `control_vz_max_m_s`; AT*CONFIG values scale them (a PCMD is a fraction of the configured maxima).
+    """
+
+    # Command -> tilt: tilt = clip(gain * command, +-euler_angle_max), then a first-order lag.
+    tilt_gain_rad_per_unit: float = field(metadata={**POSITIVE, "max": 3.1416})  # small commands
     tilt_time_constant_s: float = field(metadata={**POSITIVE, "max": 3600})  # roll/pitch follow the command
+    # A PCMD received -> the loops answer (on top of scenario.command_delay_s, the link's).
+    command_dead_time_s: float = field(metadata={**NON_NEGATIVE, "max": 0.5})
     # horizontal speed follows the tilt force
     velocity_time_constant_s: float = field(metadata={**POSITIVE, "max": 3600})
     velocity_per_sin_tilt_m_s: float = field(metadata={**POSITIVE, "max": 100})  # steady speed per unit sin(tilt)
     yaw_rate_time_constant_s: float = field(metadata={**POSITIVE, "max": 3600})
+    climb_rate_per_gaz_m_s: float = field(metadata={**POSITIVE, "max": 100})  # vertical speed per unit gaz
     vertical_time_constant_s: float = field(metadata={**POSITIVE, "max": 3600})  # vertical speed follows gaz
-    # The firmware's own hover (PCMD flag 0): tilt against the optical-flow velocity, expressed as
-    # the braking force in units of the drag at that speed (closed loop tau = tau_v / (1 + gain)).
-    hover_brake_gain: float = field(metadata={**NON_NEGATIVE, "max": 1000})
+    # The firmware's own hover (PCMD flag 0): it tilts against the optical-flow velocity so that the
+    # true speed decays with this time constant (the flow's scale included).
+    hover_brake_time_constant_s: float = field(metadata={**POSITIVE, "max": 3600})
     # Internal integration step; a caller's step is split into pieces no longer than this.
     max_substep_s: float = field(metadata={"min": 0.0005, "max": 0.02})
 
@@ -41,8 +50,8 @@ class FlightParams:
     land_descent_speed_m_s: float = field(metadata={**POSITIVE, "max": 100})
     altitude_min_m: float = field(metadata={**NON_NEGATIVE, "max": 100})  # gaz < 0 descends no lower
     altitude_max_m: float = field(metadata={**POSITIVE, "max": 100})  # control:altitude_max
-    # The firmware's altitude loop (own hover, end of takeoff, altitude limits): climb rate per
-    # metre of height error.
+    # The firmware's altitude loop (own hover, gaz released with flag 1, end of takeoff, altitude
+    # limits): climb rate per metre of height error.
     altitude_hold_gain_1_s: float = field(metadata={**POSITIVE, "max": 1000})
     ground_effect_height_m: float = field(metadata={**NON_NEGATIVE, "max": 100})
     ground_effect_lift_m_s: float = field(metadata={**NON_NEGATIVE, "max": 100})  # cushion on the floor itself
@@ -57,17 +66,27 @@ class FlightParams:
 
 @dataclass(frozen=True)
 class SensorParams:
-    """What the firmware measures and reports; every noise here is multiplied by scenario.noise_scale."""
+    """What the firmware measures and reports.
+
+    scenario.noise_scale multiplies every noise, bias, random spread and outlier size here; the flow
+    scale's mean, the ultrasound lag and the known drift offset are the drone's, not noise.
+    """
 
     flow_noise_m_s: float = field(metadata={**NON_NEGATIVE, "max": 100})  # white, per sample and axis
     flow_bias_m_s: float = field(metadata={**NON_NEGATIVE, "max": 100})  # std of the per-flight bias per axis
     flow_bias_walk_m_s_sqrt_s: float = field(metadata={**NON_NEGATIVE, "max": 10})  # its random walk
-    flow_scale_error: float = field(metadata={**NON_NEGATIVE, "max": 1})  # std of the per-flight scale error
+    flow_scale: float = field(metadata={**POSITIVE, "max": 2})  # mean velocity reading / true velocity
+    flow_scale_error: float = field(metadata={**NON_NEGATIVE, "max": 1})  # relative std of its per-flight spread
     height_noise_m: float = field(metadata={**NON_NEGATIVE, "max": 100})  # ultrasound, white
+    height_lag_s: float = field(metadata={**NON_NEGATIVE, "max": 1})  # ultrasound: first-order lag of the reading
+    height_outlier_fraction: float = field(metadata=FRACTION)  # of the ultrasound readings
+    height_outlier_m: float = field(metadata={**NON_NEGATIVE, "max": 10})  # std of an outlier's offset
     ground_effect_noise_factor: float = field(metadata={"min": 1, "max": 100})  # sensor noise on the floor itself
     attitude_noise_rad: float = field(metadata={**NON_NEGATIVE, "max": 3.1416})  # reported roll/pitch, white
     yaw_noise_rad: float = field(metadata={**NON_NEGATIVE, "max": 3.1416})
     yaw_drift_rad_s: float = field(metadata={**NON_NEGATIVE, "max": 10})  # std of the per-flight gyro drift rate
+    # A known part of the drift rate (not scaled by noise_scale): a trial profile fixes one drone's.
+    yaw_drift_offset_rad_s: float = field(metadata={"min": -10, "max": 10})
     trim_error_rad: float = field(metadata={**NON_NEGATIVE, "max": 3.1416})  # std of the level error FTRIM removes
     battery_flying_drain_pct_s: float = field(metadata={**NON_NEGATIVE, "max": 100})
     battery_idle_drain_pct_s: float = field(metadata={**NON_NEGATIVE, "max": 100})

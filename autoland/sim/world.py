@@ -21,6 +21,7 @@ import numpy as np
 
 from autoland.ardrone.states import CtrlState, DroneState
 from autoland.frames import ground_from_body, wrap_angle
+from autoland.sim.flight_model import GAZ_RELEASED, FlightModel, FlightState
 from autoland.sim.params import ScenarioParams, SimParams
 from autoland.sim.render import FloorRenderer
 from autoland.types import FlightAction, PilotCommand
@@ -52,10 +53,12 @@ _HISTORY_MAX_SAMPLES = 8192  # hard bound whatever the caller's step
 _PENDING_MAX = 1024  # commands in flight; at the 30 ms AT cadence a 0.1 s delay holds ~4
 _CONFIG_MAX_KEYS = 256
 _TAKEOFF_DONE_M = 0.05  # takeoff hands over to the hover's altitude hold this close to the top
-_N_NORMALS = 13  # per substep, always the same count: the random stream stays aligned
+_N_NORMALS = 15  # per substep, always the same count: the random stream stays aligned
 # An ultrasound glitch lasts one reading of the sensor, which measures at 25 Hz (Bristeau et al.
 # 2011, "The navigation and control technology inside the AR.Drone micro UAV").
 _GLITCH_HOLD_S = 0.04
+# An ultrasound outlier lasts one altitude update of the navdata, ~92 Hz (TUD's real flights).
+_OUTLIER_HOLD_S = 1.0 / 92.0
 
 
 class Mode(Enum):
@@ -208,6 +211,7 @@ class SimWorld:
         self.euler_angle_max_rad = p.euler_angle_max_rad
         self.control_vz_max_m_s = p.control_vz_max_m_s
         self.control_yaw_rad_s = p.control_yaw_rad_s
+        self._model = FlightModel.from_sim_params(p)
         self.altitude_max_m = p.flight.altitude_max_m
         self.altitude_min_m = p.flight.altitude_min_m
         self.video_channel = 0
@@ -216,16 +220,13 @@ class SimWorld:
 
         sc = self.scenario
         self._t = 0.0
-        self._x, self._y, self._z = (float(v) for v in sc.start_position_g_m)
-        self._vx = self._vy = self._vz = 0.0
-        self._roll = self._pitch = 0.0
-        self._yaw = float(sc.start_yaw_rad)
-        self._yaw_rate = 0.0
-        self._mode = Mode.LANDED if self._z <= 0.0 else Mode.HOVERING
+        x0, y0, z0 = (float(v) for v in sc.start_position_g_m)
+        self._s = FlightState(x=x0, y=y0, z=z0, yaw=float(sc.start_yaw_rad))
+        self._mode = Mode.LANDED if self._s.z <= 0.0 else Mode.HOVERING
         self._motors = self._mode is not Mode.LANDED
         self._emergency = False
         self._takeoff_t = 0.0
-        self._hold_height_m = self._z  # the own hover's altitude reference
+        self._hold_height_m = self._s.z  # the altitude loop's reference (own hover, gaz released)
         self._pcmd = PilotCommand.hovering()
         self._battery = float(sc.start_battery_pct)
         self._gust = [0.0, 0.0]
@@ -234,13 +235,21 @@ class SimWorld:
         s, k = self._sensors, sc.noise_scale
         draws = self._rng.standard_normal(8).tolist()
         self._flow_bias = [k * s.flow_bias_m_s * draws[0], k * s.flow_bias_m_s * draws[1]]
-        self._flow_scale = [1.0 + k * s.flow_scale_error * draws[2], 1.0 + k * s.flow_scale_error * draws[3]]
-        self._yaw_drift_rate = k * s.yaw_drift_rad_s * draws[4]
+        self._flow_scale = [
+            s.flow_scale * (1.0 + k * s.flow_scale_error * draws[2]),
+            s.flow_scale * (1.0 + k * s.flow_scale_error * draws[3]),
+        ]
+        self._yaw_drift_rate = s.yaw_drift_offset_rad_s + k * s.yaw_drift_rad_s * draws[4]
         self._trim = [k * s.trim_error_rad * draws[5], k * s.trim_error_rad * draws[6]]  # roll, pitch
         self._yaw_drift = 0.0
         self._flow_meas = (0.0, 0.0, 0.0)  # body FLU, what the firmware's hover loop sees
+        self._height_lagged = self._s.z  # the ultrasound's reading before noise (first-order lag)
+        self._outlier_until_t = -math.inf
+        self._outlier_offset_m = 0.0
+        self.height_outliers = 0
 
         self._pending: deque = deque()
+        self._pending_pcmd: deque = deque()  # PCMDs wait the firmware's dead time on top
         self.commands_dropped = 0
         self.touchdowns: list[Touchdown] = []
         self.takeoffs: list[float] = []  # times the motors started for a takeoff
@@ -253,7 +262,7 @@ class SimWorld:
         self.set_sensor_faults(
             getattr(faults, "altitude_glitch_every_s", 0.0), getattr(faults, "altitude_glitch_m", 0.0)
         )
-        longest = max(sc.command_delay_s, sc.navdata_delay_s, sc.video_delay_s)
+        longest = max(sc.command_delay_s + self._dyn.command_dead_time_s, sc.navdata_delay_s, sc.video_delay_s)
         self._history_s = longest + _HISTORY_MARGIN_S
         self._history: deque[_Sample] = deque(maxlen=_HISTORY_MAX_SAMPLES)
         self._record_sample(self._rng.standard_normal(_N_NORMALS).tolist())
@@ -277,8 +286,9 @@ class SimWorld:
         self._apply_due()
         while self._t < t_end:
             t_next = min(t_end, self._t + max_h)
-            if self._pending and self._pending[0][0] < t_next:
-                t_next = self._pending[0][0]  # > now: due commands were applied; split the step there
+            for queue in (self._pending, self._pending_pcmd):
+                if queue and queue[0][0] < t_next:
+                    t_next = queue[0][0]  # > now: due commands were applied; split the step there
             h = t_next - self._t
             normals = self._rng.standard_normal(_N_NORMALS).tolist()
             self._integrate(h, normals)
@@ -342,6 +352,7 @@ class SimWorld:
                 self.altitude_max_m = si
             else:
                 self.altitude_min_m = si
+            self._model = self.flight_model_now()
         elif key == "video:video_channel":
             if text not in ("0", "1"):
                 return False
@@ -353,6 +364,20 @@ class SimWorld:
             return False
         self.config_values[key] = text
         return True
+
+    def flight_model_now(self) -> FlightModel:
+        """The flight model as the drone flies now: the configured constants under the configuration
+        values AT*CONFIG left (control:euler_angle_max, control_vz_max, control_yaw)."""
+        return FlightModel.from_sim_params(
+            self.params,
+            euler_angle_max_rad=self.euler_angle_max_rad,
+            control_vz_max_m_s=self.control_vz_max_m_s,
+            control_yaw_rad_s=self.control_yaw_rad_s,
+        )
+
+    @property
+    def flight_model(self) -> FlightModel:
+        return self._model
 
     def set_sensor_faults(self, altitude_glitch_every_s: float, altitude_glitch_m: float) -> None:
         """Ultrasound glitches: from now on, every `altitude_glitch_every_s` of simulated time (0 = never)
@@ -370,27 +395,33 @@ class SimWorld:
         """The firmware restarts: motors off at once (airborne, the drone falls), commands in flight
         lost, the emergency cleared; it comes back landed. The flight model and sensors go on."""
         self._pending.clear()
+        self._pending_pcmd.clear()
         self._pcmd = PilotCommand.hovering()
         self._motors = False
         self._emergency = False
         self._mode = Mode.LANDED
-        self._yaw_rate = 0.0
+        self._s.yaw_rate = 0.0
         self._unpowered_cause = "restart"
         self.video_channel = 0
         self.reboots += 1
 
     def _queue(self, kind: str, payload) -> None:
-        if len(self._pending) >= _PENDING_MAX:
-            self._pending.popleft()
+        delay = self.scenario.command_delay_s
+        queue = self._pending
+        if kind == "pcmd":  # the loops answer a PCMD the firmware's dead time after it arrives
+            delay += self._dyn.command_dead_time_s
+            queue = self._pending_pcmd
+        if len(queue) >= _PENDING_MAX:
+            queue.popleft()
             self.commands_dropped += 1
-        self._pending.append((self._t + self.scenario.command_delay_s, kind, payload))
+        queue.append((self._t + delay, kind, payload))
 
     def _apply_due(self) -> None:
+        while self._pending_pcmd and self._pending_pcmd[0][0] <= self._t:
+            self._apply_pcmd(self._pending_pcmd.popleft()[2])
         while self._pending and self._pending[0][0] <= self._t:
             _, kind, payload = self._pending.popleft()
-            if kind == "pcmd":
-                self._apply_pcmd(payload)
-            elif kind == "action":
+            if kind == "action":
                 self._apply_action(payload)
             elif kind == "ftrim":
                 if self._mode is Mode.LANDED:
@@ -398,26 +429,31 @@ class SimWorld:
                     self.flat_trims += 1
 
     def _apply_pcmd(self, command: PilotCommand) -> None:
+        previous = self._pcmd
         self._pcmd = command
         if self._mode in (Mode.FLYING, Mode.HOVERING):
+            was_flying = self._mode is Mode.FLYING
             self._enter(Mode.HOVERING if command.hover else Mode.FLYING)
+            released = not command.hover and abs(command.gaz) <= GAZ_RELEASED
+            if released and not (was_flying and abs(previous.gaz) <= GAZ_RELEASED):
+                self._hold_height_m = self._s.z  # gaz released (flag 1): the firmware holds this altitude
 
     def _enter(self, mode: Mode) -> None:
         if mode is Mode.HOVERING and self._mode is not Mode.HOVERING:
-            self._hold_height_m = self._z
+            self._hold_height_m = self._s.z
         self._mode = mode
 
     def _apply_action(self, action: FlightAction) -> None:
         mode = self._mode
         if action is FlightAction.TAKEOFF:
-            if mode is Mode.LANDED and self._z <= 0.0 and self._battery >= self._sensors.battery_low_pct:
+            if mode is Mode.LANDED and self._s.z <= 0.0 and self._battery >= self._sensors.battery_low_pct:
                 self._mode, self._motors, self._takeoff_t = Mode.TAKING_OFF, True, self._t
                 self.takeoffs.append(self._t)
             elif mode is Mode.LANDING:
                 self._enter(Mode.HOVERING)  # the start bit set again while landing: stay up
         elif action is FlightAction.LAND:
             if mode in (Mode.FLYING, Mode.HOVERING, Mode.TAKING_OFF):
-                if mode is Mode.TAKING_OFF and self._z <= 0.0:
+                if mode is Mode.TAKING_OFF and self._s.z <= 0.0:
                     self._mode, self._motors = Mode.LANDED, False  # still spinning up: just stop
                 else:
                     self._mode = Mode.LANDING
@@ -426,13 +462,13 @@ class SimWorld:
                 self._mode, self._motors, self._emergency = Mode.EMERGENCY, False, True
                 self._unpowered_cause = "emergency"
         elif action is FlightAction.RESET_EMERGENCY:
-            if mode is Mode.EMERGENCY and self._z <= 0.0:
+            if mode is Mode.EMERGENCY and self._s.z <= 0.0:
                 self._mode, self._emergency = Mode.LANDED, False
 
     # -- dynamics ---------------------------------------------------------------------------------
 
     def _integrate(self, h: float, n: list) -> None:
-        d, fl, sc = self._dyn, self._flight, self.scenario
+        fl, sc = self._flight, self.scenario
         # Air velocity: mean wind plus Ornstein-Uhlenbeck gusts.
         if sc.gust_std_m_s > 0.0:
             a = h / sc.gust_time_constant_s
@@ -449,115 +485,90 @@ class SimWorld:
         if mode is Mode.TAKING_OFF and self._t - self._takeoff_t < fl.takeoff_spinup_s:
             return  # motors spinning up on the floor
 
-        # Targets of the firmware's inner loops.
-        emax = self.euler_angle_max_rad
+        # Targets of the firmware's inner loops (autoland/sim/flight_model.py).
+        m = self._model
+        z = self._s.z
         if mode is Mode.FLYING:
             c = self._pcmd
-            roll_t = _clip1(c.roll) * emax
-            pitch_t = -_clip1(c.pitch) * emax  # PCMD pitch < 0 = nose down = FLU pitch > 0
-            yaw_rate_t = -_clip1(c.yaw) * self.control_yaw_rad_s  # PCMD yaw > 0 = clockwise
-            vz_t = _clip1(c.gaz) * self.control_vz_max_m_s
+            roll_t, pitch_t = m.attitude_targets(c.roll, c.pitch)
+            yaw_rate_t = m.yaw_rate_target_rad_s(c.yaw)
+            vz_t = m.vertical_target_m_s(c.gaz, z, self._hold_height_m)
         else:
             # Own hover: tilt against the measured velocity (it brakes to what it *measures* as rest).
-            k = d.hover_brake_gain / d.velocity_per_sin_tilt_m_s
-            smax = math.sin(emax)
-            fx, fy, _ = self._flow_meas
-            pitch_t = math.asin(max(-smax, min(smax, -k * fx)))
-            roll_t = math.asin(max(-smax, min(smax, k * fy)))
+            roll_t, pitch_t = m.hover_attitude_targets(self._flow_meas[0], self._flow_meas[1])
             yaw_rate_t = 0.0
             if mode is Mode.TAKING_OFF:
-                vz_t = min(fl.takeoff_climb_speed_m_s, fl.altitude_hold_gain_1_s * (fl.takeoff_height_m - self._z))
+                vz_t = min(fl.takeoff_climb_speed_m_s, fl.altitude_hold_gain_1_s * (fl.takeoff_height_m - z))
             elif mode is Mode.LANDING:
                 vz_t = -fl.land_descent_speed_m_s
             else:
-                vz_t = fl.altitude_hold_gain_1_s * (self._hold_height_m - self._z)
+                vz_t = fl.altitude_hold_gain_1_s * (self._hold_height_m - z)
+        # Near-ground effect (paper, section 4.4): a cushion under descents and random slip.
+        ge = 0.0
+        if fl.ground_effect_height_m > 0.0 and z < fl.ground_effect_height_m:
+            ge = 1.0 - max(z, 0.0) / fl.ground_effect_height_m
+            if vz_t < 0.0:
+                vz_t = min(0.0, vz_t + fl.ground_effect_lift_m_s * ge)
+        # The altitude limits are the firmware's closed loop on the ultrasound: they hold through the cushion.
         if mode in (Mode.FLYING, Mode.HOVERING):
-            vz_t = min(vz_t, fl.altitude_hold_gain_1_s * (self.altitude_max_m - self._z))
-            vz_t = max(vz_t, fl.altitude_hold_gain_1_s * (self.altitude_min_m - self._z))
+            vz_t = min(vz_t, fl.altitude_hold_gain_1_s * (self.altitude_max_m - z))
+            vz_t = max(vz_t, fl.altitude_hold_gain_1_s * (self.altitude_min_m - z))
         # The drone levels its *estimated* attitude: an untrimmed IMU flies tilted by the trim error.
         roll_t += self._trim[0]
         pitch_t += self._trim[1]
 
-        # Near-ground effect (paper, section 4.4): a cushion under descents and random slip.
-        ge = 0.0
-        if fl.ground_effect_height_m > 0.0 and self._z < fl.ground_effect_height_m:
-            ge = 1.0 - max(self._z, 0.0) / fl.ground_effect_height_m
-            if vz_t < 0.0:
-                vz_t = min(0.0, vz_t + fl.ground_effect_lift_m_s * ge)
-
-        a_tilt = 1.0 - math.exp(-h / d.tilt_time_constant_s)
-        self._roll += (roll_t - self._roll) * a_tilt
-        self._pitch += (pitch_t - self._pitch) * a_tilt
-        self._yaw_rate += (yaw_rate_t - self._yaw_rate) * (1.0 - math.exp(-h / d.yaw_rate_time_constant_s))
-        self._yaw = wrap_angle(self._yaw + self._yaw_rate * h)
-
-        # Horizontal: thrust direction's horizontal part drives, drag is against the air.
-        cr, sr = math.cos(self._roll), math.sin(self._roll)
-        sp = math.sin(self._pitch)
-        cy, sy = math.cos(self._yaw), math.sin(self._yaw)
-        force_x = cy * sp * cr + sy * sr
-        force_y = sy * sp * cr - cy * sr
-        a_v = 1.0 - math.exp(-h / d.velocity_time_constant_s)
-        vx0, vy0, vz0 = self._vx, self._vy, self._vz
-        gain = d.velocity_per_sin_tilt_m_s
-        self._vx += (gain * force_x - (vx0 - wind_x)) * a_v
-        self._vy += (gain * force_y - (vy0 - wind_y)) * a_v
-        if ge > 0.0 and fl.ground_effect_turbulence_m_s_sqrt_s > 0.0 and self._z > 0.0:
+        m.advance(self._s, roll_t, pitch_t, yaw_rate_t, vz_t, (wind_x, wind_y), h)
+        if ge > 0.0 and fl.ground_effect_turbulence_m_s_sqrt_s > 0.0 and self._s.z > 0.0:
             kick = fl.ground_effect_turbulence_m_s_sqrt_s * ge * math.sqrt(h)
-            self._vx += kick * n[11]
-            self._vy += kick * n[12]
-        self._vz += (vz_t - vz0) * (1.0 - math.exp(-h / d.vertical_time_constant_s))
+            self._s.vx += kick * n[11]
+            self._s.vy += kick * n[12]
 
-        self._x += 0.5 * (vx0 + self._vx) * h
-        self._y += 0.5 * (vy0 + self._vy) * h
-        self._z += 0.5 * (vz0 + self._vz) * h
-
-        if mode is Mode.TAKING_OFF and self._z >= fl.takeoff_height_m - _TAKEOFF_DONE_M:
+        if mode is Mode.TAKING_OFF and self._s.z >= fl.takeoff_height_m - _TAKEOFF_DONE_M:
             self._enter(Mode.HOVERING if self._pcmd.hover else Mode.FLYING)
             self._hold_height_m = fl.takeoff_height_m
-        if self._z <= 0.0:
-            if mode is Mode.TAKING_OFF and self._vz >= 0.0:
-                self._z = 0.0  # lifting off
+        if self._s.z <= 0.0:
+            if mode is Mode.TAKING_OFF and self._s.vz >= 0.0:
+                self._s.z = 0.0  # lifting off
             else:
                 self._touch_down("land" if mode is Mode.LANDING else "contact", h)
 
     def _integrate_unpowered(self, h: float, wind_x: float, wind_y: float) -> None:
-        if self._z <= 0.0:
-            self._z = 0.0
-            self._vx = self._vy = self._vz = 0.0
+        if self._s.z <= 0.0:
+            self._s.z = 0.0
+            self._s.vx = self._s.vy = self._s.vz = 0.0
             return
         a_v = 1.0 - math.exp(-h / self._dyn.velocity_time_constant_s)
-        vx0, vy0, vz0 = self._vx, self._vy, self._vz
-        self._vx += (wind_x - vx0) * a_v
-        self._vy += (wind_y - vy0) * a_v
-        self._vz -= self._flight.gravity_m_s2 * h
-        self._x += 0.5 * (vx0 + self._vx) * h
-        self._y += 0.5 * (vy0 + self._vy) * h
-        self._z += 0.5 * (vz0 + self._vz) * h
-        if self._z <= 0.0:
+        vx0, vy0, vz0 = self._s.vx, self._s.vy, self._s.vz
+        self._s.vx += (wind_x - vx0) * a_v
+        self._s.vy += (wind_y - vy0) * a_v
+        self._s.vz -= self._flight.gravity_m_s2 * h
+        self._s.x += 0.5 * (vx0 + self._s.vx) * h
+        self._s.y += 0.5 * (vy0 + self._s.vy) * h
+        self._s.z += 0.5 * (vz0 + self._s.vz) * h
+        if self._s.z <= 0.0:
             self._touch_down(self._unpowered_cause, h)
 
     def _touch_down(self, cause: str, h: float) -> None:
         # Back up to the contact point along the last step's velocity (linear, the step is short).
         back = 0.0
-        if self._vz < 0.0:
-            back = min(h, self._z / self._vz)  # >= 0 seconds before the end of this substep
-            self._x -= self._vx * back
-            self._y -= self._vy * back
-        self._z = 0.0
+        if self._s.vz < 0.0:
+            back = min(h, self._s.z / self._s.vz)  # >= 0 seconds before the end of this substep
+            self._s.x -= self._s.vx * back
+            self._s.y -= self._s.vy * back
+        self._s.z = 0.0
         self.touchdowns.append(
             Touchdown(
                 t_s=self._t + h - back,
-                position_g_m=np.array([self._x, self._y, 0.0]),
-                yaw_rad=self._yaw,
-                descent_speed_m_s=max(0.0, -self._vz),
-                horizontal_speed_m_s=math.hypot(self._vx, self._vy),
+                position_g_m=np.array([self._s.x, self._s.y, 0.0]),
+                yaw_rad=self._s.yaw,
+                descent_speed_m_s=max(0.0, -self._s.vz),
+                horizontal_speed_m_s=math.hypot(self._s.vx, self._s.vy),
                 cause=cause,
             )
         )
-        self._vx = self._vy = self._vz = 0.0
-        self._roll = self._pitch = 0.0
-        self._yaw_rate = 0.0
+        self._s.vx = self._s.vy = self._s.vz = 0.0
+        self._s.roll = self._s.pitch = 0.0
+        self._s.yaw_rate = 0.0
         self._motors = False
         if self._mode is not Mode.EMERGENCY:
             self._mode = Mode.LANDED
@@ -566,6 +577,18 @@ class SimWorld:
 
     def _sense(self, h: float, n: list) -> None:
         s, k = self._sensors, self.scenario.noise_scale
+        # The ultrasound reading lags the height (first-order); outliers start at random.
+        if s.height_lag_s > 0.0:
+            self._height_lagged += (self._s.z - self._height_lagged) * (1.0 - math.exp(-h / s.height_lag_s))
+        else:
+            self._height_lagged = self._s.z
+        if s.height_outlier_fraction > 0.0 and self._t >= self._outlier_until_t and self._s.z > 0.0:
+            # A Poisson start rate that puts the given fraction of readings in an outlier.
+            p_start = 1.0 - math.exp(-h * s.height_outlier_fraction / _OUTLIER_HOLD_S)
+            if 0.5 * (1.0 + math.erf(n[13] / math.sqrt(2.0))) < p_start:
+                self._outlier_until_t = self._t + _OUTLIER_HOLD_S
+                self._outlier_offset_m = k * s.height_outlier_m * n[14]
+                self.height_outliers += 1
         walk = k * s.flow_bias_walk_m_s_sqrt_s * math.sqrt(h)
         self._flow_bias[0] += walk * n[0]
         self._flow_bias[1] += walk * n[1]
@@ -578,17 +601,20 @@ class SimWorld:
     def _record_sample(self, n: list) -> None:
         s, k = self._sensors, self.scenario.noise_scale
         fl = self._flight
-        airborne = self._z > 0.0
+        airborne = self._s.z > 0.0
         near = 1.0
-        if fl.ground_effect_height_m > 0.0 and self._z < fl.ground_effect_height_m:
+        if fl.ground_effect_height_m > 0.0 and self._s.z < fl.ground_effect_height_m:
             near = s.ground_effect_noise_factor
         if airborne:
-            bx, by, bz = _body_from_ground(self._vx, self._vy, self._vz, self._roll, self._pitch, self._yaw)
+            bx, by, bz = _body_from_ground(self._s.vx, self._s.vy, self._s.vz, self._s.roll, self._s.pitch, self._s.yaw)
             noise = k * s.flow_noise_m_s * near
             fx = self._flow_scale[0] * bx + self._flow_bias[0] + noise * n[2]
             fy = self._flow_scale[1] * by + self._flow_bias[1] + noise * n[3]
             fz = bz + noise * n[4]
-            height = max(0.0, self._z + k * s.height_noise_m * near * n[5])
+            height = self._height_lagged + k * s.height_noise_m * near * n[5]
+            if self._t < self._outlier_until_t:
+                height += self._outlier_offset_m
+            height = max(0.0, height)
         else:
             fx = fy = fz = 0.0
             height = 0.0
@@ -602,10 +628,10 @@ class SimWorld:
             height = self._glitch_m  # one reading of a spurious echo
         self._flow_meas = (fx, fy, fz)
         # The IMU's attitude is off by the trim error (it believes level when it is not).
-        roll_m = self._roll - self._trim[0] + k * s.attitude_noise_rad * n[6]
-        pitch_m = self._pitch - self._trim[1] + k * s.attitude_noise_rad * n[7]
+        roll_m = self._s.roll - self._trim[0] + k * s.attitude_noise_rad * n[6]
+        pitch_m = self._s.pitch - self._trim[1] + k * s.attitude_noise_rad * n[7]
         yaw_m = wrap_angle(
-            self._yaw - self.scenario.start_yaw_rad + self.scenario.reported_yaw_at_start_rad
+            self._s.yaw - self.scenario.start_yaw_rad + self.scenario.reported_yaw_at_start_rad
             + self._yaw_drift + k * s.yaw_noise_rad * n[8]
         )
         report = NavdataReport(
@@ -623,8 +649,8 @@ class SimWorld:
             vy_m_s=-fy,
             vz_m_s=-fz,
         )
-        history = self._history
-        history.append(_Sample(self._t, self._x, self._y, self._z, self._roll, self._pitch, self._yaw, report))
+        history, st = self._history, self._s
+        history.append(_Sample(self._t, st.x, st.y, st.z, st.roll, st.pitch, st.yaw, report))
         horizon = self._t - self._history_s
         while len(history) > 2 and history[1].t <= horizon:
             history.popleft()
@@ -646,16 +672,16 @@ class SimWorld:
         sc = self.scenario
         return SimTruth(
             t_s=self._t,
-            position_g_m=np.array([self._x, self._y, self._z]),
-            velocity_g_m_s=np.array([self._vx, self._vy, self._vz]),
-            roll_rad=self._roll,
-            pitch_rad=self._pitch,
-            yaw_rad=self._yaw,
-            yaw_rate_rad_s=self._yaw_rate,
+            position_g_m=np.array([self._s.x, self._s.y, self._s.z]),
+            velocity_g_m_s=np.array([self._s.vx, self._s.vy, self._s.vz]),
+            roll_rad=self._s.roll,
+            pitch_rad=self._s.pitch,
+            yaw_rad=self._s.yaw,
+            yaw_rate_rad_s=self._s.yaw_rate,
             mode=self._mode,
             ctrl_state_major=_MAJOR[self._mode],
             motors_on=self._motors,
-            airborne=self._z > 0.0,
+            airborne=self._s.z > 0.0,
             emergency=self._emergency,
             battery_pct=self._battery,
             wind_g_m_s=np.array([sc.wind_mean_g_m_s[0] + self._gust[0], sc.wind_mean_g_m_s[1] + self._gust[1]]),
@@ -728,10 +754,6 @@ class SimWorld:
     def with_scenario(self, **changes) -> Scenario:
         """This world's scenario with some fields changed (for building another world)."""
         return replace(self.scenario, **changes)
-
-
-def _clip1(value: float) -> float:
-    return max(-1.0, min(1.0, value))
 
 
 def _body_from_ground(

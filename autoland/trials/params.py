@@ -13,6 +13,16 @@ from autoland.config import NON_NEGATIVE, POSITIVE
 
 _DELAY = {"min": 0, "max": 0.5}  # each delay stays below the world's 1 s bound with jitter added
 
+# The flight-model constants a profile may draw per trial (sim.dynamics / sim.sensors keys). A profile
+# that leaves one out (None) flies the configured `sim:` value; one it draws is the world's exactly
+# (that constant's own per-flight spread in the world is switched off), so a trial's record carries
+# the drone's true constants.
+FLIGHT_MODEL_KEYS = (
+    "tilt_gain_rad_per_unit", "tilt_time_constant_s", "command_dead_time_s", "velocity_per_sin_tilt_m_s",
+    "velocity_time_constant_s", "climb_rate_per_gaz_m_s", "hover_brake_time_constant_s", "flow_scale",
+    "yaw_drift_rad_s",
+)
+
 
 @dataclass(frozen=True)
 class TrialProfile:
@@ -47,9 +57,23 @@ class TrialProfile:
     mount_tilt_error_rad: tuple[float, float] = field(metadata={"min": -0.2, "max": 0.2})  # roll and pitch, each
     # Marker print-size error: true size = configured size x (1 + error).
     marker_size_error: tuple[float, float] = field(metadata={"min": -0.5, "max": 0.5})
+    # The drone itself (docs/simulator.md has each constant's real spread); None = the sim default.
+    tilt_gain_rad_per_unit: tuple[float, float] | None = field(default=None, metadata={**POSITIVE, "max": 3.1416})
+    tilt_time_constant_s: tuple[float, float] | None = field(default=None, metadata={**POSITIVE, "max": 10})
+    # The firmware's dead time, on top of command_delay_s (the link's).
+    command_dead_time_s: tuple[float, float] | None = field(default=None, metadata={**NON_NEGATIVE, "max": 0.5})
+    velocity_per_sin_tilt_m_s: tuple[float, float] | None = field(default=None, metadata={**POSITIVE, "max": 100})
+    velocity_time_constant_s: tuple[float, float] | None = field(default=None, metadata={**POSITIVE, "max": 100})
+    climb_rate_per_gaz_m_s: tuple[float, float] | None = field(default=None, metadata={**POSITIVE, "max": 100})
+    hover_brake_time_constant_s: tuple[float, float] | None = field(default=None, metadata={**POSITIVE, "max": 100})
+    flow_scale: tuple[float, float] | None = field(default=None, metadata={**POSITIVE, "max": 2})
+    # The gyro's heading drift rate, signed (rad/s).
+    yaw_drift_rad_s: tuple[float, float] | None = field(default=None, metadata={"min": -1, "max": 1})
 
     def validate(self) -> str | None:
         for f in dataclasses.fields(self):
+            if getattr(self, f.name) is None:
+                continue
             low, high = getattr(self, f.name)
             if low > high:
                 return f"{f.name}: inverted range [{low:g}, {high:g}] (low must be <= high)"

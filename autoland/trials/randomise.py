@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from autoland.trials.params import TrialProfile
+from autoland.trials.params import FLIGHT_MODEL_KEYS, TrialProfile
 from autoland.vision.camera import CameraModel
 
 if TYPE_CHECKING:
@@ -63,6 +63,16 @@ class TrialConditions:
     principal_point_error_px: tuple[float, float]  # cx, cy
     mount_tilt_error_rad: tuple[float, float]  # roll, pitch
     marker_size_error: float
+    # The drone's flight-model constants (trials.params.FLIGHT_MODEL_KEYS); None = the sim default.
+    tilt_gain_rad_per_unit: float | None = None
+    tilt_time_constant_s: float | None = None
+    command_dead_time_s: float | None = None  # the firmware's, on top of command_delay_s
+    velocity_per_sin_tilt_m_s: float | None = None
+    velocity_time_constant_s: float | None = None
+    climb_rate_per_gaz_m_s: float | None = None
+    hover_brake_time_constant_s: float | None = None
+    flow_scale: float | None = None
+    yaw_drift_rad_s: float | None = None  # signed
 
     def to_dict(self) -> dict:
         out = {}
@@ -71,9 +81,13 @@ class TrialConditions:
             if isinstance(value, tuple):
                 value = [round(float(v), 6) for v in value]
             elif isinstance(value, float):
-                value = round(value, 6)
+                value = round(value, 6) if f.name != "yaw_drift_rad_s" else round(value, 8)
             out[f.name] = value
         return out
+
+    def flight_model_dict(self) -> dict[str, float]:
+        """The flight-model constants this trial drew (those left at the sim default are not in it)."""
+        return {name: getattr(self, name) for name in FLIGHT_MODEL_KEYS if getattr(self, name) is not None}
 
 
 def draw_conditions(profile: TrialProfile, seed: int, index: int) -> TrialConditions:
@@ -99,11 +113,53 @@ def draw_conditions(profile: TrialProfile, seed: int, index: int) -> TrialCondit
         name: (uniform(name), uniform(name))
         for name in ("focal_error", "principal_point_error_px", "mount_tilt_error_rad")
     }
+    # The drone, after everything else (so a profile without it draws the rest as before): one draw
+    # per constant whether the profile sets its range or not.
+    drone: dict[str, Any] = {}
+    for name in FLIGHT_MODEL_KEYS:
+        u = float(rng.uniform(0.0, 1.0))
+        bounds = getattr(profile, name)
+        drone[name] = None if bounds is None else float(bounds[0] + u * (bounds[1] - bounds[0]))
     return TrialConditions(
         index=int(index),
         wind_g_m_s=(wind_speed * math.cos(wind_direction), wind_speed * math.sin(wind_direction)),
         **values,
         **pairs,
+        **drone,
+    )
+
+
+def profile_configs(config: AutolandConfig, profile_name: str, index: int, seed: int = 0):
+    """(world_config, station_config, conditions) of trial `index` of `autoland trials --profile
+    profile_name --seed seed`: one drawn drone to fly in real time (`autoland sim`, `fly --sim`).
+
+    A KeyError names the profile and the known ones."""
+    profiles = config.trials.profiles
+    if profile_name not in profiles:
+        raise KeyError(f"unknown trials profile {profile_name!r} (known: {', '.join(sorted(profiles))})")
+    conditions = draw_conditions(profiles[profile_name], seed, index)
+    world_config, station_config = trial_configs(config, conditions)
+    return world_config, station_config, conditions
+
+
+def _drone_sim(sim, c: TrialConditions):
+    """The `sim:` section with the trial's drawn flight-model constants (the rest as configured)."""
+    dynamics_changes = {
+        name: getattr(c, name)
+        for name in ("tilt_gain_rad_per_unit", "tilt_time_constant_s", "command_dead_time_s",
+                     "velocity_per_sin_tilt_m_s", "velocity_time_constant_s", "climb_rate_per_gaz_m_s",
+                     "hover_brake_time_constant_s")
+        if getattr(c, name) is not None
+    }
+    sensor_changes: dict[str, float] = {}
+    if c.flow_scale is not None:  # exactly this scale on both axes
+        sensor_changes.update(flow_scale=c.flow_scale, flow_scale_error=0.0)
+    if c.yaw_drift_rad_s is not None:  # exactly this drift rate
+        sensor_changes.update(yaw_drift_rad_s=0.0, yaw_drift_offset_rad_s=c.yaw_drift_rad_s)
+    return dataclasses.replace(
+        sim,
+        dynamics=dataclasses.replace(sim.dynamics, **dynamics_changes),
+        sensors=dataclasses.replace(sim.sensors, **sensor_changes),
     )
 
 
@@ -133,7 +189,7 @@ def start_pose_g(conditions: TrialConditions) -> tuple[tuple[float, float, float
 def trial_configs(config: AutolandConfig, conditions: TrialConditions):
     """(world_config, station_config) for one trial.
 
-    The world's config carries the true camera, marker and scenario; the station's is the
+    The world's config carries the true camera, marker, scenario and drone; the station's is the
     configured one, except the operator's marker guess turned into the IMU's heading frame
     (the operator says "1 m ahead of the nose"; the IMU's x axis is its heading reading 0).
     """
@@ -149,7 +205,7 @@ def trial_configs(config: AutolandConfig, conditions: TrialConditions):
         mount_correction_rpy_rad=(roll + c.mount_tilt_error_rad[0], pitch + c.mount_tilt_error_rad[1], yaw),
     )
     true_marker = dataclasses.replace(config.marker, size_m=config.marker.size_m * (1.0 + c.marker_size_error))
-    sim = config.sim
+    sim = _drone_sim(config.sim, c)
     position, heading_g = start_pose_g(c)
     base = sim.scenario
     scenario = dataclasses.replace(
