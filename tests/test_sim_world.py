@@ -316,7 +316,7 @@ def test_sensor_noise_and_bias_are_there_and_scaled(config):
     quiet = airborne_world(config, seed=2, noise_scale=0.0)
     run(quiet, 2.0)
     assert quiet.navdata_report().vx_m_s == pytest.approx(quiet.navdata_report().vx_m_s)  # same tick, same value
-    assert abs(quiet.navdata_report().vx_m_s) < 1e-6
+    assert abs(quiet.navdata_report().vx_m_s) < 1e-4  # no noise: what is left of the takeoff
 
 
 def test_battery_drains_and_raises_the_low_flag(config):

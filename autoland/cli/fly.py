@@ -51,12 +51,13 @@ LINK_SCHEMES = ("udp", "sim", "replay")
 
 
 @contextlib.contextmanager
-def open_link(uri: str, config: AutolandConfig, *, sim_seed: int = 0):
+def open_link(uri: str, config: AutolandConfig, *, sim_seed: int = 0, world_config: AutolandConfig | None = None):
     """(link, server or None) for a drone named by a URI, started; closed on exit.
 
       udp://HOST            the drone at HOST on its standard ports (udp:// alone: link.host)
       sim://[?seed=N]       a simulated drone started here on loopback ephemeral ports, flown over
-                            real sockets in real time (the seed defaults to `sim_seed`)
+                            real sockets in real time (the seed defaults to `sim_seed`; the world
+                            is built from `world_config`, default `config`)
       replay://FLIGHT.mcap  a recorded flight played at its recorded speed (commands are logged)
     """
     from urllib.parse import parse_qs, urlsplit
@@ -88,7 +89,8 @@ def open_link(uri: str, config: AutolandConfig, *, sim_seed: int = 0):
             seed = int(seeds[-1]) if seeds else sim_seed
         except ValueError:
             raise UserFacingError(f"drone URI {uri!r}: the seed must be an integer") from None
-        server = SimDroneServer(SimWorld(config, seed), host="127.0.0.1", params=config.server)
+        world = SimWorld(world_config or config, seed)
+        server = SimDroneServer(world, host="127.0.0.1", params=config.server)
         server.start()
     try:
         if server is not None:
@@ -109,9 +111,25 @@ def open_link(uri: str, config: AutolandConfig, *, sim_seed: int = 0):
             server.stop()
 
 
-def _drone(config: AutolandConfig, sim: bool, host: str | None, sim_seed: int):
+def _drone(config: AutolandConfig, sim: bool, host: str | None, sim_seed: int, world_config=None):
     """(link, server or None): the real drone at `host`, or a simulated one started here."""
-    return open_link("sim://" if sim else f"udp://{host or config.link.host}", config, sim_seed=sim_seed)
+    return open_link("sim://" if sim else f"udp://{host or config.link.host}", config, sim_seed=sim_seed,
+                     world_config=world_config)
+
+
+def _profile_drone(config: AutolandConfig, profile: str | None, seed: int | None):
+    """(station config, world config or None) for --profile/--seed: trial SEED's drone of the trials
+    profile (autoland/cli/sim.py, profile_world_config); the station keeps its nominal assumptions."""
+    if profile is None:
+        return config, None
+    from autoland.cli import UserFacingError
+    from autoland.trials.randomise import profile_configs
+
+    try:
+        world_config, station_config, _ = profile_configs(config, profile, seed or 0)
+    except KeyError as exc:
+        raise UserFacingError(str(exc.args[0])) from None
+    return station_config, world_config
 
 
 def _open_recorder(config: AutolandConfig, options: dict):
@@ -159,8 +177,10 @@ def _sim_truth_line(server) -> str | None:
 @click.option("--record-dir", type=click.Path(file_okay=False),
               help="Record the flight to a timestamped .mcap here (default: record.directory, flights/).")
 @click.option("--no-record", is_flag=True, help="Do not record the flight.")
+@click.option("--profile", help="With --sim: the drone of trial SEED of `autoland trials --profile PROFILE`.")
+@click.option("--seed", type=int, help="With --sim: the world's seed (as --sim-seed), with --profile also the trial.")
 def fly(sim, host, config_path, strategy, marker_id, marker_size, dry_run, summary_json, sim_seed, record_dir,
-        no_record) -> None:
+        no_record, profile, seed) -> None:
     """Take off, find the marker, centre, align, descend and land on it."""
     from autoland.cli import UserFacingError
     from autoland.station.preflight import run_preflight
@@ -169,10 +189,13 @@ def fly(sim, host, config_path, strategy, marker_id, marker_size, dry_run, summa
 
     if sim and host:
         raise UserFacingError("--sim and --host exclude each other")
-    config = _load(config_path, strategy, marker_id, marker_size)
+    if (profile is not None or seed is not None) and not sim:
+        raise UserFacingError("--profile and --seed need --sim")
+    sim_seed = sim_seed if seed is None else seed
+    config, world_config = _profile_drone(_load(config_path, strategy, marker_id, marker_size), profile, seed)
     status = StatusLine(sys.stderr, tty_period_s=config.station.status_tty_period_s,
                         plain_period_s=config.station.status_plain_period_s)
-    with _drone(config, sim, host, sim_seed) as (link, server):
+    with _drone(config, sim, host, sim_seed, world_config) as (link, server):
         report = run_preflight(link, config)
         for line in report.lines():
             status.message(f"preflight: {line}")
@@ -185,7 +208,7 @@ def fly(sim, host, config_path, strategy, marker_id, marker_size, dry_run, summa
                 status.message(f"warning: flat trim failed: {exc}")
         recorder = _open_recorder(config, {
             "record_dir": record_dir, "no_record": no_record, "mode": "sim" if sim else "drone",
-            "drone": ({"simulated": True, "seed": sim_seed} if sim
+            "drone": ({"simulated": True, "seed": sim_seed, "profile": profile} if sim
                       else {"host": host or config.link.host, "known": False}),
         })
         if recorder is not None:

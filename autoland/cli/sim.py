@@ -130,12 +130,12 @@ def sim_command(
             f"{exc.strerror or exc}"
         ) from None
     bound = server.ports
-    click.echo(
-        f"simulated AR.Drone 2.0 on {host}: AT udp/{bound['at']}, navdata udp/{bound['navdata']}, "
-        f"video tcp/{bound['video']} (Ctrl-C to stop)"
-    )
     events = FlightEvents()
     try:
+        click.echo(
+            f"simulated AR.Drone 2.0 on {host}: AT udp/{bound['at']}, navdata udp/{bound['navdata']}, "
+            f"video tcp/{bound['video']} (Ctrl-C to stop)"
+        )
         while True:
             time.sleep(_POLL_S)
             for line in events.new_lines(server):
