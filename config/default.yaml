@@ -56,7 +56,7 @@ estimator:
   eq23_max_vision_age_s: 0.5       # chosen: an older vision height is no longer "the" vision height
   video_delay_s: 0.1               # protocol, section 3 (tum_ardrone: 75-120 ms)
   navdata_delay_s: 0.04            # protocol, section 3 (tum_ardrone: 40-70 ms)
-  command_delay_s: 0.1             # protocol, section 3 (tum_ardrone: control effect 100-120 ms)
+  command_delay_s: 0.2             # nominal drone: link 0.1 s + firmware dead time 0.1 s (sim.dynamics, docs/simulator.md)
   delay_compensation: true         # issue 4: late measurements fused at their capture time
   history_s: 1.0                   # chosen: 10x the video delay
   history_max_entries: 1024        # chosen: 1 s of 200 Hz navdata plus 30 fps fixes, bounded
@@ -74,17 +74,20 @@ control:
   climb_height_m: 1.3              # paper, section 5.2
   marker_guess_m: [1.0, 0.0]       # paper, Table 1 note: start 1 m from the marker
   # PID gains of the paper; output_limit and integral_limit (anti-windup) are ours.
-  approach: {kp: 0.4, ki: 0.001, kd: 0.01, output_limit: 0.25, integral_limit: 0.1}  # paper eq. 21
+  # paper eq. 21 kp and ki; kd and the limit ours, for the nominal drone's 27 deg/unit: the x, y limit 0.09
+  # (2.4 deg) and the damping keep the approach slow enough to stop with the marker in view (measured,
+  # seed 1000, 20 trials: 0.25 / kd 0.01 1 of 10 slicing, 0.12 / 0.4 15 of 20, 0.09 / 0.5 17 of 20)
+  approach: {kp: 0.3, ki: 0.001, kd: 0.5, output_limit: 0.09, integral_limit: 0.1}
   yaw: {kp: 0.5, ki: 0.001, kd: 0.001, output_limit: 0.8, integral_limit: 0.1}      # paper eq. 27
   descent: {kp: 0.5, ki: 0.01, kd: 0.001, output_limit: 0.5, integral_limit: 0.1}   # paper eq. 29
   cut_height_m: 0.15               # paper, section 4.4
   touchdown: cut                   # paper, section 4.4: motors off (or land: the drone's own)
-  command_delay_s: 0.1             # protocol, section 3 (tum_ardrone: control effect 100-120 ms)
+  command_delay_s: 0.2             # nominal drone: link 0.1 s + firmware dead time 0.1 s (sim.dynamics, docs/simulator.md)
   yaw_target_rad: 0.0              # paper eq. 25: nose along the marker's x_G axis
   descent_target_m: 0.0            # paper eq. 28: descend towards the floor
   phases:                          # Figures 8-9; timeouts and tolerances are ours
     takeoff_timeout_s: 10.0        # the drone's own takeoff takes about 4 s
-    climb_tolerance_m: 0.08
+    climb_tolerance_m: 0.15        # measured (seed 1000): the approach climbs on; a shorter CLIMB drifts less on the flow's bias
     climb_timeout_s: 10.0
     approach_timeout_s: 20.0
     approach_arrival_radius_m: 0.15
@@ -116,10 +119,10 @@ control:
     landed_timeout_s: 3.0
     mission_timeout_s: 120.0
   slicing:                         # paper eqs. 22 and 24, Figure 6; gains are ours (unpublished)
-    kp: 1.8                        # eq. 22, command per metre: a slice covers ~80 % of the error
+    kp: 0.5                        # eq. 22, command per metre: 1.8 x 12/27 = 0.8 overshot (dead time 0.2 s, braking 0.68 s); measured seed 1000
     kpt: 3.0                       # eq. 24, seconds per metre (measured: d = 1.56 f T^1.35 m)
-    min_command: 0.02
-    max_command: 0.25
+    min_command: 0.009             # 0.02 x 12/27 (same tilt)
+    max_command: 0.08              # 3 deg tilt on the nominal drone (0.25 x 12/27 = 0.11 overshot, seed 1000)
     min_move_s: 0.4
     max_move_s: 1.0
     axis_tolerance_m: 0.01
@@ -127,29 +130,31 @@ control:
     drift_horizon_s: 1.5           # ours: a halt lasts ~1.5 s; the own hover drifts meanwhile
     max_drift_m_s: 0.1
     halt_timeout_s: 4.0
-    descent_kp: 0.5                # eq. 22's proportional law while descending, plus damping
-    descent_kd: 0.5
-    descent_limit: 0.1
-    descent_ki: 0.25               # chosen: wind trim, ki/kp = 0.5 /s
-    trim_limit: 0.06               # chosen: a 10 cm/s draught needs ~0.03 (sin(0.03 * 12 deg) * 17.8 m/s)
+    descent_kp: 0.222              # eq. 22's proportional law while descending, plus damping (0.5 x 12/27)
+    descent_kd: 0.222              # 0.5 x 12/27
+    descent_limit: 0.044           # 0.1 x 12/27
+    descent_ki: 0.111              # chosen: wind trim, ki/kp = 0.5 /s
+    trim_limit: 0.027              # chosen: a 10 cm/s draught needs ~0.01 (0.1 m/s / 22 m/s / 0.47 rad per unit)
     trim_zone_m: 0.1               # chosen: the wind trim integrates only within 10 cm of the marker
     active_halt: true              # measured: the own hover drifts 5-6 cm/s in a draught and loses the marker low down
-    halt_kv: 0.6                   # chosen: ~ the own hover's brake (2.5 / 17.8 m/s per sin 12 deg)
-    halt_ki: 0.3                   # chosen: trim learnt in ~2 s
+    halt_kv: 0.2                   # chosen: ~ the nominal own hover's brake (2.07 / (22 m/s x 0.47 rad per unit))
+    halt_ki: 0.133                 # chosen: trim learnt in ~2 s (0.3 x 12/27)
     halt_settle_s: 0.5             # measured: braking a slice's momentum takes ~0.5 s
   pid:                             # the Figure 12 baseline: the approach PID kept on vision
-    gains: {kp: 0.4, ki: 0.001, kd: 0.01, output_limit: 0.4, integral_limit: 0.1}  # paper eq. 21
+    gains: {kp: 0.178, ki: 0.00044, kd: 0.0044, output_limit: 0.178, integral_limit: 0.044}  # paper eq. 21 x 12/27 (same tilt)
   predictive:                      # ours: PD on the delay-compensated prediction
-    # With the identified model (v' = (3.73 u - v) / 1.72 s, docs/simulator.md) kp 1.0 and
-    # kd 1.1 give a critically damped loop of natural frequency 1.5 rad/s.
-    kp: 1.0
-    kd: 1.1
-    ki: 0.5                        # the residual offset the velocity-bias observer leaves
-    integral_limit: 0.05
-    output_limit: 0.5
+    # With the nominal drone (v' = (10.4 u - v) / 2.2 s, docs/simulator.md) kp 0.42 and kd 0.5 give
+    # about the loop kp 1.0, kd 1.1 gave on the 12 deg/unit model; the 0.2 s dead time wants more
+    # damping (measured, seed 1000, 20 trials: kp 0.42 / kd 0.5 18 of 20, 0.35 / 0.6 19, 0.35 / 0.8 20;
+    # seed 2000: 0.35 / 0.8 17 of 20).
+    kp: 0.35
+    kd: 0.8
+    ki: 0.2                        # the residual offset the velocity-bias observer leaves (0.5 x 12/27; measured, 20 trials each: 0.2 / 0.022 seed 1000 20, seed 2000 17; 0.4 / 0.04 16 and 20)
+    integral_limit: 0.022          # 0.05 x 12/27
+    output_limit: 0.222            # 0.5 x 12/27: 6 deg
     lookahead_s: 0.1
     velocity_time_constant_s: 0.3  # measured (seed 1000, 40 trials): 0 2.44 cm, 0.15 2.12 cm, 0.3 1.75 cm, 0.5 1.92 cm, 0.8 2.16 cm
-    velocity_model: [3.73, 1.72]   # docs/simulator.md: tum_ardrone c2 sin(12 deg) = 3.73 m/s, 1/c1 = 1.72 s
+    velocity_model: [8.4, 2.2]     # nominal drone as the flow reads it: K 22 x 0.4712 rad/unit x flow scale 0.81, tau_v 2.2 s
     disturbance_time_constant_s: 2.0  # measured (seed 1000, 40 trials): 0 1.75 cm 9.59 s, 2 s 1.73 cm 9.56 s; seed 2000 trial 38 (5 cm/s draught) 6.8 -> 6.3 cm
     integral_zone: 1.0             # measured (seed 2000, 80 trials): 2 (twice the hold radius) 97.5 %, 2.01 cm vs 1: 97.5 %, 1.96 cm
     disturbance_feed_forward: false  # measured, on vs off: seed 2000 (80) 100 % 1.89 cm 9.19 s vs 98.8 % 1.83 cm 9.25 s; seed 3000 (80) 97.5 % 1.70 cm 9.06 s vs 98.8 % 1.68 cm 9.12 s: no gain
@@ -159,7 +164,7 @@ control:
     descent_limit: 0.7              # measured (seed 1000, 40 trials): 0.5 (the old clamp) 9.81 s, 0.6 9.28 s; with the observer 0.6 1.63 cm 9.52 s, 0.7 1.56 cm 9.20 s
     descend_yaw_tolerance_rad: 0.35  # 20 deg: the rest is aligned while descending
     yaw: {kp: 1.5, ki: 0.0, kd: 0.05, output_limit: 1.0, integral_limit: 0.0}  # tau 0.4 s vs eq. 27's 1.15 s
-    approach_limit: 0.35
+    approach_limit: 0.156          # 0.35 x 12/27
     lost_high_height_m: 0.42
     lost_high_radius_m: 0.03
     lost_high_recover_s: 2.5
@@ -186,12 +191,12 @@ control:
     confirm_margin_m: 0.05         # measured (docs/control.md): 0 (two readings below the cut) 1.69 cm predictive, 0.05 1.63, 0.1 1.60; 0.1 lets a 5 cm glitch cut at 0.22 m
     ground_effect_height_m: 0.3    # chosen: the zone the last readings must all lie in (paper 4.4: 20 cm)
     ground_effect_window_s: 0.2
-    max_descent_speed_m_s: 1.0     # chosen: control_vz_max 0.7 m/s plus margin
+    max_descent_speed_m_s: 1.0     # chosen: the nominal drone's 0.86 m/s per unit gaz plus margin
     vision_margin_m: 0.1           # chosen: vision's height error at 0.3 m is a few cm
     fall_speed_m_s: 1.2            # chosen: faster than any commanded descent
     fall_drop_m: 0.3               # chosen: twice the cut height: a cut at 15 cm drops 15 cm
     crash_height_m: 0.4            # chosen: "landed" reported this high is no landing
-    disobey_s: 1.0                 # chosen: the vertical lag is 0.71 s
+    disobey_s: 1.0                 # chosen: the vertical lag (0.2 s) and dead time (0.2 s) with margin
     disobey_m: 0.3                 # chosen: an overshoot of the 1.3 m climb is ~8 cm
     disobey_gaz: 0.1
     land_follow_s: 1.5             # chosen: the firmware answers a LAND within a few navdata
@@ -207,7 +212,7 @@ control:
     xy_p: 0.95                     # MPC_XY_P
     xy_vel_p: 1.8                  # MPC_XY_VEL_P_ACC
     xy_vel_max_m_s: 5.0            # MPC_XY_CRUISE
-    drone: {tilt_max_rad: 0.2094, vz_max_m_s: 0.7, gravity_m_s2: 9.81}  # protocol: euler_angle_max, control_vz_max defaults
+    drone: {tilt_max_rad: 0.4712, vz_max_m_s: 0.86, gravity_m_s2: 9.81}  # nominal drone: tilt and climb per unit command (sim.dynamics)
   ardupilot:                       # ArduCopter LAND mode with PLND (mode.cpp, AC_PrecLand.cpp)
     land_speed_m_s: 0.5            # LAND_SPEED 50 cm/s
     xy_dist_max_m: 2.5             # PLND_XY_DIST_MAX
@@ -221,7 +226,7 @@ control:
     pos_p: 1.0                     # PSC_POSXY_P
     vel_p: 2.0                     # PSC_VELXY_P (Copter 4.x)
     vel_max_m_s: 10.0              # WPNAV_SPEED 1000 cm/s: no limit at these offsets
-    drone: {tilt_max_rad: 0.2094, vz_max_m_s: 0.7, gravity_m_s2: 9.81}  # protocol: euler_angle_max, control_vz_max defaults
+    drone: {tilt_max_rad: 0.4712, vz_max_m_s: 0.86, gravity_m_s2: 9.81}  # nominal drone: tilt and climb per unit command (sim.dynamics)
   velocity_bias:                   # ours: the optical flow's bias (a few cm/s) learnt against vision
     enabled: true
     window_s: 0.5
@@ -276,7 +281,7 @@ sim:
     gravity_m_s2: 9.81
   sensors:
     flow_noise_m_s: 0.03           # chosen, ~ paper eq. 7 R_velocity 0.05 (m/s)^2 is a looser bound
-    flow_bias_m_s: 0.02            # chosen: slow hover drift of a few cm/s
+    flow_bias_m_s: 0.005           # TUD: bias < 0.5 cm/s
     flow_bias_walk_m_s_sqrt_s: 0.003  # chosen
     flow_scale: 0.81               # TUD: scale 0.77 (x) / 0.85 (y), 3 s odometry median 0.81
     flow_scale_error: 0.05         # TUD: x / y 0.77 / 0.85 = 0.81 +- 5 % (the per-flight, per-axis spread)

@@ -319,9 +319,10 @@ def _paper_holds(config):
 
 
 def test_descend_stall_rule_re_centres_a_descent_held_off_centre_by_a_draught(config):
-    # 6.75 cm/s against the P-D hold (kp 0.5, 3 m/s per unit here) parks it 4.5 cm off: between
+    # A draught against the P-D hold (descent_kp, 3 m/s per unit here) that parks it 4.5 cm off: between
     # the no-descent and the re-centre radii below ~0.8 m, where the descent used to wait forever.
-    pilot, drone, _ = fly(_paper_holds(config), drone=WindyDrone((0.0675, 0.0)), duration_s=60)
+    draught = 0.045 * 3.0 * config.control.slicing.descent_kp
+    pilot, drone, _ = fly(_paper_holds(config), drone=WindyDrone((draught, 0.0)), duration_s=60)
     stalls = [tr for tr in pilot.transitions if tr.state == "CENTRE" and "descent stalled" in tr.reason]
     assert stalls, pilot.transitions
     before = pilot.transitions[pilot.transitions.index(stalls[0]) - 1]

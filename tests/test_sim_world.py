@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from autoland.ardrone.states import CtrlState, DroneState
+from autoland.control.params import PidGains
 from autoland.frames import body_from_drone_attitude, body_from_drone_vector, wrap_angle
 from autoland.params import load_config
 from autoland.sim import world as world_module
@@ -19,6 +20,7 @@ from autoland.sim.world import Mode, SimWorld
 from autoland.types import FlightAction, PilotCommand
 
 DT = 0.005
+PAPER_EQ21 = PidGains(kp=0.4, ki=0.001, kd=0.01, output_limit=1.0, integral_limit=0.1)  # the paper's approach PID
 
 
 @pytest.fixture(scope="module")
@@ -133,7 +135,7 @@ def test_flag_0_brings_the_drone_to_rest_with_small_drift(config):
 
 def _naive_pid_flight(config, feedback, seed, seconds=30.0):
     """The paper's eq. 18-21 PID, continuous, position error (G) -> tilt fraction, every 30 ms."""
-    gains = config.control.approach
+    gains = PAPER_EQ21
     world = make_world(config, seed, start_position_g_m=(-1.0, 0.0, 0.0), start_yaw_rad=0.0)
     world.command(FlightAction.TAKEOFF)
     run(world, 6.0)
