@@ -57,7 +57,7 @@ estimator:
   eq23_max_vision_age_s: 0.5       # chosen: an older vision height is no longer "the" vision height
   video_delay_s: 0.1               # protocol, section 3 (tum_ardrone: 75-120 ms)
   navdata_delay_s: 0.04            # protocol, section 3 (tum_ardrone: 40-70 ms)
-  command_delay_s: 0.1             # protocol, section 3 (tum_ardrone: control effect 100-120 ms)
+  command_delay_s: 0.2             # nominal drone: link 0.1 s + firmware dead time 0.1 s (sim.dynamics, docs/simulator.md)
   delay_compensation: true         # issue 4: late measurements fused at their capture time
   history_s: 1.0                   # chosen: 10x the video delay
   history_max_entries: 1024        # chosen: 1 s of 200 Hz navdata plus 30 fps fixes, bounded
@@ -75,17 +75,20 @@ control:
   climb_height_m: 1.3              # paper, section 5.2
   marker_guess_m: [1.0, 0.0]       # paper, Table 1 note: start 1 m from the marker
   # PID gains of the paper; output_limit and integral_limit (anti-windup) are ours.
-  approach: {kp: 0.4, ki: 0.001, kd: 0.01, output_limit: 0.25, integral_limit: 0.1}  # paper eq. 21
+  # paper eq. 21 kp and ki; kd and the limit ours, for the nominal drone's 27 deg/unit: the x, y limit 0.09
+  # (2.4 deg) and the damping keep the approach slow enough to stop with the marker in view (measured,
+  # seed 1000, 20 trials: 0.25 / kd 0.01 1 of 10 slicing, 0.12 / 0.4 15 of 20, 0.09 / 0.5 17 of 20)
+  approach: {kp: 0.3, ki: 0.001, kd: 0.5, output_limit: 0.09, integral_limit: 0.1}
   yaw: {kp: 0.5, ki: 0.001, kd: 0.001, output_limit: 0.8, integral_limit: 0.1}      # paper eq. 27
   descent: {kp: 0.5, ki: 0.01, kd: 0.001, output_limit: 0.5, integral_limit: 0.1}   # paper eq. 29
   cut_height_m: 0.15               # paper, section 4.4
   touchdown: cut                   # paper, section 4.4: motors off (or land: the drone's own)
-  command_delay_s: 0.1             # protocol, section 3 (tum_ardrone: control effect 100-120 ms)
+  command_delay_s: 0.2             # nominal drone: link 0.1 s + firmware dead time 0.1 s (sim.dynamics, docs/simulator.md)
   yaw_target_rad: 0.0              # paper eq. 25: nose along the marker's x_G axis
   descent_target_m: 0.0            # paper eq. 28: descend towards the floor
   phases:                          # Figures 8-9; timeouts and tolerances are ours
     takeoff_timeout_s: 10.0        # the drone's own takeoff takes about 4 s
-    climb_tolerance_m: 0.08
+    climb_tolerance_m: 0.15        # measured (seed 1000): the approach climbs on; a shorter CLIMB drifts less on the flow's bias
     climb_timeout_s: 10.0
     approach_timeout_s: 20.0
     approach_arrival_radius_m: 0.15
@@ -117,10 +120,10 @@ control:
     landed_timeout_s: 3.0
     mission_timeout_s: 120.0
   slicing:                         # paper eqs. 22 and 24, Figure 6; gains are ours (unpublished)
-    kp: 1.8                        # eq. 22, command per metre: a slice covers ~80 % of the error
+    kp: 0.5                        # eq. 22, command per metre: 1.8 x 12/27 = 0.8 overshot (dead time 0.2 s, braking 0.68 s); measured seed 1000
     kpt: 3.0                       # eq. 24, seconds per metre (measured: d = 1.56 f T^1.35 m)
-    min_command: 0.02
-    max_command: 0.25
+    min_command: 0.009             # 0.02 x 12/27 (same tilt)
+    max_command: 0.08              # 3 deg tilt on the nominal drone (0.25 x 12/27 = 0.11 overshot, seed 1000)
     min_move_s: 0.4
     max_move_s: 1.0
     axis_tolerance_m: 0.01
@@ -128,29 +131,31 @@ control:
     drift_horizon_s: 1.5           # ours: a halt lasts ~1.5 s; the own hover drifts meanwhile
     max_drift_m_s: 0.1
     halt_timeout_s: 4.0
-    descent_kp: 0.5                # eq. 22's proportional law while descending, plus damping
-    descent_kd: 0.5
-    descent_limit: 0.1
-    descent_ki: 0.25               # chosen: wind trim, ki/kp = 0.5 /s
-    trim_limit: 0.06               # chosen: a 10 cm/s draught needs ~0.03 (sin(0.03 * 12 deg) * 17.8 m/s)
+    descent_kp: 0.222              # eq. 22's proportional law while descending, plus damping (0.5 x 12/27)
+    descent_kd: 0.222              # 0.5 x 12/27
+    descent_limit: 0.044           # 0.1 x 12/27
+    descent_ki: 0.111              # chosen: wind trim, ki/kp = 0.5 /s
+    trim_limit: 0.027              # chosen: a 10 cm/s draught needs ~0.01 (0.1 m/s / 22 m/s / 0.47 rad per unit)
     trim_zone_m: 0.1               # chosen: the wind trim integrates only within 10 cm of the marker
     active_halt: true              # measured: the own hover drifts 5-6 cm/s in a draught and loses the marker low down
-    halt_kv: 0.6                   # chosen: ~ the own hover's brake (2.5 / 17.8 m/s per sin 12 deg)
-    halt_ki: 0.3                   # chosen: trim learnt in ~2 s
+    halt_kv: 0.2                   # chosen: ~ the nominal own hover's brake (2.07 / (22 m/s x 0.47 rad per unit))
+    halt_ki: 0.133                 # chosen: trim learnt in ~2 s (0.3 x 12/27)
     halt_settle_s: 0.5             # measured: braking a slice's momentum takes ~0.5 s
   pid:                             # the Figure 12 baseline: the approach PID kept on vision
-    gains: {kp: 0.4, ki: 0.001, kd: 0.01, output_limit: 0.4, integral_limit: 0.1}  # paper eq. 21
+    gains: {kp: 0.178, ki: 0.00044, kd: 0.0044, output_limit: 0.178, integral_limit: 0.044}  # paper eq. 21 x 12/27 (same tilt)
   predictive:                      # ours: PD on the delay-compensated prediction
-    # With the identified model (v' = (3.73 u - v) / 1.72 s, docs/simulator.md) kp 1.0 and
-    # kd 1.1 give a critically damped loop of natural frequency 1.5 rad/s.
-    kp: 1.0
-    kd: 1.1
-    ki: 0.5                        # the residual offset the velocity-bias observer leaves
-    integral_limit: 0.05
-    output_limit: 0.5
+    # With the nominal drone (v' = (10.4 u - v) / 2.2 s, docs/simulator.md) kp 0.42 and kd 0.5 give
+    # about the loop kp 1.0, kd 1.1 gave on the 12 deg/unit model; the 0.2 s dead time wants more
+    # damping (measured, seed 1000, 20 trials: kp 0.42 / kd 0.5 18 of 20, 0.35 / 0.6 19, 0.35 / 0.8 20;
+    # seed 2000: 0.35 / 0.8 17 of 20).
+    kp: 0.35
+    kd: 0.8
+    ki: 0.2                        # the residual offset the velocity-bias observer leaves (0.5 x 12/27; measured, 20 trials each: 0.2 / 0.022 seed 1000 20, seed 2000 17; 0.4 / 0.04 16 and 20)
+    integral_limit: 0.022          # 0.05 x 12/27
+    output_limit: 0.222            # 0.5 x 12/27: 6 deg
     lookahead_s: 0.1
     velocity_time_constant_s: 0.3  # measured (seed 1000, 40 trials): 0 2.44 cm, 0.15 2.12 cm, 0.3 1.75 cm, 0.5 1.92 cm, 0.8 2.16 cm
-    velocity_model: [3.73, 1.72]   # docs/simulator.md: tum_ardrone c2 sin(12 deg) = 3.73 m/s, 1/c1 = 1.72 s
+    velocity_model: [8.4, 2.2]     # nominal drone as the flow reads it: K 22 x 0.4712 rad/unit x flow scale 0.81, tau_v 2.2 s
     disturbance_time_constant_s: 2.0  # measured (seed 1000, 40 trials): 0 1.75 cm 9.59 s, 2 s 1.73 cm 9.56 s; seed 2000 trial 38 (5 cm/s draught) 6.8 -> 6.3 cm
     integral_zone: 1.0             # measured (seed 2000, 80 trials): 2 (twice the hold radius) 97.5 %, 2.01 cm vs 1: 97.5 %, 1.96 cm
     disturbance_feed_forward: false  # measured, on vs off: seed 2000 (80) 100 % 1.89 cm 9.19 s vs 98.8 % 1.83 cm 9.25 s; seed 3000 (80) 97.5 % 1.70 cm 9.06 s vs 98.8 % 1.68 cm 9.12 s: no gain
@@ -160,7 +165,7 @@ control:
     descent_limit: 0.7              # measured (seed 1000, 40 trials): 0.5 (the old clamp) 9.81 s, 0.6 9.28 s; with the observer 0.6 1.63 cm 9.52 s, 0.7 1.56 cm 9.20 s
     descend_yaw_tolerance_rad: 0.35  # 20 deg: the rest is aligned while descending
     yaw: {kp: 1.5, ki: 0.0, kd: 0.05, output_limit: 1.0, integral_limit: 0.0}  # tau 0.4 s vs eq. 27's 1.15 s
-    approach_limit: 0.35
+    approach_limit: 0.156          # 0.35 x 12/27
     lost_high_height_m: 0.42
     lost_high_radius_m: 0.03
     lost_high_recover_s: 2.5
@@ -186,12 +191,12 @@ control:
     confirm_margin_m: 0.05         # measured (docs/control.md): 0 (two readings below the cut) 1.69 cm predictive, 0.05 1.63, 0.1 1.60; 0.1 lets a 5 cm glitch cut at 0.22 m
     ground_effect_height_m: 0.3    # chosen: the zone the last readings must all lie in (paper 4.4: 20 cm)
     ground_effect_window_s: 0.2
-    max_descent_speed_m_s: 1.0     # chosen: control_vz_max 0.7 m/s plus margin
+    max_descent_speed_m_s: 1.0     # chosen: the nominal drone's 0.86 m/s per unit gaz plus margin
     vision_margin_m: 0.1           # chosen: vision's height error at 0.3 m is a few cm
     fall_speed_m_s: 1.2            # chosen: faster than any commanded descent
     fall_drop_m: 0.3               # chosen: twice the cut height: a cut at 15 cm drops 15 cm
     crash_height_m: 0.4            # chosen: "landed" reported this high is no landing
-    disobey_s: 1.0                 # chosen: the vertical lag is 0.71 s
+    disobey_s: 1.0                 # chosen: the vertical lag (0.2 s) and dead time (0.2 s) with margin
     disobey_m: 0.3                 # chosen: an overshoot of the 1.3 m climb is ~8 cm
     disobey_gaz: 0.1
     land_follow_s: 1.5             # chosen: the firmware answers a LAND within a few navdata
@@ -223,7 +228,7 @@ control:
     xy_p: 0.95                     # MPC_XY_P
     xy_vel_p: 1.8                  # MPC_XY_VEL_P_ACC
     xy_vel_max_m_s: 5.0            # MPC_XY_CRUISE
-    drone: {tilt_max_rad: 0.2094, vz_max_m_s: 0.7, gravity_m_s2: 9.81}  # protocol: euler_angle_max, control_vz_max defaults
+    drone: {tilt_max_rad: 0.4712, vz_max_m_s: 0.86, gravity_m_s2: 9.81}  # nominal drone: tilt and climb per unit command (sim.dynamics)
   ardupilot:                       # ArduCopter LAND mode with PLND (mode.cpp, AC_PrecLand.cpp)
     land_speed_m_s: 0.5            # LAND_SPEED 50 cm/s
     xy_dist_max_m: 2.5             # PLND_XY_DIST_MAX
@@ -237,7 +242,7 @@ control:
     pos_p: 1.0                     # PSC_POSXY_P
     vel_p: 2.0                     # PSC_VELXY_P (Copter 4.x)
     vel_max_m_s: 10.0              # WPNAV_SPEED 1000 cm/s: no limit at these offsets
-    drone: {tilt_max_rad: 0.2094, vz_max_m_s: 0.7, gravity_m_s2: 9.81}  # protocol: euler_angle_max, control_vz_max defaults
+    drone: {tilt_max_rad: 0.4712, vz_max_m_s: 0.86, gravity_m_s2: 9.81}  # nominal drone: tilt and climb per unit command (sim.dynamics)
   velocity_bias:                   # ours: the optical flow's bias (a few cm/s) learnt against vision
     enabled: true
     window_s: 0.5
@@ -265,13 +270,19 @@ sim:
   control_yaw_rad_s: 1.745         # protocol: control:control_yaw default 100 deg/s
   camera_fps: 30.0                 # protocol, section 3
   # docs/simulator.md states the model these constants feed and where each comes from.
-  dynamics:                        # tum_ardrone DroneKalmanFilter.cpp (Engel et al.), c1..c8
-    tilt_time_constant_s: 0.1      # tum_ardrone c3 = 10 /s
-    velocity_time_constant_s: 1.724  # tum_ardrone 1/c1, c1 = 0.58 /s (issue 3: "about 1.7 s")
-    velocity_per_sin_tilt_m_s: 17.8  # tum_ardrone c2 (issue 3: "about 17.5 m/s")
-    yaw_rate_time_constant_s: 0.1  # tum_ardrone c5 = 10 /s
-    vertical_time_constant_s: 0.714  # tum_ardrone 1/c7, c7 = 1.4 /s
-    hover_brake_gain: 2.5          # chosen: flag-0 braking tau = 1.724 / 3.5 = 0.49 s
+  # Real figures: the shared real-flight page (UFV open-loop PCMD runs with OptiTrack, TUD navdata
+  # with OptiTrack, tum_ardrone, the Escobar-Sanabria & Mosterman Simulink kit, ASU); each key's
+  # real figure and source is in the table of docs/simulator.md.
+  dynamics:
+    tilt_gain_rad_per_unit: 0.4712 # 27 deg/unit, small commands: median of UFV 38.6 (pitch 36.7, roll 40.5), tum 24, kit 19.5 (23/16), ASU 30 (25-35)
+    tilt_time_constant_s: 0.17     # UFV 0.16 pitch / 0.20 roll, tum 0.14: their mean
+    command_dead_time_s: 0.1       # firmware part; with scenario.command_delay_s 0.1 the whole is 0.2 s (kit 0.26, tum 0.10, UFV fastest 0.08-0.12)
+    velocity_time_constant_s: 2.2  # UFV tau_v 2.0-2.6 s (tum 1/c1 1.72 s)
+    velocity_per_sin_tilt_m_s: 22.0  # UFV K 22-25 (tum c2 17.5 as it runs); K / tau_v = 10 m/s^2 ~ g as in both
+    yaw_rate_time_constant_s: 0.1  # UFV ~0.05 s starting, 0.20 s stopping; tum 1/c5 0.1 s
+    climb_rate_per_gaz_m_s: 0.86   # UFV 0.86 m/s (up 0.83, down 0.88); kit 0.885 (at control_vz_max 0.7 assumed)
+    vertical_time_constant_s: 0.2  # UFV 0.20 s on / 0.25 s off; kit 0.17 s
+    hover_brake_time_constant_s: 0.68  # ASU median 0.68 s (0.38-1.15)
     max_substep_s: 0.005           # chosen: 200 Hz, the firmware's full-navdata rate
   flight:
     takeoff_spinup_s: 1.0          # estimate: motors spin up before the AR.Drone leaves the floor
@@ -280,21 +291,26 @@ sim:
     land_descent_speed_m_s: 0.4    # estimate: the firmware's own landing
     altitude_min_m: 0.05           # SDK control:altitude_min default 50 mm (assumed, not in docs/protocol.md)
     altitude_max_m: 3.0            # protocol: control:altitude_max default 3000 mm
-    altitude_hold_gain_1_s: 0.8    # chosen: with the 0.71 s vertical lag, damping 0.66 (6 % overshoot)
+    altitude_hold_gain_1_s: 1.2    # UFV release: overshoot ~0.45 s x speed, about half back within 1.8 s (docs/simulator.md)
     ground_effect_height_m: 0.2    # paper, section 4.4: near-ground effect below 20 cm
     ground_effect_lift_m_s: 0.25   # chosen: descent slowed by this much on the floor itself
     ground_effect_turbulence_m_s_sqrt_s: 0.1  # chosen: random slip near the floor (cm at takeoff)
     gravity_m_s2: 9.81
   sensors:
     flow_noise_m_s: 0.03           # chosen, ~ paper eq. 7 R_velocity 0.05 (m/s)^2 is a looser bound
-    flow_bias_m_s: 0.02            # chosen: slow hover drift of a few cm/s
+    flow_bias_m_s: 0.005           # TUD: bias < 0.5 cm/s
     flow_bias_walk_m_s_sqrt_s: 0.003  # chosen
-    flow_scale_error: 0.03         # chosen: optical flow scaled by the ultrasound height
-    height_noise_m: 0.01           # chosen: ultrasound ~1 cm
+    flow_scale: 0.81               # TUD: scale 0.77 (x) / 0.85 (y), 3 s odometry median 0.81
+    flow_scale_error: 0.05         # TUD: x / y 0.77 / 0.85 = 0.81 +- 5 % (the per-flight, per-axis spread)
+    height_noise_m: 0.0075         # TUD residual 7.5 mm (10.9 mm in another flight)
+    height_lag_s: 0.055            # TUD lag 45-70 ms
+    height_outlier_fraction: 0.013 # TUD: 1.3 % of the readings beyond 5 sigma
+    height_outlier_m: 0.06         # chosen: beyond TUD's 5 sigma (37 mm); the page gives no size
     ground_effect_noise_factor: 3.0  # paper, section 4.4 and its ref. 17: wrong readings near the floor
     attitude_noise_rad: 0.001      # chosen: 0.06 deg
     yaw_noise_rad: 0.002           # chosen
-    yaw_drift_rad_s: 0.001         # chosen: ~3 deg/min gyro drift
+    yaw_drift_rad_s: 0.0026        # TUD 0.15 deg/s
+    yaw_drift_offset_rad_s: 0.0    # none known; the field trials profile sets one per drone
     trim_error_rad: 0.003          # chosen: level error before AT*FTRIM
     battery_flying_drain_pct_s: 0.139  # 100 % in 12 min, Parrot's quoted AR.Drone 2.0 flight time
     battery_idle_drain_pct_s: 0.005    # chosen
@@ -452,6 +468,34 @@ trials:
       principal_point_error_px: [-3.0, 3.0]  # chosen
       mount_tilt_error_rad: [-0.0087, 0.0087]  # chosen: +-0.5 deg camera mounting
       marker_size_error: [-0.01, 0.01] # chosen: printer scaling, +-1.3 mm on 13 cm
+    field:                         # the default's conditions flown by drones drawn over the real spread (docs/simulator.md)
+      start_distance_m: [0.95, 1.05]
+      start_bearing_rad: [-0.0873, 0.0873]
+      start_heading_rad: [-3.1416, 3.1416]
+      marker_yaw_rad: [1.4835, 1.6581]
+      noise_scale: [0.8, 1.2]
+      image_noise_scale: [0.8, 1.2]
+      command_delay_s: [0.1, 0.12]
+      navdata_delay_s: [0.04, 0.07]
+      video_delay_s: [0.075, 0.12]
+      command_jitter_s: [0.0, 0.01]
+      navdata_jitter_s: [0.0, 0.01]
+      video_jitter_s: [0.0, 0.01]
+      wind_speed_m_s: [0.0, 0.1]
+      gust_std_m_s: [0.0, 0.0]
+      focal_error: [-0.01, 0.01]
+      principal_point_error_px: [-3.0, 3.0]
+      mount_tilt_error_rad: [-0.0087, 0.0087]
+      marker_size_error: [-0.01, 0.01]
+      tilt_gain_rad_per_unit: [0.2094, 0.6981]  # 12-40 deg/unit: kit roll 16, tum 24, ASU 25-35, UFV 36.7-40.5 (12: the protocol's linear euler_angle_max)
+      tilt_time_constant_s: [0.1, 0.2]          # tum 0.14, UFV 0.16-0.20 (0.1: tum's constructor)
+      command_dead_time_s: [0.0, 0.25]          # firmware part: with command_delay_s the whole is 0.1-0.37 s (tum 0.10 ... UFV median 0.33-0.37)
+      velocity_per_sin_tilt_m_s: [17.0, 25.0]   # tum 17.5-17.8, UFV 22-25
+      velocity_time_constant_s: [1.5, 2.6]      # tum 1.72, UFV 2.0-2.6
+      climb_rate_per_gaz_m_s: [0.55, 0.9]       # tum 0.6 up, UFV 0.83-0.88, kit 0.885
+      hover_brake_time_constant_s: [0.45, 0.9]  # ASU 0.38-1.15, median 0.68
+      flow_scale: [0.75, 1.03]                  # TUD 0.77 / 0.85, odometry 0.57-1.03
+      yaw_drift_rad_s: [-0.0035, 0.0035]        # up to 0.2 deg/s either way (TUD 0.15 deg/s)
     harsh:                         # issue 7: the default with delays and noise doubled, plus gusts
       start_distance_m: [0.95, 1.05]
       start_bearing_rad: [-0.0873, 0.0873]

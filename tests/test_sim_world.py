@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from autoland.ardrone.states import CtrlState, DroneState
+from autoland.control.params import PidGains
 from autoland.frames import body_from_drone_attitude, body_from_drone_vector, wrap_angle
 from autoland.params import load_config
 from autoland.sim import world as world_module
@@ -19,6 +20,7 @@ from autoland.sim.world import Mode, SimWorld
 from autoland.types import FlightAction, PilotCommand
 
 DT = 0.005
+PAPER_EQ21 = PidGains(kp=0.4, ki=0.001, kd=0.01, output_limit=1.0, integral_limit=0.1)  # the paper's approach PID
 
 
 @pytest.fixture(scope="module")
@@ -57,8 +59,9 @@ def test_pitch_step_gives_the_configured_time_constant_and_speed(config):
     world = airborne_world(config, noise_scale=0.0, start_yaw_rad=0.0, start_position_g_m=(0.0, 0.0, 0.0))
     run(world, 2.0)  # settle the takeoff
     assert horizontal_speed(world) < 0.01
-    fraction = 0.5
-    expected_speed = dyn.velocity_per_sin_tilt_m_s * math.sin(fraction * sim.euler_angle_max_rad)
+    fraction = 0.2  # a small command: below the tilt limit
+    assert dyn.tilt_gain_rad_per_unit * fraction < sim.euler_angle_max_rad
+    expected_speed = dyn.velocity_per_sin_tilt_m_s * math.sin(fraction * dyn.tilt_gain_rad_per_unit)
     t0 = world.t_s
     world.pcmd(PilotCommand(hover=False, pitch=-fraction))  # nose down: forward
     times, speeds = [], []
@@ -69,12 +72,15 @@ def test_pitch_step_gives_the_configured_time_constant_and_speed(config):
     times, speeds = np.array(times), np.array(speeds)
     final = speeds[-1]
     assert final == pytest.approx(expected_speed, rel=0.10)
-    # Response of delay + tilt lag + velocity lag: the 63 % point sits at delay + tau_tilt + tau_v.
+    # Response of delays + tilt lag + velocity lag: the 63 % point sits at delays + tau_tilt + tau_v.
+    dead_s = world.scenario.command_delay_s + dyn.command_dead_time_s
     t63 = times[np.argmax(speeds >= (1 - math.exp(-1)) * final)]
-    measured_tau = t63 - world.scenario.command_delay_s - dyn.tilt_time_constant_s
+    measured_tau = t63 - dead_s - dyn.tilt_time_constant_s
     assert measured_tau == pytest.approx(dyn.velocity_time_constant_s, rel=0.10)
-    # Nothing happens before the command delay has passed.
-    assert np.all(np.abs(speeds[times < world.scenario.command_delay_s - DT]) < 1e-6)
+    # Nothing happens before the link's delay and the firmware's dead time have passed ...
+    assert np.all(np.abs(speeds[times < dead_s - DT]) < 1e-6)
+    # ... and it has started one substep later.
+    assert np.all(np.abs(speeds[times > dead_s + 2 * DT]) > 0.0)
 
 
 @pytest.mark.parametrize(
@@ -103,7 +109,7 @@ def test_yaw_and_gaz_follow_their_maxima(config):
     run(world, 2.5)
     truth = world.truth
     assert truth.yaw_rate_rad_s == pytest.approx(-0.5 * config.sim.control_yaw_rad_s, rel=0.02)
-    assert truth.velocity_g_m_s[2] == pytest.approx(0.5 * config.sim.control_vz_max_m_s, rel=0.02)
+    assert truth.velocity_g_m_s[2] == pytest.approx(0.5 * config.sim.dynamics.climb_rate_per_gaz_m_s, rel=0.02)
     assert truth.height_m > z0 + 0.8
 
 
@@ -129,7 +135,7 @@ def test_flag_0_brings_the_drone_to_rest_with_small_drift(config):
 
 def _naive_pid_flight(config, feedback, seed, seconds=30.0):
     """The paper's eq. 18-21 PID, continuous, position error (G) -> tilt fraction, every 30 ms."""
-    gains = config.control.approach
+    gains = PAPER_EQ21
     world = make_world(config, seed, start_position_g_m=(-1.0, 0.0, 0.0), start_yaw_rad=0.0)
     world.command(FlightAction.TAKEOFF)
     run(world, 6.0)
@@ -270,7 +276,14 @@ def test_ground_effect_cushions_descents_below_its_height(config):
 # -- sensors, delays, config ------------------------------------------------------------------
 
 
+def perfect_sensors(config):
+    """The config with the sensors' systematic errors off too (noise_scale 0 removes the random ones)."""
+    sensors = dataclasses.replace(config.sim.sensors, flow_scale=1.0, height_lag_s=0.0)
+    return dataclasses.replace(config, sim=dataclasses.replace(config.sim, sensors=sensors))
+
+
 def test_navdata_reports_the_state_of_the_navdata_delay_ago_in_frame_d(config):
+    config = perfect_sensors(config)
     world = airborne_world(config, noise_scale=0.0, start_yaw_rad=0.7, reported_yaw_at_start_rad=0.2)
     world.pcmd(PilotCommand(hover=False, pitch=-0.4, roll=0.2, gaz=0.3, yaw=0.2))
     past = {}
@@ -305,7 +318,7 @@ def test_sensor_noise_and_bias_are_there_and_scaled(config):
     quiet = airborne_world(config, seed=2, noise_scale=0.0)
     run(quiet, 2.0)
     assert quiet.navdata_report().vx_m_s == pytest.approx(quiet.navdata_report().vx_m_s)  # same tick, same value
-    assert abs(quiet.navdata_report().vx_m_s) < 1e-6
+    assert abs(quiet.navdata_report().vx_m_s) < 1e-4  # no noise: what is left of the takeoff
 
 
 def test_battery_drains_and_raises_the_low_flag(config):

@@ -92,13 +92,15 @@ LINK_SCHEMES = ("udp", "sim", "replay")
 
 
 @contextlib.contextmanager
-def open_link(uri: str, config: AutolandConfig, *, sim_seed: int = 0, sim_marker_id: int | None = None):
+def open_link(uri: str, config: AutolandConfig, *, sim_seed: int = 0, sim_marker_id: int | None = None,
+              world_config: AutolandConfig | None = None):
     """(link, server or None) for a drone named by a URI, started; closed on exit.
 
       udp://HOST            the drone at HOST on its standard ports (udp:// alone: link.host)
       sim://[?seed=N]       a simulated drone started here on loopback ephemeral ports, flown over
-                            real sockets in real time (the seed defaults to `sim_seed`); its
-                            marker has the id `sim_marker_id` (None: the station's marker.id)
+                            real sockets in real time (the seed defaults to `sim_seed`; the world
+                            is built from `world_config`, default `config`); its marker has the id
+                            `sim_marker_id` (None: the world config's marker.id)
       replay://FLIGHT.mcap  a recorded flight played at its recorded speed (commands are logged)
     """
     from urllib.parse import parse_qs, urlsplit
@@ -130,9 +132,10 @@ def open_link(uri: str, config: AutolandConfig, *, sim_seed: int = 0, sim_marker
             seed = int(seeds[-1]) if seeds else sim_seed
         except ValueError:
             raise UserFacingError(f"drone URI {uri!r}: the seed must be an integer") from None
-        world_config = config
+        world_config = world_config or config
         if sim_marker_id is not None:  # the simulated floor's marker, independent of the station's setting
-            world_config = dataclasses.replace(config, marker=dataclasses.replace(config.marker, id=sim_marker_id))
+            world_config = dataclasses.replace(world_config,
+                                               marker=dataclasses.replace(world_config.marker, id=sim_marker_id))
         server = SimDroneServer(SimWorld(world_config, seed), host="127.0.0.1", params=config.server)
         server.start()
     try:
@@ -155,11 +158,27 @@ def open_link(uri: str, config: AutolandConfig, *, sim_seed: int = 0, sim_marker
             server.stop()
 
 
-def _drone(config: AutolandConfig, sim: bool, host: str | None, sim_seed: int, sim_marker_id: int | None = None):
+def _drone(config: AutolandConfig, sim: bool, host: str | None, sim_seed: int, sim_marker_id: int | None = None,
+           world_config: AutolandConfig | None = None):
     """(link, server or None): the real drone at `host` (or $AUTOLAND_HOST, or link.host), or a
-    simulated one started here."""
+    simulated one started here (built from `world_config`, default `config`)."""
     return open_link("sim://" if sim else f"udp://{_real_host(config, host)}", config, sim_seed=sim_seed,
-                     sim_marker_id=sim_marker_id)
+                     sim_marker_id=sim_marker_id, world_config=world_config)
+
+
+def _profile_drone(config: AutolandConfig, profile: str | None, seed: int | None):
+    """(station config, world config or None) for --profile/--seed: trial SEED's drone of the trials
+    profile (autoland/cli/sim.py, profile_world_config); the station keeps its nominal assumptions."""
+    if profile is None:
+        return config, None
+    from autoland.cli import UserFacingError
+    from autoland.trials.randomise import profile_configs
+
+    try:
+        world_config, station_config, _ = profile_configs(config, profile, seed or 0)
+    except KeyError as exc:
+        raise UserFacingError(str(exc.args[0])) from None
+    return station_config, world_config
 
 
 def _open_recorder(config: AutolandConfig, options: dict):
@@ -267,8 +286,10 @@ def _check_live(ctx, param, value: str | None) -> str | None:
 @click.option("--live", "live", is_flag=False, flag_value=LIVE_DEFAULT, default=None, metavar="[HOST:PORT]",
               callback=_check_live,
               help=f"Serve the flight to Foxglove over WebSocket while flying (default {LIVE_DEFAULT}; port 0: any).")
+@click.option("--profile", help="With --sim: the drone of trial SEED of `autoland trials --profile PROFILE`.")
+@click.option("--seed", type=int, help="With --sim: the world's seed (as --sim-seed), with --profile also the trial.")
 def fly(sim, host, config_path, strategy, marker_id, marker_size, dry_run, summary_json, sim_seed, record_dir,
-        no_record, yes, sim_marker_id, live) -> None:
+        no_record, yes, sim_marker_id, live, profile, seed) -> None:
     """Take off, find the marker, centre, align, descend and land on it."""
     from autoland.cli import UserFacingError
     from autoland.station.keys import KEYS_HELP, KeyReader
@@ -278,7 +299,10 @@ def fly(sim, host, config_path, strategy, marker_id, marker_size, dry_run, summa
 
     if sim and host:
         raise UserFacingError("--sim and --host exclude each other")
-    config = _load(config_path, strategy, marker_id, marker_size)
+    if (profile is not None or seed is not None) and not sim:
+        raise UserFacingError("--profile and --seed need --sim")
+    sim_seed = sim_seed if seed is None else seed
+    config, world_config = _profile_drone(_load(config_path, strategy, marker_id, marker_size), profile, seed)
     # ---- field operation: before connecting (settings, output paths, who confirms the takeoff)
     recording_on = not no_record and config.record.enabled
     _check_before_connecting(config, summary_json=summary_json,
@@ -291,7 +315,7 @@ def fly(sim, host, config_path, strategy, marker_id, marker_size, dry_run, summa
     # ----
     status = StatusLine(sys.stderr, tty_period_s=config.station.status_tty_period_s,
                         plain_period_s=config.station.status_plain_period_s)
-    with _drone(config, sim, host, sim_seed, sim_marker_id) as (link, server):
+    with _drone(config, sim, host, sim_seed, sim_marker_id, world_config) as (link, server):
         report = run_preflight(link, config)
         check_link_rates(link, config, report)  # field operation: "-- fps" is not ready to fly
         for line in report.lines():
@@ -308,7 +332,7 @@ def fly(sim, host, config_path, strategy, marker_id, marker_size, dry_run, summa
                 status.message(f"warning: flat trim failed: {exc}")
         recorder = _open_recorder(config, {
             "record_dir": record_dir, "no_record": no_record, "mode": "sim" if sim else "drone",
-            "drone": ({"simulated": True, "seed": sim_seed, "marker_id": sim_marker_id} if sim
+            "drone": ({"simulated": True, "seed": sim_seed, "marker_id": sim_marker_id, "profile": profile} if sim
                       else {"host": _real_host(config, host), "known": False}),
         })
         if recorder is not None:
