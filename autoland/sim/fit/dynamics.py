@@ -1,0 +1,450 @@
+"""Per-axis fits of the flight model: the pure model's response to the recorded commands (or to the
+measured tilt), simulated on the grid, against what the drone did. Pure: arrays in, results out.
+
+Each loop of the simulated drone is a first-order lag, integrated exactly over a grid step:
+    tilt      roll -> clip(gain * pcmd.roll), pitch -> -clip(gain * pcmd.pitch), lag tau_tilt,
+              the command `dead time` late
+    drag      dv_G/dt = (K f_xy(roll, pitch, yaw) - v_G) / tau_v
+    vertical  vz -> climb rate * gaz, lag tau_z, dead time
+    yaw       yaw rate -> -yaw rate max * pcmd.yaw, lag tau_yaw, dead time
+    own hover (flag 0) pitch -> asin(-k v_x), roll -> asin(k v_y) of the measured body velocity,
+              lag tau_tilt; hover_brake_gain = k K
+Each fit simulates only where its loop is in charge (airborne, the flag steady for SETTLE_S), is
+restarted from the measurement at the start of each such stretch, and scores the residual there.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from autoland.sim.fit.leastsq import LeastSquaresResult, least_squares
+from autoland.sim.fit.signals import CommandGrid, MotionGrid
+
+MIN_ACTIVE_S = 2.0  # chosen: an axis needs this much data where its loop is in charge
+MAX_RELATIVE_STD = 0.25  # chosen: a constant known worse than this is not reported as identified
+MAX_DEAD_TIME_STD_S = 0.05  # chosen: the same for a dead time (it may be near 0)
+MIN_VARIANCE_EXPLAINED = 0.3  # chosen: a worse axis fit identifies nothing
+_DEAD_TIME_STARTS_S = (0.05, 0.15, 0.3)  # the dead-time fits start from each, keep the best
+_MAX_DEAD_TIME_S = 0.8
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """One fitted constant."""
+
+    name: str  # e.g. "tilt_time_constant_s"
+    value: float
+    std: float  # 1-sigma
+    identified: bool
+    note: str = ""
+
+    @property
+    def relative_std(self) -> float:
+        return self.std / abs(self.value) if self.value else math.inf
+
+
+@dataclass
+class AxisFit:
+    """One loop's fit: its constants, how much better than doing nothing it explains the data."""
+
+    axis: str  # "tilt", "horizontal", "vertical", "yaw", "hover"
+    identified: bool
+    reason: str  # why not, or what the data held
+    active_s: float = 0.0
+    variance_explained: float | None = None  # 1 - SSR(model) / SSR(do nothing)
+    rms_residual: float | None = None
+    rms_do_nothing: float | None = None
+    unit: str = ""
+    estimates: list[Estimate] = field(default_factory=list)
+    # for the plots: time, measured, fitted (nan outside the fitted stretches), of the first output
+    t_s: np.ndarray | None = None
+    measured: np.ndarray | None = None
+    fitted: np.ndarray | None = None
+
+    def estimate(self, name: str) -> Estimate | None:
+        return next((e for e in self.estimates if e.name == name), None)
+
+
+@dataclass(frozen=True)
+class Assumptions:
+    """What the fits take as known when the data do not give it (the configured model's values)."""
+
+    tilt_gain_rad: float  # per unit roll/pitch command
+    tilt_limit_rad: float
+    tilt_time_constant_s: float
+    dead_time_s: float
+    velocity_per_sin_tilt_m_s: float
+    velocity_time_constant_s: float
+    climb_rate_m_s: float  # per unit gaz
+    vertical_time_constant_s: float
+    yaw_rate_rad_s: float  # per unit yaw command
+    yaw_rate_time_constant_s: float
+    hover_brake_gain: float
+
+
+# -- the pure model's loops ---------------------------------------------------------------------
+
+
+def lag_response(target: np.ndarray, alpha: float, measured: np.ndarray, active: np.ndarray) -> np.ndarray:
+    """y_k+1 = y_k + (target_k - y_k) * alpha where active[k+1] (and active[k]); elsewhere y = measured:
+    each active stretch starts from the measurement."""
+    y = measured.astype(float).tolist()
+    tgt = target.tolist()
+    act = active.tolist()
+    for k in range(len(y) - 1):
+        if act[k + 1] and act[k]:
+            y[k + 1] = y[k] + (tgt[k] - y[k]) * alpha
+    return np.asarray(y)
+
+
+def _alpha(step_s: float, tau_s: float) -> float:
+    return 1.0 - math.exp(-step_s / max(tau_s, 1e-6))
+
+
+def stretch_starts(active: np.ndarray) -> np.ndarray:
+    """(N,) the index of the first sample of the active stretch each sample is in (-1 outside)."""
+    start = np.full(active.shape, -1)
+    current = -1
+    for k, flag in enumerate(active.tolist()):
+        if flag and (k == 0 or not active[k - 1]):
+            current = k
+        start[k] = current if flag else -1
+    return start
+
+
+def _do_nothing(measured: np.ndarray, active: np.ndarray) -> np.ndarray:
+    """The measurement held at the start of each stretch: a model that predicts no response."""
+    starts = stretch_starts(active)
+    out = measured.astype(float).copy()
+    inside = starts >= 0
+    out[inside] = measured[starts[inside]]
+    return out
+
+
+def _scored(active: np.ndarray) -> np.ndarray:
+    """The samples a residual is taken at: active and not the first of a stretch."""
+    scored = active.copy()
+    scored[1:] &= active[:-1]
+    scored[0] = False
+    return scored
+
+
+# -- the fits -----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Problem:
+    residual: Callable[[np.ndarray], np.ndarray]
+    x0: list[float]
+    lower: list[float]
+    upper: list[float]
+    steps: list[float]
+    dead_time_index: int | None  # which parameter is a dead time (multi-start), if any
+
+
+def _solve(problem: _Problem) -> LeastSquaresResult:
+    if problem.dead_time_index is None:
+        return least_squares(problem.residual, problem.x0, problem.lower, problem.upper, problem.steps)
+    best: LeastSquaresResult | None = None
+    for start in _DEAD_TIME_STARTS_S:
+        x0 = list(problem.x0)
+        x0[problem.dead_time_index] = start
+        result = least_squares(problem.residual, x0, problem.lower, problem.upper, problem.steps)
+        if best is None or result.cost < best.cost:
+            best = result
+    assert best is not None  # _DEAD_TIME_STARTS_S is not empty
+    return best
+
+
+def _judge(
+    fit: AxisFit,
+    names: list[str],
+    result: LeastSquaresResult,
+    nothing_residuals: np.ndarray,
+    kept: set[str],
+    notes: dict[str, str] | None = None,
+) -> None:
+    """Fill `fit` from the solution: variance explained, and which constants count as identified."""
+    ssr = result.cost
+    ss0 = float(nothing_residuals @ nothing_residuals)
+    n = max(1, result.residuals.size)
+    fit.variance_explained = 1.0 - ssr / ss0 if ss0 > 0.0 else None
+    fit.rms_residual = math.sqrt(ssr / n)
+    fit.rms_do_nothing = math.sqrt(ss0 / n)
+    good_fit = fit.variance_explained is not None and fit.variance_explained >= MIN_VARIANCE_EXPLAINED
+    if not good_fit:
+        fit.identified = False
+        fit.reason = (
+            f"the model explains {100 * (fit.variance_explained or 0.0):.0f} % of the variance "
+            f"(< {100 * MIN_VARIANCE_EXPLAINED:.0f} %)"
+        )
+    for name, value, std in zip(names, result.x, result.std, strict=True):
+        if name not in kept:
+            continue
+        if name.endswith("dead_time_s"):
+            precise = bool(np.isfinite(std) and std <= MAX_DEAD_TIME_STD_S)
+        else:
+            precise = bool(np.isfinite(std) and value != 0.0 and std / abs(value) <= MAX_RELATIVE_STD)
+        note = (notes or {}).get(name, "")
+        if good_fit and not precise:
+            note = (note + "; " if note else "") + "too uncertain"
+        fit.estimates.append(Estimate(name, float(value), float(std), good_fit and precise, note))
+
+
+def _not_enough(axis: str, active: np.ndarray, step_s: float, excitation: float, needed: float, what: str,
+                unit: str) -> AxisFit | None:
+    active_s = float(active.sum()) * step_s
+    if active_s < MIN_ACTIVE_S:
+        return AxisFit(axis, False, f"{active_s:.1f} s where this loop is in charge (< {MIN_ACTIVE_S:.0f} s)",
+                       active_s=active_s, unit=unit)
+    if not excitation >= needed:
+        return AxisFit(axis, False, f"no excitation: {what} std {excitation:.3g} (< {needed:.3g})",
+                       active_s=active_s, unit=unit)
+    return None
+
+
+def _std(values: np.ndarray, where: np.ndarray) -> float:
+    return float(np.std(values[where])) if where.any() else 0.0
+
+
+def _plot_series(fit: AxisFit, motion: MotionGrid, measured: np.ndarray, fitted: np.ndarray,
+                 active: np.ndarray) -> None:
+    fit.t_s = motion.t_s
+    fit.measured = measured
+    fit.fitted = np.where(active, fitted, np.nan)
+
+
+def fit_tilt(commands: CommandGrid, motion: MotionGrid, assumed: Assumptions) -> AxisFit:
+    """Gain per unit command, lag and dead time of roll and pitch (flag 1), with a level offset each."""
+    step = float(motion.t_s[1] - motion.t_s[0])
+    active = motion.airborne & commands.flag_steady(hover=False)
+    flown = active[1:]
+    excitation = max(_std(commands.delayed_mean("roll", 0.0), flown), _std(commands.delayed_mean("pitch", 0.0), flown))
+    skip = _not_enough("tilt", active, step, excitation, 0.01, "roll/pitch command", "rad")
+    if skip is not None:
+        return skip
+    scored = _scored(active)
+    limit = assumed.tilt_limit_rad
+
+    def simulate(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        gain, tau, dead, roll0, pitch0 = x
+        alpha = _alpha(step, tau)
+        roll_t = np.clip(gain * commands.delayed_mean("roll", dead), -limit, limit) + roll0
+        pitch_t = -np.clip(gain * commands.delayed_mean("pitch", dead), -limit, limit) + pitch0
+        return (lag_response(roll_t, alpha, motion.roll_rad, active),
+                lag_response(pitch_t, alpha, motion.pitch_rad, active))
+
+    def residual(x: np.ndarray) -> np.ndarray:
+        roll, pitch = simulate(x)
+        return np.concatenate([(roll - motion.roll_rad)[scored], (pitch - motion.pitch_rad)[scored]])
+
+    names = ["tilt_gain_rad", "tilt_time_constant_s", "dead_time_s", "roll_offset_rad", "pitch_offset_rad"]
+    problem = _Problem(
+        residual,
+        [assumed.tilt_gain_rad, assumed.tilt_time_constant_s, assumed.dead_time_s, 0.0, 0.0],
+        [1e-3, 0.005, 0.0, -0.2, -0.2],
+        [1.5, 2.0, _MAX_DEAD_TIME_S, 0.2, 0.2],
+        [1e-4, 1e-3, 2e-3, 1e-5, 1e-5],
+        dead_time_index=2,
+    )
+    result = _solve(problem)
+    nothing = np.concatenate([
+        (_do_nothing(motion.roll_rad, active) - motion.roll_rad)[scored],
+        (_do_nothing(motion.pitch_rad, active) - motion.pitch_rad)[scored],
+    ])
+    fit = AxisFit("tilt", True, "roll and pitch under PCMD flag 1", active_s=float(active.sum()) * step, unit="rad")
+    _judge(fit, names, result, nothing, {"tilt_gain_rad", "tilt_time_constant_s", "dead_time_s"})
+    roll, pitch = simulate(result.x)
+    pitch_excited = _std(commands.delayed_mean("pitch", 0.0), flown) >= _std(commands.delayed_mean("roll", 0.0), flown)
+    if pitch_excited:
+        _plot_series(fit, motion, motion.pitch_rad, pitch, active)
+    else:
+        _plot_series(fit, motion, motion.roll_rad, roll, active)
+    return fit
+
+
+def horizontal_force_g(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """(N, 2) the thrust direction's horizontal part in G, R_GB e_z (the simulated drone's f_xy)."""
+    cr, sr = np.cos(roll), np.sin(roll)
+    sp = np.sin(pitch)
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    return np.stack([cy * sp * cr + sy * sr, sy * sp * cr - cy * sr], axis=1)
+
+
+def fit_horizontal(motion: MotionGrid, assumed: Assumptions) -> AxisFit:
+    """K and tau_v of dv_G/dt = (K f_xy - v_G)/tau_v from the measured attitude, with a level
+    offset per axis (an IMU's trim error, a draught)."""
+    step = float(motion.t_s[1] - motion.t_s[0])
+    active = motion.airborne.copy()
+    force0 = horizontal_force_g(motion.roll_rad, motion.pitch_rad, motion.yaw_rad)
+    excitation = float(np.max(np.std(force0[active], axis=0))) if active.any() else 0.0
+    skip = _not_enough("horizontal", active, step, excitation, 0.005, "sin(tilt)", "m/s")
+    if skip is not None:
+        return skip
+    scored = _scored(active)
+    vx, vy = motion.velocity_g_m_s[:, 0], motion.velocity_g_m_s[:, 1]
+
+    def simulate(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        gain, tau, roll0, pitch0 = x
+        force = horizontal_force_g(motion.roll_rad + roll0, motion.pitch_rad + pitch0, motion.yaw_rad)
+        mean_force = 0.5 * (force[1:] + force[:-1])  # over each step: the attitude is measured at both ends
+        alpha = _alpha(step, tau)
+        return (lag_response(gain * mean_force[:, 0], alpha, vx, active),
+                lag_response(gain * mean_force[:, 1], alpha, vy, active))
+
+    def residual(x: np.ndarray) -> np.ndarray:
+        sx, sy = simulate(x)
+        return np.concatenate([(sx - vx)[scored], (sy - vy)[scored]])
+
+    names = ["velocity_per_sin_tilt_m_s", "velocity_time_constant_s", "roll_offset_rad", "pitch_offset_rad"]
+    problem = _Problem(
+        residual,
+        [assumed.velocity_per_sin_tilt_m_s, assumed.velocity_time_constant_s, 0.0, 0.0],
+        [0.5, 0.05, -0.2, -0.2],
+        [100.0, 30.0, 0.2, 0.2],
+        [1e-3, 1e-3, 1e-5, 1e-5],
+        dead_time_index=None,
+    )
+    result = _solve(problem)
+    nothing = np.concatenate([
+        (_do_nothing(vx, active) - vx)[scored], (_do_nothing(vy, active) - vy)[scored],
+    ])
+    fit = AxisFit("horizontal", True, f"velocity in G against the {motion.attitude_source}'s tilt",
+                  active_s=float(active.sum()) * step, unit="m/s")
+    _judge(fit, names, result, nothing, {"velocity_per_sin_tilt_m_s", "velocity_time_constant_s"})
+    sx, sy = simulate(result.x)
+    if np.std(vx[active]) >= np.std(vy[active]):
+        _plot_series(fit, motion, vx, sx, active)
+    else:
+        _plot_series(fit, motion, vy, sy, active)
+    return fit
+
+
+def fit_vertical(commands: CommandGrid, motion: MotionGrid, assumed: Assumptions) -> AxisFit:
+    """Climb rate per unit gaz, its lag and dead time (flag 1)."""
+    step = float(motion.t_s[1] - motion.t_s[0])
+    active = motion.airborne & commands.flag_steady(hover=False)
+    gaz = commands.delayed_mean("gaz", 0.0)
+    excitation = _std(gaz, active[1:])
+    skip = _not_enough("vertical", active, step, excitation, 0.02, "gaz", "m/s")
+    if skip is not None:
+        return skip
+    scored = _scored(active)
+    vz = motion.climb_rate_m_s
+
+    def simulate(x: np.ndarray) -> np.ndarray:
+        rate, tau, dead = x
+        return lag_response(rate * commands.delayed_mean("gaz", dead), _alpha(step, tau), vz, active)
+
+    def residual(x: np.ndarray) -> np.ndarray:
+        return (simulate(x) - vz)[scored]
+
+    names = ["climb_rate_m_s", "vertical_time_constant_s", "vertical_dead_time_s"]
+    problem = _Problem(
+        residual,
+        [assumed.climb_rate_m_s, assumed.vertical_time_constant_s, assumed.dead_time_s],
+        [0.01, 0.005, 0.0],
+        [10.0, 10.0, _MAX_DEAD_TIME_S],
+        [1e-4, 1e-3, 2e-3],
+        dead_time_index=2,
+    )
+    result = _solve(problem)
+    nothing = (_do_nothing(vz, active) - vz)[scored]
+    fit = AxisFit("vertical", True, "climb rate under PCMD flag 1", active_s=float(active.sum()) * step, unit="m/s")
+    _judge(fit, names, result, nothing, set(names))
+    _plot_series(fit, motion, vz, simulate(result.x), active)
+    return fit
+
+
+def fit_yaw(commands: CommandGrid, motion: MotionGrid, assumed: Assumptions) -> AxisFit:
+    """Yaw rate per unit yaw command, its lag and dead time (flag 1)."""
+    step = float(motion.t_s[1] - motion.t_s[0])
+    active = motion.airborne & commands.flag_steady(hover=False)
+    yaw_cmd = commands.delayed_mean("yaw", 0.0)
+    excitation = _std(yaw_cmd, active[1:])
+    skip = _not_enough("yaw", active, step, excitation, 0.02, "yaw command", "rad/s")
+    if skip is not None:
+        return skip
+    scored = _scored(active)
+    rate_meas = motion.yaw_rate_rad_s
+
+    def simulate(x: np.ndarray) -> np.ndarray:
+        rate, tau, dead = x
+        return lag_response(-rate * commands.delayed_mean("yaw", dead), _alpha(step, tau), rate_meas, active)
+
+    def residual(x: np.ndarray) -> np.ndarray:
+        return (simulate(x) - rate_meas)[scored]
+
+    names = ["yaw_rate_rad_s", "yaw_rate_time_constant_s", "yaw_dead_time_s"]
+    problem = _Problem(
+        residual,
+        [assumed.yaw_rate_rad_s, assumed.yaw_rate_time_constant_s, assumed.dead_time_s],
+        [0.01, 0.005, 0.0],
+        [20.0, 5.0, _MAX_DEAD_TIME_S],
+        [1e-4, 1e-3, 2e-3],
+        dead_time_index=2,
+    )
+    result = _solve(problem)
+    nothing = (_do_nothing(rate_meas, active) - rate_meas)[scored]
+    fit = AxisFit("yaw", True, "yaw rate under PCMD flag 1", active_s=float(active.sum()) * step, unit="rad/s")
+    _judge(fit, names, result, nothing, set(names))
+    _plot_series(fit, motion, rate_meas, simulate(result.x), active)
+    return fit
+
+
+def fit_hover(commands: CommandGrid, motion: MotionGrid, assumed: Assumptions, tilt_time_constant_s: float,
+              velocity_per_sin_tilt_m_s: float, velocity_time_constant_s: float) -> AxisFit:
+    """The own hover's braking (flag 0): the tilt it commands per unit measured velocity, k, from the
+    tilt's response (lag `tilt_time_constant_s`, fitted or assumed); hover_brake_gain = k K."""
+    step = float(motion.t_s[1] - motion.t_s[0])
+    active = motion.airborne & commands.flag_steady(hover=True)
+    v_body = motion.braked_velocity_body_m_s
+    excitation = float(np.max(np.std(v_body[active, :2], axis=0))) if active.any() else 0.0
+    skip = _not_enough("hover", active, step, excitation, 0.03, "measured speed (m/s)", "rad")
+    if skip is not None:
+        return skip
+    scored = _scored(active)
+    alpha = _alpha(step, tilt_time_constant_s)
+    smax = math.sin(assumed.tilt_limit_rad)
+
+    def simulate(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        k, roll0, pitch0 = x
+        pitch_t = np.arcsin(np.clip(-k * v_body[:-1, 0], -smax, smax)) + pitch0
+        roll_t = np.arcsin(np.clip(k * v_body[:-1, 1], -smax, smax)) + roll0
+        return (lag_response(roll_t, alpha, motion.roll_rad, active),
+                lag_response(pitch_t, alpha, motion.pitch_rad, active))
+
+    def residual(x: np.ndarray) -> np.ndarray:
+        roll, pitch = simulate(x)
+        return np.concatenate([(roll - motion.roll_rad)[scored], (pitch - motion.pitch_rad)[scored]])
+
+    k0 = assumed.hover_brake_gain / assumed.velocity_per_sin_tilt_m_s
+    result = _solve(_Problem(residual, [k0, 0.0, 0.0], [0.0, -0.2, -0.2], [10.0, 0.2, 0.2], [1e-4, 1e-5, 1e-5],
+                             dead_time_index=None))
+    nothing = np.concatenate([
+        (_do_nothing(motion.roll_rad, active) - motion.roll_rad)[scored],
+        (_do_nothing(motion.pitch_rad, active) - motion.pitch_rad)[scored],
+    ])
+    fit = AxisFit("hover", True, "tilt of the own hover (flag 0) against the measured velocity",
+                  active_s=float(active.sum()) * step, unit="rad")
+    _judge(fit, ["tilt_per_velocity_rad_s_m", "roll_offset_rad", "pitch_offset_rad"], result, nothing,
+           {"tilt_per_velocity_rad_s_m"})
+    k_est = fit.estimate("tilt_per_velocity_rad_s_m")
+    if k_est is not None:
+        gain = k_est.value * velocity_per_sin_tilt_m_s
+        gain_std = k_est.std * velocity_per_sin_tilt_m_s
+        fit.estimates.append(Estimate("hover_brake_gain", gain, gain_std, k_est.identified,
+                                      f"k K, K = {velocity_per_sin_tilt_m_s:.3g} m/s"))
+        tau = velocity_time_constant_s / (1.0 + gain)
+        fit.estimates.append(Estimate("hover_brake_time_constant_s", tau, tau * gain_std / (1.0 + gain),
+                                      k_est.identified, "tau_v / (1 + hover_brake_gain)"))
+    roll, pitch = simulate(result.x)
+    if np.std(v_body[active, 0]) >= np.std(v_body[active, 1]):
+        _plot_series(fit, motion, motion.pitch_rad, pitch, active)
+    else:
+        _plot_series(fit, motion, motion.roll_rad, roll, active)
+    return fit
