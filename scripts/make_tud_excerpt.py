@@ -1,6 +1,7 @@
 """Cut the excerpt in tests/data/tud/ from the TUD AR.Drone 2.0 flight (tests/data/tud/README.md).
 
-    python scripts/make_tud_excerpt.py SOURCE_DIR [--start 5] [--end 74] [--navdata-every 3] [--pose-every 3] [--out tests/data/tud]
+    python scripts/make_tud_excerpt.py SOURCE_DIR [--start 5] [--end 74] [--navdata-every 3] [--pose-every 3]
+        [--out tests/data/tud]
 
 SOURCE_DIR holds navdata_10_29_25.csv and optitrack_10_29_25.csv as converted from
 tud-cor/ardrone2_dem_filter's matlab/getExpData10_29_25.mat (values unchanged). The excerpt keeps

@@ -30,6 +30,7 @@ MAX_DEAD_TIME_STD_S = 0.05  # chosen: the same for a dead time (it may be near 0
 MIN_VARIANCE_EXPLAINED = 0.3  # chosen: a worse axis fit identifies nothing
 _DEAD_TIME_STARTS_S = (0.05, 0.15, 0.3)  # the dead-time fits start from each, keep the best
 _MAX_DEAD_TIME_S = 0.8
+HOVER_SETTLE_S = 0.06  # chosen: three grid steps after the hover flag takes effect
 
 
 @dataclass(frozen=True)
@@ -397,11 +398,12 @@ def fit_yaw(commands: CommandGrid, motion: MotionGrid, assumed: Assumptions) -> 
 
 
 def fit_hover(commands: CommandGrid, motion: MotionGrid, assumed: Assumptions, tilt_time_constant_s: float,
-              velocity_per_sin_tilt_m_s: float, velocity_time_constant_s: float) -> AxisFit:
+              velocity_per_sin_tilt_m_s: float, velocity_time_constant_s: float, dead_time_s: float) -> AxisFit:
     """The own hover's braking (flag 0): the tilt it commands per unit measured velocity, k, from the
-    tilt's response (lag `tilt_time_constant_s`, fitted or assumed); hover_brake_gain = k K."""
+    tilt's response (lag `tilt_time_constant_s`, fitted or assumed); hover_brake_gain = k K. The
+    braking is over within a second: the fit starts HOVER_SETTLE_S after the flag's dead time."""
     step = float(motion.t_s[1] - motion.t_s[0])
-    active = motion.airborne & commands.flag_steady(hover=True)
+    active = motion.airborne & commands.flag_steady(hover=True, window_s=dead_time_s + HOVER_SETTLE_S)
     v_body = motion.braked_velocity_body_m_s
     excitation = float(np.max(np.std(v_body[active, :2], axis=0))) if active.any() else 0.0
     skip = _not_enough("hover", active, step, excitation, 0.03, "measured speed (m/s)", "rad")

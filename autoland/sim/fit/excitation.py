@@ -41,7 +41,7 @@ def excitation_script(seed: int, amplitude: float = 0.1, yaw_amplitude: float = 
         for value, duration in _steps(rng, amp, steps_per_axis):
             script.append((PilotCommand(hover=False, **{axis: value}), duration))
         if axis in ("pitch", "roll"):  # leave it moving into the hover: the braking is then seen
-            script.append((PilotCommand(hover=False, **{axis: amp if rng.random() < 0.5 else -amp}), 0.8))
+            script.append((PilotCommand(hover=False, **{axis: amp if rng.random() < 0.5 else -amp}), 2.0))
         script.append((PilotCommand.hovering(), hover_s))
     return script
 

@@ -202,7 +202,7 @@ def read_recording_flight(path: str | Path) -> FlightData:
             *(np.array([getattr(p, name) for p in pilots if p is not None])[keep] for name in _PCMD_FIELDS),
         )
     rows = []
-    for t_s, value in recording.values("navdata"):
+    for _log_t_s, value in recording.values("navdata"):
         try:
             row = (float(value["t_capture_s"]), float(value["roll_rad"]), float(value["pitch_rad"]),
                    float(value["yaw_rad"]), float(value["height_m"]), *map(float, value["velocity_body_m_s"]),

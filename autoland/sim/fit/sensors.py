@@ -102,8 +102,9 @@ def fit_altitude(nav: NavdataSeries, pose: PoseSeries) -> AxisFit:
     lag = _lag_search(cost, everything)
     noise, offset, inliers = robust_std(residuals(lag, everything))
     outliers = 1.0 - float(inliers.mean())
+    blocks = _blocks(use.size)
     per_block = []
-    for block in _blocks(use.size):
+    for block in blocks:
         block_lag = _lag_search(cost, block)
         per_block.append((block_lag, cost(block_lag, block)))
     lag_std = _block_std([b[0] for b in per_block])
@@ -119,7 +120,7 @@ def fit_altitude(nav: NavdataSeries, pose: PoseSeries) -> AxisFit:
         Estimate("height_lag_s", lag, lag_std, bool(math.isfinite(lag_std) and lag_std <= 0.02)),
         Estimate("height_outlier_fraction", outliers, math.sqrt(outliers * (1 - outliers) / use.size), True,
                  f"beyond {OUTLIER_SIGMAS:.0f} sigma"),
-        Estimate("height_offset_m", offset, _block_std([float(np.median(residuals(lag, b))) for b in _blocks(use.size)]),
+        Estimate("height_offset_m", offset, _block_std([float(np.median(residuals(lag, b))) for b in blocks]),
                  False, "sensor mounting: not a simulator constant"),
     ]
     fit.t_s = t
