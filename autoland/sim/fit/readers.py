@@ -201,7 +201,7 @@ def read_recording_flight(path: str | Path) -> FlightData:
             np.array([p.hover for p in pilots if p is not None])[keep],
             *(np.array([getattr(p, name) for p in pilots if p is not None])[keep] for name in _PCMD_FIELDS),
         )
-    rows = []
+    rows: list[tuple[float, ...]] = []
     for _log_t_s, value in recording.values("navdata"):
         try:
             row = (float(value["t_capture_s"]), float(value["roll_rad"]), float(value["pitch_rad"]),
