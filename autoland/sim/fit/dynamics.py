@@ -370,15 +370,20 @@ def fit_yaw(commands: CommandGrid, motion: MotionGrid, assumed: Assumptions) -> 
     skip = _not_enough("yaw", active, step, excitation, 0.02, "yaw command", "rad/s")
     if skip is not None:
         return skip
-    scored = _scored(active)
+    # Scored on the yaw turned over each grid step against the model's mean rate over that step
+    # (exact for a first-order lag): a yaw rate from differences over several samples would add lag.
+    steps = active[:-1] & active[1:]
     rate_meas = motion.yaw_rate_rad_s
+    turned = motion.yaw_step_rate_rad_s
 
     def simulate(x: np.ndarray) -> np.ndarray:
         rate, tau, dead = x
-        return lag_response(-rate * commands.delayed_mean("yaw", dead), _alpha(step, tau), rate_meas, active)
+        target = -rate * commands.delayed_mean("yaw", dead)
+        at_points = lag_response(target, _alpha(step, tau), rate_meas, active)
+        return target + (at_points[:-1] - target) * (tau / step) * _alpha(step, tau)
 
     def residual(x: np.ndarray) -> np.ndarray:
-        return (simulate(x) - rate_meas)[scored]
+        return (simulate(x) - turned)[steps]
 
     names = ["yaw_rate_rad_s", "yaw_rate_time_constant_s", "yaw_dead_time_s"]
     problem = _Problem(
@@ -390,10 +395,10 @@ def fit_yaw(commands: CommandGrid, motion: MotionGrid, assumed: Assumptions) -> 
         dead_time_index=2,
     )
     result = _solve(problem)
-    nothing = (_do_nothing(rate_meas, active) - rate_meas)[scored]
+    nothing = (_do_nothing(rate_meas, active)[:-1] - turned)[steps]
     fit = AxisFit("yaw", True, "yaw rate under PCMD flag 1", active_s=float(active.sum()) * step, unit="rad/s")
     _judge(fit, names, result, nothing, set(names))
-    _plot_series(fit, motion, rate_meas, simulate(result.x), active)
+    _plot_series(fit, motion, rate_meas, np.append(simulate(result.x), np.nan), active)
     return fit
 
 
@@ -405,7 +410,7 @@ def fit_hover(commands: CommandGrid, motion: MotionGrid, assumed: Assumptions, t
     step = float(motion.t_s[1] - motion.t_s[0])
     active = motion.airborne & commands.flag_steady(hover=True, window_s=dead_time_s + HOVER_SETTLE_S)
     v_body = motion.braked_velocity_body_m_s
-    excitation = float(np.max(np.std(v_body[active, :2], axis=0))) if active.any() else 0.0
+    excitation = float(np.max(np.std(v_body[active[1:], :2], axis=0))) if active[1:].any() else 0.0
     skip = _not_enough("hover", active, step, excitation, 0.03, "measured speed (m/s)", "rad")
     if skip is not None:
         return skip
@@ -415,8 +420,8 @@ def fit_hover(commands: CommandGrid, motion: MotionGrid, assumed: Assumptions, t
 
     def simulate(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         k, roll0, pitch0 = x
-        pitch_t = np.arcsin(np.clip(-k * v_body[:-1, 0], -smax, smax)) + pitch0
-        roll_t = np.arcsin(np.clip(k * v_body[:-1, 1], -smax, smax)) + roll0
+        pitch_t = np.arcsin(np.clip(-k * v_body[:, 0], -smax, smax)) + pitch0
+        roll_t = np.arcsin(np.clip(k * v_body[:, 1], -smax, smax)) + roll0
         return (lag_response(roll_t, alpha, motion.roll_rad, active),
                 lag_response(pitch_t, alpha, motion.pitch_rad, active))
 
@@ -445,7 +450,7 @@ def fit_hover(commands: CommandGrid, motion: MotionGrid, assumed: Assumptions, t
         fit.estimates.append(Estimate("hover_brake_time_constant_s", tau, tau * gain_std / (1.0 + gain),
                                       k_est.identified, "tau_v / (1 + hover_brake_gain)"))
     roll, pitch = simulate(result.x)
-    if np.std(v_body[active, 0]) >= np.std(v_body[active, 1]):
+    if np.std(v_body[active[1:], 0]) >= np.std(v_body[active[1:], 1]):
         _plot_series(fit, motion, motion.pitch_rad, pitch, active)
     else:
         _plot_series(fit, motion, motion.roll_rad, roll, active)

@@ -1,7 +1,8 @@
 """Fits of the drone's sensors against a pose (motion capture, or the simulator's truth). Pure.
 
     ultrasound   height(t) = z(t - lag) + offset + noise, with outliers beyond 5 sigma
-    optical flow v_flow(t) = scale * R_GB^T v_G(t - lag) + bias + noise, per body axis x and y
+    optical flow v_flow(t) = scale * R_GB^T v_G(t - lag) + bias + noise, per body axis x and y, the
+                 bias constant over each BIAS_SEGMENT_S
     yaw          yaw_navdata - yaw_pose drifts at a constant rate
 Uncertainties come from the spread of the same fit over five consecutive blocks of the data
 (the std of the block estimates over sqrt(5)); the residuals are far from white, so the formal
@@ -24,8 +25,9 @@ LAG_STEP_S = 0.005  # the lag search's grid
 MAX_LAG_S = 0.3
 BLOCKS = 5
 MIN_SAMPLES = 200  # chosen: fewer airborne navdata samples beside the pose fit nothing
-MIN_SPEED_STD_M_S = 0.05  # chosen: flow with less motion than this cannot give a scale
+MIN_SPEED_STD_M_S = 0.03  # chosen: flow with less motion than this cannot give a scale
 _MAX_RELATIVE_STD = 0.25  # as the dynamics fits
+BIAS_SEGMENT_S = 5.0  # chosen: the flow's bias wanders (a random walk in the simulator); held this long
 
 
 def robust_std(residuals: np.ndarray) -> tuple[float, float, np.ndarray]:
@@ -144,23 +146,29 @@ def fit_flow(nav: NavdataSeries, pose: PoseSeries) -> list[AxisFit]:
     def truth(lag: float, index: np.ndarray, axis: int) -> np.ndarray:
         return np.interp(t[index] - lag, pose.t_s, v_body[:, axis])
 
-    def line(lag: float, index: np.ndarray, axis: int) -> tuple[float, float, float, np.ndarray]:
-        """(scale, bias, noise, inliers) of flow = scale * truth + bias, outliers left out."""
+    def line(lag: float, index: np.ndarray, axis: int, segment_s: float = BIAS_SEGMENT_S
+             ) -> tuple[float, float, float, np.ndarray]:
+        """(scale, mean bias, noise, inliers) of flow = scale * truth + bias, the bias constant over
+        each BIAS_SEGMENT_S (it wanders), outliers left out."""
         x = truth(lag, index, axis)
         y = flow[index, axis]
-        design = np.stack([x, np.ones_like(x)], axis=1)
+        segment = np.floor((t[index] - t[index[0]]) / segment_s).astype(int)
+        segments = np.unique(segment)
+        design = np.column_stack([x] + [(segment == s).astype(float) for s in segments])
         keep = np.ones(x.shape, dtype=bool)
-        scale = bias = noise = math.nan
+        coef = np.full(design.shape[1], math.nan)
+        noise = math.nan
         for _ in range(5):
-            (scale, bias), *_ = np.linalg.lstsq(design[keep], y[keep], rcond=None)
-            noise, _, new_keep = robust_std(y - design @ np.array([scale, bias]))
+            coef, *_ = np.linalg.lstsq(design[keep], y[keep], rcond=None)
+            noise, _, new_keep = robust_std(y - design @ coef)
             if np.array_equal(new_keep, keep):
                 break
             keep = new_keep
-        return float(scale), float(bias), float(noise), keep
+        return float(coef[0]), float(np.mean(coef[1:])), float(noise), keep
 
     def cost(lag: float, index: np.ndarray) -> float:
-        return sum(line(lag, index, axis)[2] ** 2 for axis in (0, 1))
+        # one bias for the search (fast); the wandering bias changes the noise, not where the lag is
+        return sum(line(lag, index, axis, segment_s=math.inf)[2] ** 2 for axis in (0, 1))
 
     everything = np.arange(use.size)
     lag = _lag_search(cost, everything)
@@ -174,6 +182,7 @@ def fit_flow(nav: NavdataSeries, pose: PoseSeries) -> list[AxisFit]:
                                              f"(< {MIN_SPEED_STD_M_S} m/s)", unit="m/s"))
             continue
         scale, bias, noise, keep = line(lag, everything, axis)
+        one_bias_noise = line(lag, everything, axis, segment_s=math.inf)[2]
         per_block = [line(lag, b, axis) for b in _blocks(use.size)]
         scale_std = _block_std([p[0] for p in per_block])
         bias_std = _block_std([p[1] for p in per_block])
@@ -188,6 +197,8 @@ def fit_flow(nav: NavdataSeries, pose: PoseSeries) -> list[AxisFit]:
             Estimate(f"flow_scale_{suffix}", scale, scale_std, _identified(scale, scale_std)),
             Estimate(f"flow_noise_{suffix}_m_s", noise, noise_std, _identified(noise, noise_std)),
             Estimate(f"flow_bias_{suffix}_m_s", bias, bias_std, False, "this flight's bias, drawn per flight"),
+            Estimate(f"flow_residual_one_bias_{suffix}_m_s", one_bias_noise, math.nan, False,
+                     "the residual with one bias for the whole flight (a wandering bias included)"),
             Estimate("flow_lag_s", lag, lag_std, False, "both axes; the simulator has no flow lag"),
         ]
         fit.t_s = t

@@ -82,10 +82,25 @@ class MotionGrid:
     height_m: np.ndarray
     climb_rate_m_s: np.ndarray
     yaw_rate_rad_s: np.ndarray
-    # the velocity the firmware's own hover brakes (optical flow when there is navdata), frame B
-    braked_velocity_body_m_s: np.ndarray  # (N, 3)
+    yaw_step_rate_rad_s: np.ndarray  # (N - 1,) the yaw turned over each grid step, per second
+    # the velocity the firmware's own hover brakes (optical flow when there is navdata), frame B,
+    # the mean over each grid step (the tilt integrates it: averaging takes out the sensor noise)
+    braked_velocity_body_m_s: np.ndarray  # (N - 1, 3)
     airborne: np.ndarray  # (N,) bool
     attitude_source: str  # "pose" or "navdata"
+
+
+def step_mean(t: np.ndarray, t_src: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """(N - 1, ...) the mean over each interval of t of the samples (t_src, values), linearly interpolated."""
+    values = np.asarray(values, dtype=float)
+    area = np.concatenate([np.zeros((1,) + values.shape[1:]),
+                           np.cumsum(0.5 * (values[1:] + values[:-1]) * _column(np.diff(t_src), values), axis=0)])
+    ends = _interp(t, t_src, area)
+    return np.diff(ends, axis=0) / _column(np.diff(t), values)
+
+
+def _column(dt: np.ndarray, values: np.ndarray) -> np.ndarray:
+    return dt.reshape((-1,) + (1,) * (values.ndim - 1))
 
 
 def _interp(t: np.ndarray, t_src: np.ndarray, values: np.ndarray) -> np.ndarray:
@@ -135,9 +150,10 @@ def motion_grid(data: FlightData, t_start_s: float, t_end_s: float, step_s: floa
         yaw_rate = _interp(t, pose.t_s, central_rate(pose.t_s, yaw, _VELOCITY_WINDOW_S))
         airborne = height > AIRBORNE_HEIGHT_M
         source = "pose"
-        braked = body_from_ground_rows(roll, pitch, yaw_g, velocity)
+        body = body_from_ground_rows(roll, pitch, yaw_g, velocity)
+        braked = 0.5 * (body[1:] + body[:-1])
         if nav is not None and len(nav.t_s) >= 2:
-            braked = _interp(t, nav.t_s, nav.velocity_body_m_s)
+            braked = step_mean(t, nav.t_s, nav.velocity_body_m_s)
             airborne &= _interp(t, nav.t_s, nav.airborne.astype(float)) > 0.999
     elif nav is not None and len(nav.t_s) >= 2:
         yaw_nav = np.unwrap(nav.yaw_rad)
@@ -151,12 +167,13 @@ def motion_grid(data: FlightData, t_start_s: float, t_end_s: float, step_s: floa
         yaw_rate = _interp(t, nav.t_s, central_rate(nav.t_s, yaw_nav, _VELOCITY_WINDOW_S))
         airborne = (_interp(t, nav.t_s, nav.airborne.astype(float)) > 0.999) & (height > AIRBORNE_HEIGHT_M)
         source = "navdata"
-        braked = _interp(t, nav.t_s, nav.velocity_body_m_s)
+        braked = step_mean(t, nav.t_s, nav.velocity_body_m_s)
     else:
         raise FitDataError(f"{data.source}: no pose and no navdata: nothing to fit the motion to")
     return MotionGrid(
         t_s=t, roll_rad=roll, pitch_rad=pitch, yaw_rad=yaw_g, velocity_g_m_s=velocity, height_m=height,
-        climb_rate_m_s=velocity[:, 2], yaw_rate_rad_s=yaw_rate, braked_velocity_body_m_s=braked,
+        climb_rate_m_s=velocity[:, 2], yaw_rate_rad_s=yaw_rate,
+        yaw_step_rate_rad_s=np.diff(yaw_g) / np.diff(t), braked_velocity_body_m_s=braked,
         airborne=airborne, attitude_source=source,
     )
 

@@ -1,0 +1,185 @@
+"""The fit's file readers: every CSV column parsed as written, every bad value one line naming the
+file, the line, the field and the value; and the pure pieces the fits are built of."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from autoland.sim.fit.data import FitDataError
+from autoland.sim.fit.dynamics import lag_response
+from autoland.sim.fit.leastsq import least_squares
+from autoland.sim.fit.readers import (
+    FLIGHT_COLUMNS,
+    MOCAP_COLUMNS,
+    NAVDATA_COLUMNS,
+    euler_from_quaternion,
+    read_columns,
+    read_flight_csv,
+    read_mocap_csv,
+    read_navdata_csv,
+)
+from autoland.sim.fit.signals import zoh_integral
+
+finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False, allow_infinity=False)
+fraction = st.floats(min_value=-1.0, max_value=1.0, allow_nan=False)
+
+
+def _write(path, header, rows, comment="# a comment line\n"):
+    path.write_text(comment + ",".join(header) + "\n" + "".join(",".join(repr(v) for v in row) + "\n" for row in rows))
+    return path
+
+
+@settings(max_examples=40, deadline=None)
+@given(rows=st.lists(st.tuples(fraction, fraction, fraction, fraction, st.sampled_from([0, 1]),
+                               finite, finite, finite, finite, finite, finite), min_size=2, max_size=12),
+       order=st.permutations(list(FLIGHT_COLUMNS)))
+def test_flight_csv_columns_read_as_written_in_any_order(tmp_path_factory, rows, order):
+    path = tmp_path_factory.mktemp("flight") / "flight.csv"
+    table = []
+    for i, (roll, pitch, gaz, yaw, flag, x, y, z, phi, theta, psi) in enumerate(rows):
+        values = {"t_s": 0.03 * i, "flag": flag, "roll": roll, "pitch": pitch, "gaz": gaz, "yaw": yaw,
+                  "x_m": x, "y_m": y, "z_m": z, "roll_rad": phi, "pitch_rad": theta, "yaw_rad": psi}
+        table.append([values[name] for name in order])
+    data = read_flight_csv(_write(path, order, table))
+    assert data.commands is not None and data.pose is not None
+    assert data.commands.hover.tolist() == [r[4] == 0 for r in rows]
+    assert data.commands.pitch.tolist() == [r[1] for r in rows]
+    assert data.commands.yaw.tolist() == [r[3] for r in rows]
+    assert data.pose.position_g_m[:, 2].tolist() == [r[7] for r in rows]
+    assert data.pose.yaw_rad.tolist() == [r[10] for r in rows]
+
+
+@settings(max_examples=40, deadline=None)
+@given(column=st.sampled_from(FLIGHT_COLUMNS), bad=st.sampled_from(["x", "nan", "inf", "", "1.2.3", "--1"]))
+def test_a_bad_flight_value_is_one_line_naming_file_line_field_value(tmp_path_factory, column, bad):
+    path = tmp_path_factory.mktemp("bad") / "flight.csv"
+    good = {"t_s": "0.1", "flag": "1", "roll": "0.1", "pitch": "0", "gaz": "0", "yaw": "0", "x_m": "1",
+            "y_m": "2", "z_m": "1", "roll_rad": "0", "pitch_rad": "0", "yaw_rad": "0"}
+    second = dict(good, t_s="0.2")
+    second[column] = bad
+    path.write_text(",".join(FLIGHT_COLUMNS) + "\n" + ",".join(good.values()) + "\n"
+                    + ",".join(second[c] for c in FLIGHT_COLUMNS) + "\n")
+    with pytest.raises(FitDataError) as error:
+        read_flight_csv(path)
+    message = str(error.value)
+    assert "\n" not in message
+    assert message.startswith(f"{path}: line 3: field {column}: ")
+    assert repr(bad) in message
+
+
+@settings(max_examples=30, deadline=None)
+@given(column=st.sampled_from(["roll", "pitch", "gaz", "yaw"]),
+       value=st.floats(min_value=1.0001, max_value=1e9) | st.floats(max_value=-1.0001, min_value=-1e9))
+def test_a_pcmd_value_beyond_one_is_refused(tmp_path_factory, column, value):
+    path = tmp_path_factory.mktemp("pcmd") / "flight.csv"
+    row = {name: 0.0 for name in FLIGHT_COLUMNS}
+    row[column] = value
+    _write(path, FLIGHT_COLUMNS, [[row[c] for c in FLIGHT_COLUMNS]])
+    with pytest.raises(FitDataError, match=rf"line 3: field {column}: .* is not a PCMD fraction in \[-1, 1\]"):
+        read_flight_csv(path)
+
+
+@settings(max_examples=30, deadline=None)
+@given(flag=st.floats(allow_nan=False, allow_infinity=False).filter(lambda f: f not in (0.0, 1.0)))
+def test_a_flag_other_than_0_or_1_is_refused(tmp_path_factory, flag):
+    path = tmp_path_factory.mktemp("flag") / "flight.csv"
+    row = {name: 0.0 for name in FLIGHT_COLUMNS}
+    row["flag"] = flag
+    _write(path, FLIGHT_COLUMNS, [[row[c] for c in FLIGHT_COLUMNS]])
+    with pytest.raises(FitDataError, match=r"field flag: .* is not 0 \(hover\) or 1"):
+        read_flight_csv(path)
+
+
+@settings(max_examples=30, deadline=None)
+@given(missing=st.sampled_from(NAVDATA_COLUMNS))
+def test_a_missing_navdata_column_is_named(tmp_path_factory, missing):
+    path = tmp_path_factory.mktemp("nav") / "nav.csv"
+    header = [c for c in NAVDATA_COLUMNS if c != missing]
+    _write(path, header, [[0.0] * len(header)])
+    with pytest.raises(FitDataError, match=rf"^{path}: line 2: missing column\(s\) {missing}$"):
+        read_navdata_csv(path)
+
+
+@settings(max_examples=30, deadline=None)
+@given(rows=st.lists(st.tuples(st.floats(0, 5000), finite, finite, st.floats(-180, 180), st.floats(-180, 180),
+                               st.floats(-180, 180)), min_size=2, max_size=10))
+def test_navdata_csv_in_si_and_frame_b(tmp_path_factory, rows):
+    path = tmp_path_factory.mktemp("nav") / "nav.csv"
+    table = [[0.005 * i, *row] for i, row in enumerate(rows)]
+    nav = read_navdata_csv(_write(path, NAVDATA_COLUMNS, table))
+    assert nav.height_m.tolist() == pytest.approx([r[0] / 1000 for r in rows])
+    assert nav.velocity_body_m_s[:, 1].tolist() == pytest.approx([r[2] / 1000 for r in rows])
+    assert nav.pitch_rad.tolist() == pytest.approx([math.radians(r[4]) for r in rows])
+    assert nav.airborne.tolist() == [r[0] / 1000 > 0 for r in rows]
+
+
+def test_times_going_back_are_refused_and_repeated_stamps_dropped(tmp_path):
+    path = _write(tmp_path / "m.csv", MOCAP_COLUMNS, [[0.0, 0, 0, 1, 0, 0, 0, 1], [0.1, 0, 0, 1, 0, 0, 0, 1],
+                                                      [0.1, 5, 5, 5, 0, 0, 0, 1], [0.2, 0, 0, 1, 0, 0, 0, 1]])
+    pose = read_mocap_csv(path)
+    assert pose.t_s.tolist() == [0.0, 0.1, 0.2] and pose.position_g_m[1, 0] == 0.0  # the first of a stamp
+    back = _write(tmp_path / "b.csv", MOCAP_COLUMNS, [[0.0, 0, 0, 1, 0, 0, 0, 1], [0.2, 0, 0, 1, 0, 0, 0, 1],
+                                                      [0.1, 0, 0, 1, 0, 0, 0, 1]])
+    with pytest.raises(FitDataError, match=rf"^{back}: line 5: field t_s: 0.1 goes back in time \(after 0.2\)$"):
+        read_mocap_csv(back)
+
+
+def test_a_zero_quaternion_and_a_missing_file_are_one_line(tmp_path):
+    path = _write(tmp_path / "q.csv", MOCAP_COLUMNS, [[0.0, 0, 0, 1, 0, 0, 0, 0]])
+    with pytest.raises(FitDataError, match=r"line 3: field qw: quaternion norm 0.0 is not a rotation"):
+        read_mocap_csv(path)
+    with pytest.raises(FitDataError, match=r"nope.csv: cannot read"):
+        read_columns(tmp_path / "nope.csv", ("t_s",))
+    empty = tmp_path / "empty.csv"
+    empty.write_text("# only a comment\n")
+    with pytest.raises(FitDataError, match=r"empty.csv: empty"):
+        read_columns(empty, ("t_s",))
+
+
+@settings(max_examples=50, deadline=None)
+@given(roll=st.floats(-1.5, 1.5), pitch=st.floats(-1.5, 1.5), yaw=st.floats(-3.1, 3.1), sign=st.sampled_from([1, -1]))
+def test_quaternion_to_euler_round_trip(roll, pitch, yaw, sign):
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    q = [sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy,
+         cr * cp * cy + sr * sp * sy]
+    r, p, y = euler_from_quaternion(*(np.array([sign * v]) for v in q))
+    assert (float(r[0]), float(p[0]), float(y[0])) == pytest.approx((roll, pitch, yaw), abs=1e-6)
+
+
+@settings(max_examples=40, deadline=None)
+@given(values=st.lists(st.floats(-10, 10), min_size=2, max_size=20), t=st.floats(0, 5))
+def test_zoh_integral_is_the_area_under_the_held_values(values, t):
+    knots = np.arange(len(values)) * 0.25
+    expected = sum(v * max(0.0, min(t, knots[i + 1] if i + 1 < len(values) else math.inf) - knots[i])
+                   for i, v in enumerate(values))
+    assert float(zoh_integral(knots, np.array(values), np.array([t]))[0]) == pytest.approx(expected, abs=1e-9)
+
+
+def test_lag_response_is_the_exact_first_order_step_and_restarts_at_each_stretch():
+    n = 50
+    active = np.ones(n, dtype=bool)
+    active[25] = False
+    measured = np.full(n, 0.3)
+    y = lag_response(np.ones(n - 1), 1.0 - math.exp(-0.02 / 0.1), measured, active)
+    assert y[10] == pytest.approx(1.0 - 0.7 * math.exp(-0.2 / 0.1))
+    assert y[25] == 0.3 and y[26] == 0.3  # outside a stretch, and a stretch's first sample: the measurement
+
+
+def test_least_squares_finds_a_known_minimum_with_honest_errors():
+    rng = np.random.default_rng(5)
+    t = np.linspace(0.0, 5.0, 400)
+    truth = (2.0, 0.7)
+    noise = 0.01
+    y = truth[0] * np.exp(-t / truth[1]) + noise * rng.standard_normal(t.size)
+    result = least_squares(lambda x: x[0] * np.exp(-t / x[1]) - y, [1.0, 2.0], [0.1, 0.05], [10.0, 10.0],
+                           [1e-6, 1e-6])
+    assert result.x == pytest.approx(truth, rel=0.02)
+    assert np.all(np.abs(result.x - truth) < 4 * result.std)
+    assert np.all(result.std < 0.02)
