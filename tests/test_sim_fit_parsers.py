@@ -183,3 +183,59 @@ def test_least_squares_finds_a_known_minimum_with_honest_errors():
     assert result.x == pytest.approx(truth, rel=0.02)
     assert np.all(np.abs(result.x - truth) < 4 * result.std)
     assert np.all(result.std < 0.02)
+
+
+pcmd_value = st.floats(min_value=-1.0, max_value=1.0, allow_nan=False, width=32)
+navdata_value = st.one_of(st.none(), st.floats(min_value=-10.0, max_value=10.0, allow_nan=False))
+
+
+@settings(max_examples=15, deadline=None)
+@given(
+    commands=st.lists(st.tuples(st.booleans(), pcmd_value, pcmd_value, pcmd_value, pcmd_value), min_size=2,
+                      max_size=8),
+    samples=st.lists(st.tuples(navdata_value, navdata_value, st.sampled_from([2, 3, 4, 6])), min_size=2, max_size=8),
+)
+def test_recording_reader_takes_every_pcmd_sent_and_every_whole_navdata_sample(tmp_path_factory, commands, samples):
+    from autoland.ardrone.at import pcmd, ref
+    from autoland.record.recorder import FlightRecorder
+    from autoland.sim.fit.readers import read_recording_flight
+    from autoland.types import PilotCommand
+
+    path = tmp_path_factory.mktemp("rec") / "flight.mcap"
+    with FlightRecorder(path) as recorder:
+        for i, (hover, roll, pitch, gaz, yaw) in enumerate(commands):
+            command = PilotCommand(hover=hover, roll=roll, pitch=pitch, gaz=gaz, yaw=yaw)
+            datagram = ref(True).encode(2 * i + 1) + pcmd(command).encode(2 * i + 2)
+            recorder.raw("at_out", 0.03 * i, datagram)
+        for i, (height, roll, major) in enumerate(samples):
+            recorder.derived("navdata", 0.05 * i, {
+                "t_capture_s": 0.05 * i, "roll_rad": roll, "pitch_rad": 0.0, "yaw_rad": 0.1, "height_m": height,
+                "velocity_body_m_s": [0.1, 0.2, 0.0], "ctrl_state_major": major, "state_flags": 0,
+            })
+    whole = [(h, r, m) for h, r, m in samples if h is not None and r is not None]
+    if len(whole) < 2:
+        return  # too few whole samples: the reader gives no navdata (or refuses), checked below
+    data = read_recording_flight(path)
+    assert data.commands is not None and data.navdata is not None
+    assert data.commands.hover.tolist() == [c[0] for c in commands]
+    for k, name in enumerate(("roll", "pitch", "gaz", "yaw"), start=1):
+        expected = [0.0 if c[0] else c[k] for c in commands]  # a hover PCMD is sent with zeros
+        assert getattr(data.commands, name).tolist() == pytest.approx(expected, abs=1e-7)
+    assert data.navdata.height_m.tolist() == pytest.approx([w[0] for w in whole])
+    assert data.navdata.roll_rad.tolist() == pytest.approx([w[1] for w in whole])
+    assert data.navdata.airborne.tolist() == [w[2] in (3, 4) for w in whole]
+
+
+def test_a_recording_with_nothing_to_fit_and_a_file_that_is_not_one_are_one_line(tmp_path):
+    from autoland.record.recorder import FlightRecorder
+    from autoland.sim.fit.readers import read_recording_flight
+
+    empty = tmp_path / "empty.mcap"
+    with FlightRecorder(empty):
+        pass
+    with pytest.raises(FitDataError, match=r"empty.mcap: no PCMD in /raw/at_out and no /navdata samples"):
+        read_recording_flight(empty)
+    text = tmp_path / "text.mcap"
+    text.write_text("hello")
+    with pytest.raises(FitDataError, match=r"text.mcap: not an MCAP recording"):
+        read_recording_flight(text)
