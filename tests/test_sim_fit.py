@@ -22,25 +22,30 @@ from autoland.sim.world import SimWorld
 DATA = Path(__file__).resolve().parent / "data"
 TUD = DATA / "tud"
 
-# (path under sim:, the fitted constant it is identified from)
-DRAWN = {
-    ("euler_angle_max_rad",): "tilt_gain_rad",
-    ("dynamics", "tilt_time_constant_s"): "tilt_time_constant_s",
-    ("scenario", "command_delay_s"): "dead_time_s",
-    ("dynamics", "velocity_per_sin_tilt_m_s"): "velocity_per_sin_tilt_m_s",
-    ("dynamics", "velocity_time_constant_s"): "velocity_time_constant_s",
-    ("control_vz_max_m_s",): "climb_rate_m_s",
-    ("dynamics", "vertical_time_constant_s"): "vertical_time_constant_s",
-    ("control_yaw_rad_s",): "yaw_rate_rad_s",
-    ("dynamics", "yaw_rate_time_constant_s"): "yaw_rate_time_constant_s",
-    ("dynamics", "hover_brake_gain"): "hover_brake_gain",
-    ("sensors", "height_noise_m"): "height_noise_m",
-    ("sensors", "flow_noise_m_s"): "flow_noise_x_m_s",
-}
+# Drawn off the defaults, each a key under sim: (autoland/sim/flight_model.py reads them)
+DRAWN = (
+    ("dynamics", "tilt_gain_rad_per_unit"),
+    ("dynamics", "tilt_time_constant_s"),
+    ("dynamics", "command_dead_time_s"),
+    ("dynamics", "velocity_per_sin_tilt_m_s"),
+    ("dynamics", "velocity_time_constant_s"),
+    ("dynamics", "climb_rate_per_gaz_m_s"),
+    ("dynamics", "vertical_time_constant_s"),
+    ("flight", "altitude_hold_gain_1_s"),
+    ("control_yaw_rad_s",),
+    ("dynamics", "yaw_rate_time_constant_s"),
+    ("dynamics", "hover_brake_time_constant_s"),
+    ("sensors", "flow_scale"),
+    ("sensors", "flow_noise_m_s"),
+    ("sensors", "height_noise_m"),
+    ("sensors", "height_lag_s"),
+)
 
 
 def _get(mapping: dict, path: tuple[str, ...]):
     for key in path:
+        if key not in mapping:
+            return None
         mapping = mapping[key]
     return mapping
 
@@ -66,23 +71,21 @@ def _drawn_overrides(seed: int) -> dict:
 
 def test_round_trip_fits_back_every_drawn_constant_within_10_percent(tmp_path):
     overrides = _drawn_overrides(seed=31)
+    overrides["sim"]["sensors"]["flow_scale_error"] = 0.0  # the drone's flow scale is then the drawn one
     config = load_config(overrides=overrides)
     data = fly_excitation(SimWorld(config, seed=31), seed=31, amplitude=0.15)
     result = identify(data, assumptions_from(load_config().sim))  # starts from the defaults, not the truth
-    identified = result.identified()
-    for path, name in DRAWN.items():
-        assert name in identified, f"{name} not identified: {[a.reason for a in result.axes]}"
-        truth = _get(overrides["sim"], path)
-        assert identified[name].value == pytest.approx(truth, rel=0.10), (name, identified[name], truth)
-    # the overlay carries them, and it loads as a config
     files = write_report(result, tmp_path, plots=False)
-    fitted = load_config(files["overlay"])
-    for path, name in DRAWN.items():
-        if name == "flow_noise_x_m_s":
-            continue  # the overlay's flow noise is the mean of x and y
-        assert _attr(fitted.sim, path) == pytest.approx(identified[name].value, rel=1e-3)
-    assert _attr(fitted.sim, ("sensors", "flow_noise_m_s")) == pytest.approx(
-        _get(overrides["sim"], ("sensors", "flow_noise_m_s")), rel=0.10)
+    tree, _ = overlay(result)
+    fitted = load_config(files["overlay"])  # the overlay loads as a config
+    for path in DRAWN:
+        assert _get(tree["sim"], path) is not None, f"{path} not identified: {[a.reason for a in result.axes]}"
+        truth = _get(overrides["sim"], path)
+        assert _attr(fitted.sim, path) == pytest.approx(truth, rel=0.10), (path, truth)
+    # the dead time fitted is the link's delay and the firmware's: the overlay keeps the firmware's part
+    total = result.identified()["dead_time_s"].value
+    assert total == pytest.approx(config.sim.scenario.command_delay_s + config.sim.dynamics.command_dead_time_s,
+                                  rel=0.05)
 
 
 def test_an_axis_without_excitation_is_left_out_and_said_so(tmp_path):
@@ -94,7 +97,7 @@ def test_an_axis_without_excitation_is_left_out_and_said_so(tmp_path):
     tree, _ = overlay(result)
     assert "control_yaw_rad_s" not in tree["sim"]
     assert "yaw_rate_time_constant_s" not in tree["sim"].get("dynamics", {})
-    assert "euler_angle_max_rad" in tree["sim"]  # the other axes still are
+    assert "tilt_gain_rad_per_unit" in tree["sim"]["dynamics"]  # the other axes still are
     files = write_report(result, tmp_path, plots=False)
     report = json.loads(files["json"].read_text())
     assert any(line.startswith("yaw: no excitation") for line in report["left_out"])

@@ -8,7 +8,7 @@ Each loop of the simulated drone is a first-order lag, integrated exactly over a
     vertical  vz -> climb rate * gaz, lag tau_z, dead time
     yaw       yaw rate -> -yaw rate max * pcmd.yaw, lag tau_yaw, dead time
     own hover (flag 0) pitch -> asin(-k v_x), roll -> asin(k v_y) of the measured body velocity,
-              lag tau_tilt; hover_brake_gain = k K
+              lag tau_tilt; the true speed then decays with the loop's slower pole
 Each fit simulates only where its loop is in charge (airborne, the flag steady for SETTLE_S), is
 restarted from the measurement at the start of each such stretch, and scores the residual there.
 """
@@ -23,6 +23,7 @@ import numpy as np
 
 from autoland.sim.fit.leastsq import LeastSquaresResult, least_squares
 from autoland.sim.fit.signals import CommandGrid, MotionGrid
+from autoland.sim.flight_model import GAZ_RELEASED
 
 MIN_ACTIVE_S = 2.0  # chosen: an axis needs this much data where its loop is in charge
 MAX_RELATIVE_STD = 0.25  # chosen: a constant known worse than this is not reported as identified
@@ -30,6 +31,8 @@ MAX_DEAD_TIME_STD_S = 0.05  # chosen: the same for a dead time (it may be near 0
 MIN_VARIANCE_EXPLAINED = 0.3  # chosen: a worse axis fit identifies nothing
 _DEAD_TIME_STARTS_S = (0.05, 0.15, 0.3)  # the dead-time fits start from each, keep the best
 _MAX_DEAD_TIME_S = 0.8
+VERTICAL_SUBSTEPS = 4
+MIN_RELEASES = 3  # chosen: gaz released this often inside the flag-1 stretches fits the altitude hold
 HOVER_SETTLE_S = 0.06  # chosen: three grid steps after the hover flag takes effect
 
 
@@ -77,14 +80,17 @@ class Assumptions:
     tilt_gain_rad: float  # per unit roll/pitch command
     tilt_limit_rad: float
     tilt_time_constant_s: float
-    dead_time_s: float
+    dead_time_s: float  # the whole: the link's command delay and the firmware's dead time
+    link_delay_s: float  # the link's part (scenario.command_delay_s)
     velocity_per_sin_tilt_m_s: float
     velocity_time_constant_s: float
     climb_rate_m_s: float  # per unit gaz
     vertical_time_constant_s: float
+    altitude_hold_gain_1_s: float  # gaz released (flag 1): climb rate per metre below the held height
     yaw_rate_rad_s: float  # per unit yaw command
     yaw_rate_time_constant_s: float
-    hover_brake_gain: float
+    hover_brake_gain: float  # flag 0: tilt per measured speed, in units of the drag
+    flow_scale: float  # the optical flow's reading / the true velocity
 
 
 # -- the pure model's loops ---------------------------------------------------------------------
@@ -325,8 +331,52 @@ def fit_horizontal(motion: MotionGrid, assumed: Assumptions) -> AxisFit:
     return fit
 
 
+def vertical_response(gaz: np.ndarray, climb_rate: float, tau_s: float, hold_gain: float, step_s: float,
+                      climb_meas: np.ndarray, height_meas: np.ndarray, active: np.ndarray) -> np.ndarray:
+    """The climb rate under flag 1 (autoland.sim.flight_model): climb_rate * gaz, or with gaz released
+    (0) the hold of the height the drone had when it was released; a first-order lag; restarted from
+    the measurement at each active stretch. The hold is a loop through the height: it is integrated
+    in the substeps of `gaz` ((N - 1, substeps): when gaz is released matters to a few ms)."""
+    substeps = gaz.shape[1]
+    h = step_s / substeps
+    alpha = _alpha(h, tau_s)
+    vz = climb_meas.astype(float).tolist()
+    height = height_meas.tolist()
+    g = gaz.tolist()
+    act = active.tolist()
+    z = height[0]
+    held = z
+    released = False
+    for k in range(len(vz) - 1):
+        if not (act[k + 1] and act[k]):
+            released = False
+            continue
+        if k == 0 or not act[k - 1]:
+            z = height[k]  # a stretch starts from the measurement
+        v = vz[k]
+        for gaz_now in g[k]:
+            hold = abs(gaz_now) <= GAZ_RELEASED
+            if hold and not released:
+                held = z
+            released = hold
+            target = hold_gain * (held - z) if hold else climb_rate * gaz_now
+            before = v
+            v += (target - v) * alpha
+            z += 0.5 * (before + v) * h
+        vz[k + 1] = v
+    return np.asarray(vz)
+
+
+def _releases(gaz: np.ndarray, active: np.ndarray) -> int:  # gaz: (N - 1,) grid means
+    """How often gaz goes to 0 inside an active stretch."""
+    released = np.abs(gaz) <= GAZ_RELEASED
+    inside = active[1:-1] & active[2:]
+    return int(np.sum(released[1:] & ~released[:-1] & inside))
+
+
 def fit_vertical(commands: CommandGrid, motion: MotionGrid, assumed: Assumptions) -> AxisFit:
-    """Climb rate per unit gaz, its lag and dead time (flag 1)."""
+    """Climb rate per unit gaz, its lag and dead time (flag 1), and the altitude hold after gaz is
+    released when the data release it often enough (else the configured hold gain)."""
     step = float(motion.t_s[1] - motion.t_s[0])
     active = motion.airborne & commands.flag_steady(hover=False)
     gaz = commands.delayed_mean("gaz", 0.0)
@@ -336,27 +386,35 @@ def fit_vertical(commands: CommandGrid, motion: MotionGrid, assumed: Assumptions
         return skip
     scored = _scored(active)
     vz = motion.climb_rate_m_s
+    fit_hold = _releases(gaz, active) >= MIN_RELEASES
 
     def simulate(x: np.ndarray) -> np.ndarray:
-        rate, tau, dead = x
-        return lag_response(rate * commands.delayed_mean("gaz", dead), _alpha(step, tau), vz, active)
+        rate, tau, dead = x[:3]
+        hold = x[3] if fit_hold else assumed.altitude_hold_gain_1_s
+        gaz_fine = commands.delayed_substep_means("gaz", dead, VERTICAL_SUBSTEPS)
+        return vertical_response(gaz_fine, rate, tau, hold, step, vz, motion.height_m, active)
 
     def residual(x: np.ndarray) -> np.ndarray:
         return (simulate(x) - vz)[scored]
 
     names = ["climb_rate_m_s", "vertical_time_constant_s", "vertical_dead_time_s"]
-    problem = _Problem(
-        residual,
-        [assumed.climb_rate_m_s, assumed.vertical_time_constant_s, assumed.dead_time_s],
-        [0.01, 0.005, 0.0],
-        [10.0, 10.0, _MAX_DEAD_TIME_S],
-        [1e-4, 1e-3, 2e-3],
-        dead_time_index=2,
-    )
-    result = _solve(problem)
+    x0 = [assumed.climb_rate_m_s, assumed.vertical_time_constant_s, assumed.dead_time_s]
+    lower, upper, steps = [0.01, 0.005, 0.0], [10.0, 10.0, _MAX_DEAD_TIME_S], [1e-4, 1e-3, 2e-3]
+    if fit_hold:
+        names.append("altitude_hold_gain_1_s")
+        x0.append(assumed.altitude_hold_gain_1_s)
+        lower.append(0.0)
+        upper.append(50.0)
+        steps.append(1e-3)
+    result = _solve(_Problem(residual, x0, lower, upper, steps, dead_time_index=2))
     nothing = (_do_nothing(vz, active) - vz)[scored]
-    fit = AxisFit("vertical", True, "climb rate under PCMD flag 1", active_s=float(active.sum()) * step, unit="m/s")
+    fit = AxisFit("vertical", True, "climb rate under PCMD flag 1" + (", gaz released" if fit_hold else ""),
+                  active_s=float(active.sum()) * step, unit="m/s")
     _judge(fit, names, result, nothing, set(names))
+    if not fit_hold:
+        fit.estimates.append(Estimate("altitude_hold_gain_1_s", assumed.altitude_hold_gain_1_s, math.nan, False,
+                                      f"gaz released {_releases(gaz, active)} times (< {MIN_RELEASES}): "
+                                      "the configured hold"))
     _plot_series(fit, motion, vz, simulate(result.x), active)
     return fit
 
@@ -402,8 +460,20 @@ def fit_yaw(commands: CommandGrid, motion: MotionGrid, assumed: Assumptions) -> 
     return fit
 
 
+def brake_time_constant_s(loop_gain: float, velocity_time_constant_s: float, tilt_time_constant_s: float) -> float:
+    """The own hover's braking time constant: the slower pole of tau_v tau_t p^2 + (tau_v + tau_t) p + 1 + L
+    (L the braking gain on the true speed, autoland.sim.flight_model.FlightModel.hover_brake_gain);
+    nan when the poles are complex (the speed rings, no single time constant)."""
+    tau_v, tau_t = velocity_time_constant_s, tilt_time_constant_s
+    discriminant = (tau_v + tau_t) ** 2 - 4.0 * (1.0 + loop_gain) * tau_v * tau_t
+    if discriminant < 0.0:
+        return math.nan
+    return ((tau_v + tau_t) + math.sqrt(discriminant)) / (2.0 * (1.0 + loop_gain))
+
+
 def fit_hover(commands: CommandGrid, motion: MotionGrid, assumed: Assumptions, tilt_time_constant_s: float,
-              velocity_per_sin_tilt_m_s: float, velocity_time_constant_s: float, dead_time_s: float) -> AxisFit:
+              velocity_per_sin_tilt_m_s: float, velocity_time_constant_s: float, dead_time_s: float,
+              flow_scale: float) -> AxisFit:
     """The own hover's braking (flag 0): the tilt it commands per unit measured velocity, k, from the
     tilt's response (lag `tilt_time_constant_s`, fitted or assumed); hover_brake_gain = k K. The
     braking is over within a second: the fit starts HOVER_SETTLE_S after the flag's dead time."""
@@ -442,13 +512,21 @@ def fit_hover(commands: CommandGrid, motion: MotionGrid, assumed: Assumptions, t
            {"tilt_per_velocity_rad_s_m"})
     k_est = fit.estimate("tilt_per_velocity_rad_s_m")
     if k_est is not None:
+        # The loop's gain on the true speed: the hover brakes on the flow, which reads `flow_scale` of it.
+        on_truth = flow_scale if motion.braked_source == "navdata" else 1.0
         gain = k_est.value * velocity_per_sin_tilt_m_s
-        gain_std = k_est.std * velocity_per_sin_tilt_m_s
-        fit.estimates.append(Estimate("hover_brake_gain", gain, gain_std, k_est.identified,
-                                      f"k K, K = {velocity_per_sin_tilt_m_s:.3g} m/s"))
-        tau = velocity_time_constant_s / (1.0 + gain)
-        fit.estimates.append(Estimate("hover_brake_time_constant_s", tau, tau * gain_std / (1.0 + gain),
-                                      k_est.identified, "tau_v / (1 + hover_brake_gain)"))
+        fit.estimates.append(Estimate("hover_brake_gain", gain, k_est.std * velocity_per_sin_tilt_m_s, False,
+                                      f"k K, K = {velocity_per_sin_tilt_m_s:.3g} m/s, on the measured speed"))
+
+        def braking(k: float) -> float:
+            return brake_time_constant_s(k * velocity_per_sin_tilt_m_s * on_truth, velocity_time_constant_s,
+                                         tilt_time_constant_s)
+
+        tau = braking(k_est.value)
+        slope = (braking(k_est.value * 1.001) - tau) / (k_est.value * 0.001) if k_est.value > 0 else math.nan
+        tau_std = abs(slope) * k_est.std
+        fit.estimates.append(Estimate("hover_brake_time_constant_s", tau, tau_std, k_est.identified and
+                                      math.isfinite(tau), "the true speed's decay: the slower pole of the loop"))
     roll, pitch = simulate(result.x)
     if np.std(v_body[active[1:], 0]) >= np.std(v_body[active[1:], 1]):
         _plot_series(fit, motion, motion.pitch_rad, pitch, active)

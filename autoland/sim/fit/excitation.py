@@ -1,9 +1,10 @@
 """A scripted identification flight of the simulated drone, recorded as a fit takes it.
 
 `fly_excitation(world, seed)` takes off, then sends PCMD steps of random length and sign on one axis
-at a time (flag 1, every 30 ms as the station's AT sender does), each block followed by the own
-hover (flag 0) so its braking is seen, and records the commands, the world's truth as a motion
-capture would see it and the navdata the drone reports. Drives `SimWorld` directly: no sockets.
+at a time (flag 1, every 30 ms as the station's AT sender does; gaz released after each step), each
+block followed by the own hover (flag 0) so its braking is seen, and records the commands, the
+world's truth as a motion capture would see it and the navdata the drone reports. Drives `SimWorld`
+directly: no sockets.
 """
 
 from __future__ import annotations
@@ -40,6 +41,8 @@ def excitation_script(seed: int, amplitude: float = 0.1, yaw_amplitude: float = 
     for axis, amp in (("pitch", amplitude), ("roll", amplitude), ("gaz", gaz_amplitude), ("yaw", yaw_amplitude)):
         for value, duration in _steps(rng, amp, steps_per_axis):
             script.append((PilotCommand(hover=False, **{axis: value}), duration))
+            if axis == "gaz":  # gaz released (flag 1) after each step: the altitude hold is seen
+                script.append((PilotCommand(hover=False), float(rng.uniform(0.8, 1.5))))
         if axis in ("pitch", "roll"):  # leave it moving into the hover: the braking is then seen
             script.append((PilotCommand(hover=False, **{axis: amp if rng.random() < 0.5 else -amp}), 2.0))
         script.append((PilotCommand.hovering(), hover_s))

@@ -8,13 +8,15 @@ from dataclasses import dataclass, field
 from autoland.sim.fit import dynamics, sensors
 from autoland.sim.fit.data import FlightData
 from autoland.sim.fit.dynamics import Assumptions, AxisFit
-from autoland.sim.fit.signals import SETTLE_S, CommandGrid, motion_grid, overlap
+from autoland.sim.fit.signals import CommandGrid, motion_grid, overlap
+from autoland.sim.flight_model import FlightModel
 from autoland.sim.params import SimParams
 
 
 @dataclass
 class FitResult:
     source: str
+    link_delay_s: float = 0.0  # the configured link's command delay (scenario.command_delay_s)
     axes: list[AxisFit] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
 
@@ -32,20 +34,24 @@ class FitResult:
 
 
 def assumptions_from(sim: SimParams) -> Assumptions:
-    """The configured model's values: the fits' starting points and what they hold fixed."""
-    d = sim.dynamics
+    """The configured model's values (autoland.sim.flight_model): the fits' starting points and what
+    they hold fixed."""
+    model = FlightModel.from_sim_params(sim)
     return Assumptions(
-        tilt_gain_rad=sim.euler_angle_max_rad,
-        tilt_limit_rad=sim.euler_angle_max_rad,
-        tilt_time_constant_s=d.tilt_time_constant_s,
-        dead_time_s=sim.scenario.command_delay_s,
-        velocity_per_sin_tilt_m_s=d.velocity_per_sin_tilt_m_s,
-        velocity_time_constant_s=d.velocity_time_constant_s,
-        climb_rate_m_s=sim.control_vz_max_m_s,
-        vertical_time_constant_s=d.vertical_time_constant_s,
-        yaw_rate_rad_s=sim.control_yaw_rad_s,
-        yaw_rate_time_constant_s=d.yaw_rate_time_constant_s,
-        hover_brake_gain=d.hover_brake_gain,
+        tilt_gain_rad=model.tilt_gain_rad_per_unit,
+        tilt_limit_rad=model.tilt_limit_rad,
+        tilt_time_constant_s=model.tilt_time_constant_s,
+        dead_time_s=sim.scenario.command_delay_s + model.command_dead_time_s,
+        link_delay_s=sim.scenario.command_delay_s,
+        velocity_per_sin_tilt_m_s=model.velocity_per_sin_tilt_m_s,
+        velocity_time_constant_s=model.velocity_time_constant_s,
+        climb_rate_m_s=model.climb_rate_per_gaz_m_s,
+        vertical_time_constant_s=model.vertical_time_constant_s,
+        altitude_hold_gain_1_s=model.altitude_hold_gain_1_s,
+        yaw_rate_rad_s=model.yaw_rate_per_unit_rad_s,
+        yaw_rate_time_constant_s=model.yaw_rate_time_constant_s,
+        hover_brake_gain=model.hover_brake_gain,
+        flow_scale=model.flow_scale,
     )
 
 
@@ -56,8 +62,23 @@ def _value(fit: AxisFit | None, name: str, default: float) -> float:
     return estimate.value if estimate is not None and estimate.identified else default
 
 
+def _mean_identified(fits: list[AxisFit], names: tuple[str, ...], default: float) -> float:
+    values = [e.value for f in fits if f.identified for e in f.estimates if e.name in names and e.identified]
+    return sum(values) / len(values) if values else default
+
+
 def identify(data: FlightData, assumed: Assumptions) -> FitResult:
-    result = FitResult(data.source)
+    """Every fit the data allow: the sensors (they give the flow's scale), the drag, the tilt, the
+    vertical and yaw loops, then the own hover (it uses the tilt's lag, the drag and the flow scale)."""
+    result = FitResult(data.source, link_delay_s=assumed.link_delay_s)
+    sensor_fits: list[AxisFit] = []
+    if data.navdata is not None and data.pose is not None:
+        sensor_fits.append(sensors.fit_altitude(data.navdata, data.pose))
+        sensor_fits.extend(sensors.fit_flow(data.navdata, data.pose))
+        sensor_fits.append(sensors.fit_yaw_drift(data.navdata, data.pose))
+    elif data.navdata is not None:
+        result.notes.append("navdata without a pose: the sensors (ultrasound, optical flow) cannot be fitted")
+    flow_scale = _mean_identified(sensor_fits, ("flow_scale_x", "flow_scale_y"), assumed.flow_scale)
     motion_source = data.pose if data.pose is not None else data.navdata
     if motion_source is not None and len(motion_source.t_s) > 2:
         if data.commands is not None:
@@ -68,18 +89,12 @@ def identify(data: FlightData, assumed: Assumptions) -> FitResult:
         motion = motion_grid(data, start, end)
         horizontal = dynamics.fit_horizontal(motion, assumed)
         if data.pose is None:
-            velocity = horizontal.estimate("velocity_per_sin_tilt_m_s")
-            if velocity is not None:
-                velocity_note = "from optical flow: K times the flow's scale (no pose to tell them apart)"
-                horizontal.estimates[horizontal.estimates.index(velocity)] = dynamics.Estimate(
-                    velocity.name, velocity.value, velocity.std, velocity.identified, velocity_note)
-        if data.commands is not None and end - start > 2 * SETTLE_S:
+            _through_flow_scale(horizontal, assumed.flow_scale)
+        if data.commands is not None:
             grid = CommandGrid(data.commands, motion.t_s)
             tilt = dynamics.fit_tilt(grid, motion, assumed)
-            result.axes.append(tilt)
-            result.axes.append(horizontal)
-            result.axes.append(dynamics.fit_vertical(grid, motion, assumed))
-            result.axes.append(dynamics.fit_yaw(grid, motion, assumed))
+            result.axes += [tilt, horizontal, dynamics.fit_vertical(grid, motion, assumed),
+                            dynamics.fit_yaw(grid, motion, assumed)]
             result.axes.append(dynamics.fit_hover(
                 grid, motion, assumed,
                 tilt_time_constant_s=_value(tilt, "tilt_time_constant_s", assumed.tilt_time_constant_s),
@@ -88,13 +103,20 @@ def identify(data: FlightData, assumed: Assumptions) -> FitResult:
                 velocity_time_constant_s=_value(horizontal, "velocity_time_constant_s",
                                                 assumed.velocity_time_constant_s),
                 dead_time_s=_value(tilt, "dead_time_s", assumed.dead_time_s),
+                flow_scale=flow_scale,
             ))
         else:
             result.axes.append(horizontal)
-    if data.navdata is not None and data.pose is not None:
-        result.axes.append(sensors.fit_altitude(data.navdata, data.pose))
-        result.axes.extend(sensors.fit_flow(data.navdata, data.pose))
-        result.axes.append(sensors.fit_yaw_drift(data.navdata, data.pose))
-    elif data.navdata is not None:
-        result.notes.append("navdata without a pose: the sensors (ultrasound, optical flow) cannot be fitted")
+    result.axes += sensor_fits
     return result
+
+
+def _through_flow_scale(horizontal: AxisFit, flow_scale: float) -> None:
+    """Velocities from the optical flow alone read `flow_scale` of the truth: K fitted on them is
+    K times the scale; divide by the configured scale (the data cannot tell it)."""
+    for index, estimate in enumerate(horizontal.estimates):
+        if estimate.name == "velocity_per_sin_tilt_m_s":
+            horizontal.estimates[index] = dynamics.Estimate(
+                estimate.name, estimate.value / flow_scale, estimate.std / flow_scale, estimate.identified,
+                f"from the optical flow, divided by the configured flow scale {flow_scale:g}",
+            )

@@ -21,22 +21,27 @@ class OverlayKey:
 
     path: tuple[str, ...]  # under `sim:`
     estimates: tuple[str, ...]  # the fitted constants it is made of (the mean of those identified)
+    minus_link_delay: bool = False  # the fitted dead time is the link's delay and the firmware's
 
 
-# Fitted constant -> config key of the simulated drone (docs/simulator.md gives the model).
+# Fitted constant -> config key of the simulated drone (autoland/sim/flight_model.py; docs/simulator.md).
 OVERLAY_KEYS: tuple[OverlayKey, ...] = (
-    OverlayKey(("euler_angle_max_rad",), ("tilt_gain_rad",)),  # tilt per unit command = euler_angle_max
+    OverlayKey(("dynamics", "tilt_gain_rad_per_unit"), ("tilt_gain_rad",)),
     OverlayKey(("dynamics", "tilt_time_constant_s"), ("tilt_time_constant_s",)),
-    OverlayKey(("scenario", "command_delay_s"), ("dead_time_s",)),
+    OverlayKey(("dynamics", "command_dead_time_s"), ("dead_time_s",), minus_link_delay=True),
     OverlayKey(("dynamics", "velocity_per_sin_tilt_m_s"), ("velocity_per_sin_tilt_m_s",)),
     OverlayKey(("dynamics", "velocity_time_constant_s"), ("velocity_time_constant_s",)),
-    OverlayKey(("control_vz_max_m_s",), ("climb_rate_m_s",)),  # climb per unit gaz = control_vz_max
+    OverlayKey(("dynamics", "climb_rate_per_gaz_m_s"), ("climb_rate_m_s",)),
     OverlayKey(("dynamics", "vertical_time_constant_s"), ("vertical_time_constant_s",)),
-    OverlayKey(("control_yaw_rad_s",), ("yaw_rate_rad_s",)),  # yaw rate per unit = control_yaw
+    OverlayKey(("flight", "altitude_hold_gain_1_s"), ("altitude_hold_gain_1_s",)),
+    OverlayKey(("control_yaw_rad_s",), ("yaw_rate_rad_s",)),  # the yaw rate per unit is control:control_yaw
     OverlayKey(("dynamics", "yaw_rate_time_constant_s"), ("yaw_rate_time_constant_s",)),
-    OverlayKey(("dynamics", "hover_brake_gain"), ("hover_brake_gain",)),
-    OverlayKey(("sensors", "height_noise_m"), ("height_noise_m",)),
+    OverlayKey(("dynamics", "hover_brake_time_constant_s"), ("hover_brake_time_constant_s",)),
+    OverlayKey(("sensors", "flow_scale"), ("flow_scale_x", "flow_scale_y")),
     OverlayKey(("sensors", "flow_noise_m_s"), ("flow_noise_x_m_s", "flow_noise_y_m_s")),
+    OverlayKey(("sensors", "height_noise_m"), ("height_noise_m",)),
+    OverlayKey(("sensors", "height_lag_s"), ("height_lag_s",)),
+    OverlayKey(("sensors", "yaw_drift_offset_rad_s"), ("yaw_drift_rad_s",)),
 )
 
 
@@ -55,12 +60,19 @@ def overlay(result: FitResult) -> tuple[dict[str, Any], dict[tuple[str, ...], st
             continue
         value = sum(p.value for p in parts) / len(parts)
         std = math.sqrt(sum(p.std ** 2 for p in parts)) / len(parts)
+        names = " and ".join(p.name for p in parts)
+        comment = f"fitted: {_significant(value)} +- {_significant(std, 2)} ({names})"
+        if key.minus_link_delay:
+            comment += f" less the link's {result.link_delay_s:g} s (scenario.command_delay_s)"
+            value = value - result.link_delay_s
+            if value < 0.0:
+                comment += ": below it, 0"
+                value = 0.0
         node = tree
         for part in key.path[:-1]:
             node = node.setdefault(part, {})
         node[key.path[-1]] = _significant(value)
-        names = " and ".join(p.name for p in parts)
-        comments[key.path] = f"fitted: {_significant(value)} +- {_significant(std, 2)} ({names})"
+        comments[key.path] = comment
     return {"sim": tree}, comments
 
 

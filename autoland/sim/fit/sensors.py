@@ -1,12 +1,13 @@
 """Fits of the drone's sensors against a pose (motion capture, or the simulator's truth). Pure.
 
-    ultrasound   height(t) = z(t - lag) + offset + noise, with outliers beyond 5 sigma
+    ultrasound   height = z through a first-order lag + offset + noise, with outliers beyond 5 sigma
     optical flow v_flow(t) = scale * R_GB^T v_G(t - lag) + bias + noise, per body axis x and y, the
                  bias constant over each BIAS_SEGMENT_S
     yaw          yaw_navdata - yaw_pose drifts at a constant rate
 Uncertainties come from the spread of the same fit over five consecutive blocks of the data
-(the std of the block estimates over sqrt(5)); the residuals are far from white, so the formal
-least-squares errors would be too small.
+(the std of the block estimates over sqrt(5)): the residuals are far from white. The ultrasound lag's
+comes from the residuals' slope in the lag instead (autoland.sim.fit.leastsq.parameter_std, with
+its correction for correlated residuals): only the climbs and descents tell the lag.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import numpy as np
 
 from autoland.sim.fit.data import NavdataSeries, PoseSeries
 from autoland.sim.fit.dynamics import AxisFit, Estimate
+from autoland.sim.fit.leastsq import parameter_std
 from autoland.sim.fit.signals import AIRBORNE_HEIGHT_M, body_from_ground_rows, pose_velocity_g
 
 OUTLIER_SIGMAS = 5.0  # the shared real-flight figures count outliers beyond 5 sigma
@@ -84,8 +86,27 @@ def _lag_search(cost: Callable[[float, np.ndarray], float], index: np.ndarray) -
     return _refine_minimum(lags, np.array([cost(lag, index) for lag in lags]))
 
 
+def first_order_lag(t_s: np.ndarray, values: np.ndarray, tau_s: float) -> np.ndarray:
+    """The samples passed through a first-order lag tau_s, exact for values linear between samples
+    (the lag starts settled on the first sample); tau_s 0 returns them unchanged."""
+    if tau_s <= 0.0:
+        return values.astype(float)
+    out = np.empty(len(values))
+    y = float(values[0])
+    out[0] = y
+    dt = np.diff(t_s).tolist()
+    u = values.tolist()
+    for k, h in enumerate(dt):
+        decay = math.exp(-h / tau_s)
+        slope_tau = (u[k + 1] - u[k]) / h * tau_s
+        y = u[k + 1] - slope_tau + (y - u[k] + slope_tau) * decay
+        out[k + 1] = y
+    return out
+
+
 def fit_altitude(nav: NavdataSeries, pose: PoseSeries) -> AxisFit:
-    """Ultrasound noise (outliers left out), outlier share, lag and offset against the pose's height."""
+    """Ultrasound noise (outliers left out), outlier share, first-order lag and offset against the
+    pose's height."""
     use = np.flatnonzero(_airborne_navdata(nav, pose))
     if use.size < MIN_SAMPLES:
         return AxisFit("altitude", False, f"{use.size} airborne navdata samples beside the pose (< {MIN_SAMPLES})",
@@ -93,24 +114,32 @@ def fit_altitude(nav: NavdataSeries, pose: PoseSeries) -> AxisFit:
     t = nav.t_s[use]
     height = nav.height_m[use]
     z_pose = pose.position_g_m[:, 2]
+    lags = np.arange(0.0, MAX_LAG_S + 1e-9, 2 * LAG_STEP_S)
+    lagged = {float(tau): np.interp(t, pose.t_s, first_order_lag(pose.t_s, z_pose, float(tau))) for tau in lags}
 
-    def residuals(lag: float, index: np.ndarray) -> np.ndarray:
-        return height[index] - np.interp(t[index] - lag, pose.t_s, z_pose)
+    def residuals(tau: float, index: np.ndarray) -> np.ndarray:
+        if tau in lagged:
+            return height[index] - lagged[tau][index]
+        return height[index] - np.interp(t[index], pose.t_s, first_order_lag(pose.t_s, z_pose, tau))
 
-    def cost(lag: float, index: np.ndarray) -> float:
-        return robust_std(residuals(lag, index))[0]
+    def search(index: np.ndarray) -> float:
+        costs = np.array([robust_std(residuals(float(tau), index))[0] for tau in lags])
+        return max(0.0, _refine_minimum(lags, costs))
 
     everything = np.arange(use.size)
-    lag = _lag_search(cost, everything)
+    lag = search(everything)
     noise, offset, inliers = robust_std(residuals(lag, everything))
     outliers = 1.0 - float(inliers.mean())
     blocks = _blocks(use.size)
-    per_block = []
-    for block in blocks:
-        block_lag = _lag_search(cost, block)
-        per_block.append((block_lag, cost(block_lag, block)))
-    lag_std = _block_std([b[0] for b in per_block])
+    per_block = [(block_lag, robust_std(residuals(block_lag, block))[0])
+                 for block_lag, block in ((search(b), b) for b in blocks)]
     noise_std = _block_std([b[1] for b in per_block])
+    # The lag's 1-sigma from the residuals' slope in the lag (the lag is seen only where the height
+    # changes: blocks without a climb would say nothing about it).
+    delta = 0.005
+    slope = (residuals(lag + delta, everything) - residuals(max(0.0, lag - delta), everything)) / (
+        lag + delta - max(0.0, lag - delta))
+    lag_std = float(parameter_std((residuals(lag, everything) - offset)[inliers], slope[inliers, None])[0])
     fit = AxisFit("altitude", True, "ultrasound height against the pose's z", active_s=float(t[-1] - t[0]),
                   unit="m")
     spread = float(np.std(z_pose[(pose.t_s >= t[0]) & (pose.t_s <= t[-1])]))
@@ -119,15 +148,15 @@ def fit_altitude(nav: NavdataSeries, pose: PoseSeries) -> AxisFit:
     fit.variance_explained = 1.0 - (noise / spread) ** 2 if spread > 0.0 else None
     fit.estimates = [
         Estimate("height_noise_m", noise, noise_std, _identified(noise, noise_std)),
-        Estimate("height_lag_s", lag, lag_std, bool(math.isfinite(lag_std) and lag_std <= 0.02)),
-        Estimate("height_outlier_fraction", outliers, math.sqrt(outliers * (1 - outliers) / use.size), True,
-                 f"beyond {OUTLIER_SIGMAS:.0f} sigma"),
+        Estimate("height_lag_s", lag, lag_std, _identified(lag, lag_std), "a first-order lag"),
+        Estimate("height_outlier_fraction", outliers, math.sqrt(outliers * (1 - outliers) / use.size), False,
+                 f"beyond {OUTLIER_SIGMAS:.0f} sigma; the simulator's outliers (their size drawn) are not all"),
         Estimate("height_offset_m", offset, _block_std([float(np.median(residuals(lag, b))) for b in blocks]),
                  False, "sensor mounting: not a simulator constant"),
     ]
     fit.t_s = t
     fit.measured = height
-    fit.fitted = np.interp(t - lag, pose.t_s, z_pose) + offset
+    fit.fitted = height - residuals(lag, everything) + offset
     return fit
 
 
@@ -227,7 +256,7 @@ def fit_yaw_drift(nav: NavdataSeries, pose: PoseSeries) -> AxisFit:
     fit.rms_residual = float(np.std(difference - fitted))
     fit.rms_do_nothing = float(np.std(difference))
     fit.variance_explained = 1.0 - (fit.rms_residual / fit.rms_do_nothing) ** 2 if fit.rms_do_nothing > 0 else None
-    fit.estimates = [Estimate("yaw_drift_rad_s", rate, rate_std, False,
-                              "one flight's drift; the simulator draws it per flight (std yaw_drift_rad_s)")]
+    fit.estimates = [Estimate("yaw_drift_rad_s", rate, rate_std, _identified(rate, rate_std),
+                              "this drone's drift rate in this flight (the simulator's known drift offset)")]
     fit.t_s, fit.measured, fit.fitted = t, difference, fitted
     return fit

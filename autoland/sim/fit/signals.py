@@ -60,6 +60,13 @@ class CommandGrid:
         integral = zoh_integral(self.commands.t_s, values, t)
         return np.diff(integral) / np.diff(self.t_s)
 
+    def delayed_substep_means(self, channel: str, dead_time_s: float, substeps: int) -> np.ndarray:
+        """(N - 1, substeps) as `delayed_mean`, over each of `substeps` equal parts of each grid interval."""
+        values = np.where(self.commands.hover, 0.0, getattr(self.commands, channel))
+        fine = np.linspace(self.t_s[0], self.t_s[-1], (len(self.t_s) - 1) * substeps + 1)
+        integral = zoh_integral(self.commands.t_s, values, fine - dead_time_s)
+        return (np.diff(integral) / np.diff(fine)).reshape(len(self.t_s) - 1, substeps)
+
     def flag_steady(self, hover: bool, window_s: float = SETTLE_S) -> np.ndarray:
         """(N,) the flag has been `hover` for the whole of the last `window_s`."""
         indicator = self.commands.hover.astype(float) if hover else (~self.commands.hover).astype(float)
@@ -88,6 +95,7 @@ class MotionGrid:
     braked_velocity_body_m_s: np.ndarray  # (N - 1, 3)
     airborne: np.ndarray  # (N,) bool
     attitude_source: str  # "pose" or "navdata"
+    braked_source: str  # "navdata" (the optical flow) or "pose"
 
 
 def step_mean(t: np.ndarray, t_src: np.ndarray, values: np.ndarray) -> np.ndarray:
@@ -149,11 +157,12 @@ def motion_grid(data: FlightData, t_start_s: float, t_end_s: float, step_s: floa
         height = _interp(t, pose.t_s, pose.position_g_m[:, 2])
         yaw_rate = _interp(t, pose.t_s, central_rate(pose.t_s, yaw, _VELOCITY_WINDOW_S))
         airborne = height > AIRBORNE_HEIGHT_M
-        source = "pose"
+        source = braked_source = "pose"
         body = body_from_ground_rows(roll, pitch, yaw_g, velocity)
         braked = 0.5 * (body[1:] + body[:-1])
         if nav is not None and len(nav.t_s) >= 2:
             braked = step_mean(t, nav.t_s, nav.velocity_body_m_s)
+            braked_source = "navdata"
             airborne &= _interp(t, nav.t_s, nav.airborne.astype(float)) > 0.999
     elif nav is not None and len(nav.t_s) >= 2:
         yaw_nav = np.unwrap(nav.yaw_rad)
@@ -166,7 +175,7 @@ def motion_grid(data: FlightData, t_start_s: float, t_end_s: float, step_s: floa
         velocity[:, 2] = _interp(t, nav.t_s, central_rate(nav.t_s, nav.height_m, _HEIGHT_RATE_WINDOW_S))
         yaw_rate = _interp(t, nav.t_s, central_rate(nav.t_s, yaw_nav, _VELOCITY_WINDOW_S))
         airborne = (_interp(t, nav.t_s, nav.airborne.astype(float)) > 0.999) & (height > AIRBORNE_HEIGHT_M)
-        source = "navdata"
+        source = braked_source = "navdata"
         braked = step_mean(t, nav.t_s, nav.velocity_body_m_s)
     else:
         raise FitDataError(f"{data.source}: no pose and no navdata: nothing to fit the motion to")
@@ -174,7 +183,7 @@ def motion_grid(data: FlightData, t_start_s: float, t_end_s: float, step_s: floa
         t_s=t, roll_rad=roll, pitch_rad=pitch, yaw_rad=yaw_g, velocity_g_m_s=velocity, height_m=height,
         climb_rate_m_s=velocity[:, 2], yaw_rate_rad_s=yaw_rate,
         yaw_step_rate_rad_s=np.diff(yaw_g) / np.diff(t), braked_velocity_body_m_s=braked,
-        airborne=airborne, attitude_source=source,
+        airborne=airborne, attitude_source=source, braked_source=braked_source,
     )
 
 
