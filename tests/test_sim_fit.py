@@ -11,11 +11,12 @@ import pytest
 import yaml
 from click.testing import CliRunner
 
+from autoland.cli import main
 from autoland.cli.sim_fit import sim_fit_command
 from autoland.params import load_config
 from autoland.sim.fit.excitation import fly_excitation
 from autoland.sim.fit.identify import assumptions_from, identify
-from autoland.sim.fit.readers import read_mocap_csv, read_navdata_csv, read_recording_flight
+from autoland.sim.fit.readers import read_mocap_csv, read_navdata_csv, read_recording_flight, write_flight_csv
 from autoland.sim.fit.report import overlay, write_report
 from autoland.sim.world import SimWorld
 
@@ -144,9 +145,34 @@ def test_cli_fits_the_tud_csv_pair_and_writes_overlay_and_report(tmp_path):
         assert (out / name).is_file(), name
     config = load_config(out / "sim_fit.yaml")
     assert config.sim.sensors.height_noise_m == pytest.approx(0.0075, rel=0.2)
+    assert config.sim.sensors.height_lag_s == pytest.approx(0.0575, rel=0.5)  # 45-70 ms
+    assert config.sim.sensors.flow_scale == pytest.approx(0.81, rel=0.2)  # 0.77 / 0.85
     report = json.loads((out / "fit_report.json").read_text())
     assert {a["axis"] for a in report["axes"]} >= {"altitude", "flow x", "flow y"}
     assert "tilt" not in {a["axis"] for a in report["axes"]}  # no commands: no command response
+
+
+def test_cli_fits_a_flight_csv_of_commands_beside_motion_capture(tmp_path):
+    config = load_config()
+    data = fly_excitation(SimWorld(config, seed=5), seed=5, steps_per_axis=4)
+    path = tmp_path / "flight.csv"
+    assert write_flight_csv(data, path) > 1000
+    out = tmp_path / "fit"
+    result = CliRunner().invoke(main, ["sim", "fit", "--flight", str(path), "-o", str(out), "--no-plots"])
+    assert result.exit_code == 0, result.output
+    fitted = load_config(out / "sim_fit.yaml")
+    dynamics = config.sim.dynamics
+    assert fitted.sim.dynamics.tilt_gain_rad_per_unit == pytest.approx(dynamics.tilt_gain_rad_per_unit, rel=0.02)
+    assert fitted.sim.dynamics.velocity_per_sin_tilt_m_s == pytest.approx(dynamics.velocity_per_sin_tilt_m_s,
+                                                                          rel=0.05)
+    report = json.loads((out / "fit_report.json").read_text())
+    assert "altitude" not in {a["axis"] for a in report["axes"]}  # no navdata: no sensors
+    assert "sim.dynamics.tilt_gain_rad_per_unit" in result.output
+
+
+def test_autoland_sim_fit_is_a_sub_command_of_sim(tmp_path):
+    result = CliRunner().invoke(main, ["sim", "fit", "--help"])
+    assert result.exit_code == 0 and "--navdata" in result.output and "--flight" in result.output
 
 
 def test_cli_refuses_without_data_and_names_a_bad_file(tmp_path):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import click
 
 from autoland import __version__
-from autoland.cli import bench, config_cmd, decode, detect, fly, record_cmds, sim, trials
+from autoland.cli import bench, config_cmd, decode, detect, fly, record_cmds, sim, sim_fit, trials
 from autoland.cli.output import UserFacingError, write_output
 
 __all__ = ["UserFacingError", "main", "run", "write_output"]
@@ -22,6 +22,7 @@ main.add_command(decode.decode_group)
 for _command in record_cmds.COMMANDS:
     main.add_command(_command)
 main.add_command(sim.sim_command)
+sim.sim_command.add_command(sim_fit.sim_fit_command)  # autoland sim fit
 main.add_command(detect.detect_command)
 main.add_command(bench.bench_group)
 main.add_command(trials.trials_command)

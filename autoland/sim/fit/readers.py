@@ -218,3 +218,27 @@ def read_recording_flight(path: str | Path) -> FlightData:
     if commands is None and navdata is None:
         raise FitDataError(f"{path}: no PCMD in /raw/at_out and no /navdata samples: nothing to fit")
     return FlightData(source=str(path), commands=commands, navdata=navdata)
+
+
+def write_flight_csv(data: FlightData, path: str | Path) -> int:
+    """Write `data`'s commands beside its pose as a flight CSV (FLIGHT_COLUMNS), one row per pose
+    sample with the PCMD last sent by then; the rows written (none before the first command)."""
+    if data.commands is None or data.pose is None:
+        raise FitDataError(f"{data.source}: a flight CSV needs commands and a pose")
+    commands, pose = data.commands, data.pose
+    index = np.searchsorted(commands.t_s, pose.t_s, side="right") - 1
+    rows = 0
+    with open(path, "w", encoding="utf-8", newline="") as file:
+        file.write(f"# flight CSV (autoland sim fit --flight): {data.source}\n")
+        writer = csv.writer(file, lineterminator="\n")
+        writer.writerow(FLIGHT_COLUMNS)
+        for k, i in enumerate(index.tolist()):
+            if i < 0:
+                continue
+            hover = bool(commands.hover[i])
+            values = [0.0] * 4 if hover else [float(getattr(commands, name)[i]) for name in _PCMD_FIELDS]
+            attitude = (pose.roll_rad[k], pose.pitch_rad[k], pose.yaw_rad[k])
+            writer.writerow([repr(float(pose.t_s[k])), 0 if hover else 1, *map(repr, values),
+                             *map(repr, pose.position_g_m[k].tolist()), *(repr(float(a)) for a in attitude)])
+            rows += 1
+    return rows
