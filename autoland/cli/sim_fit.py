@@ -38,7 +38,8 @@ def _merge(parts: list, source: str):
 @click.option("--mocap", "mocap_csv", type=click.Path(dir_okay=False),
               help="Motion-capture CSV: t_s, x_m, y_m, z_m, qx, qy, qz, qw.")
 @click.option("--config", "config_path", type=click.Path(dir_okay=False),
-              help="The model to start from and to hold fixed where the data say nothing [the defaults].")
+              help="The model to start from and to hold fixed where the data say nothing [the defaults, "
+                   "with a recording's own config].")
 @click.option("-o", "--output", "output", default="sim_fit", show_default=True, type=click.Path(file_okay=False),
               help="Directory for sim_fit.yaml, fit_report.md, fit_report.json and the plots.")
 @click.option("--no-plots", is_flag=True, help="Do not draw the PNG plots.")
@@ -49,19 +50,22 @@ def sim_fit_command(recording: str | None, flight_csv: str | None, navdata_csv: 
     from autoland.params import load_config
     from autoland.sim.fit.data import FitDataError, FlightData
     from autoland.sim.fit.identify import assumptions_from, identify
-    from autoland.sim.fit.readers import read_flight_csv, read_mocap_csv, read_navdata_csv, read_recording_flight
+    from autoland.sim.fit.readers import (
+        read_flight_csv,
+        read_mocap_csv,
+        read_navdata_csv,
+        read_recording_flight_and_config,
+    )
     from autoland.sim.fit.report import left_out, overlay, write_report
 
     if not any((recording, flight_csv, navdata_csv, mocap_csv)):
         raise UserFacingError("nothing to fit: give a RECORDING.mcap, --flight CSV or --navdata CSV --mocap CSV")
-    try:
-        config = load_config(config_path)
-    except ConfigError as exc:
-        raise UserFacingError(str(exc)) from None
     parts: list[tuple[str, FlightData]] = []
+    recorded_config: dict = {}
     try:
         if recording:
-            parts.append((recording, read_recording_flight(recording)))
+            flight, recorded_config = read_recording_flight_and_config(recording)
+            parts.append((recording, flight))
         if flight_csv:
             parts.append((flight_csv, read_flight_csv(flight_csv)))
         if navdata_csv:
@@ -69,6 +73,10 @@ def sim_fit_command(recording: str | None, flight_csv: str | None, navdata_csv: 
         if mocap_csv:
             parts.append((mocap_csv, FlightData(mocap_csv, pose=read_mocap_csv(mocap_csv))))
         data = _merge(parts, " + ".join(name for name, _ in parts))
+        try:  # a recording's own config first (the model the flight ran with), then --config
+            config = load_config(config_path, base=recorded_config, base_name=f"{recording} (recorded config)")
+        except ConfigError as exc:
+            raise UserFacingError(str(exc)) from None
         result = identify(data, assumptions_from(config.sim))
     except FitDataError as exc:
         raise UserFacingError(str(exc)) from None

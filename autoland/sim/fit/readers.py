@@ -184,6 +184,11 @@ def read_mocap_csv(path: str | Path) -> PoseSeries:
 
 def read_recording_flight(path: str | Path) -> FlightData:
     """The PCMDs of a recording's /raw/at_out and its /navdata samples (frame B, capture times)."""
+    return read_recording_flight_and_config(path)[0]
+
+
+def read_recording_flight_and_config(path: str | Path) -> tuple[FlightData, dict]:
+    """`read_recording_flight` and the config mapping the flight ran with ({} if none recorded)."""
     path = Path(path)
     try:
         recording = read_recording(path)
@@ -217,7 +222,7 @@ def read_recording_flight(path: str | Path) -> FlightData:
         navdata = NavdataSeries(n[:, 0], n[:, 1], n[:, 2], n[:, 3], n[:, 4], n[:, 5:8], n[:, 8] > 0.5)
     if commands is None and navdata is None:
         raise FitDataError(f"{path}: no PCMD in /raw/at_out and no /navdata samples: nothing to fit")
-    return FlightData(source=str(path), commands=commands, navdata=navdata)
+    return FlightData(source=str(path), commands=commands, navdata=navdata), recording.config()
 
 
 def write_flight_csv(data: FlightData, path: str | Path) -> int:
