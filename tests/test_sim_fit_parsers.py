@@ -239,3 +239,28 @@ def test_a_recording_with_nothing_to_fit_and_a_file_that_is_not_one_are_one_line
     text.write_text("hello")
     with pytest.raises(FitDataError, match=r"text.mcap: not an MCAP recording"):
         read_recording_flight(text)
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    rows=st.lists(st.tuples(st.booleans(), fraction, fraction, fraction, fraction, finite, finite, finite,
+                            st.floats(-3.1, 3.1), st.floats(-1.5, 1.5), st.floats(-3.1, 3.1)), min_size=2,
+                  max_size=10),
+)
+def test_write_flight_csv_then_read_gives_the_same_flight(tmp_path_factory, rows):
+    from autoland.sim.fit.data import CommandSeries, FlightData, PoseSeries
+    from autoland.sim.fit.readers import write_flight_csv
+
+    t = np.arange(len(rows)) * 0.01
+    table = np.array([[float(v) for v in row] for row in rows])
+    hover = table[:, 0] > 0.5
+    commands = CommandSeries(t, hover, table[:, 1], table[:, 2], table[:, 3], table[:, 4])
+    pose = PoseSeries(t, table[:, 5:8], table[:, 8], table[:, 9], table[:, 10])
+    path = tmp_path_factory.mktemp("w") / "flight.csv"
+    assert write_flight_csv(FlightData("test", commands=commands, pose=pose), path) == len(rows)
+    back = read_flight_csv(path)
+    assert back.commands is not None and back.pose is not None
+    assert back.commands.hover.tolist() == hover.tolist()
+    assert back.commands.roll.tolist() == np.where(hover, 0.0, table[:, 1]).tolist()  # a hover's values: 0
+    assert back.pose.position_g_m.tolist() == table[:, 5:8].tolist()
+    assert back.pose.yaw_rad.tolist() == table[:, 10].tolist()
