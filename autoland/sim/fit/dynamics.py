@@ -374,9 +374,11 @@ def _releases(gaz: np.ndarray, active: np.ndarray) -> int:  # gaz: (N - 1,) grid
     return int(np.sum(released[1:] & ~released[:-1] & inside))
 
 
-def fit_vertical(commands: CommandGrid, motion: MotionGrid, assumed: Assumptions) -> AxisFit:
+def fit_vertical(commands: CommandGrid, motion: MotionGrid, assumed: Assumptions,
+                 dead_time_start_s: float | None = None) -> AxisFit:
     """Climb rate per unit gaz, its lag and dead time (flag 1), and the altitude hold after gaz is
-    released when the data release it often enough (else the configured hold gain)."""
+    released when the data release it often enough (else the configured hold gain). The dead time
+    starts from `dead_time_start_s` (the tilt's, if known) or from each of _DEAD_TIME_STARTS_S."""
     step = float(motion.t_s[1] - motion.t_s[0])
     active = motion.airborne & commands.flag_steady(hover=False)
     gaz = commands.delayed_mean("gaz", 0.0)
@@ -398,7 +400,8 @@ def fit_vertical(commands: CommandGrid, motion: MotionGrid, assumed: Assumptions
         return (simulate(x) - vz)[scored]
 
     names = ["climb_rate_m_s", "vertical_time_constant_s", "vertical_dead_time_s"]
-    x0 = [assumed.climb_rate_m_s, assumed.vertical_time_constant_s, assumed.dead_time_s]
+    x0 = [assumed.climb_rate_m_s, assumed.vertical_time_constant_s,
+          assumed.dead_time_s if dead_time_start_s is None else dead_time_start_s]
     lower, upper, steps = [0.01, 0.005, 0.0], [10.0, 10.0, _MAX_DEAD_TIME_S], [1e-4, 1e-3, 2e-3]
     if fit_hold:
         names.append("altitude_hold_gain_1_s")
@@ -406,7 +409,8 @@ def fit_vertical(commands: CommandGrid, motion: MotionGrid, assumed: Assumptions
         lower.append(0.0)
         upper.append(50.0)
         steps.append(1e-3)
-    result = _solve(_Problem(residual, x0, lower, upper, steps, dead_time_index=2))
+    result = _solve(_Problem(residual, x0, lower, upper, steps,
+                             dead_time_index=2 if dead_time_start_s is None else None))
     nothing = (_do_nothing(vz, active) - vz)[scored]
     fit = AxisFit("vertical", True, "climb rate under PCMD flag 1" + (", gaz released" if fit_hold else ""),
                   active_s=float(active.sum()) * step, unit="m/s")
@@ -419,8 +423,10 @@ def fit_vertical(commands: CommandGrid, motion: MotionGrid, assumed: Assumptions
     return fit
 
 
-def fit_yaw(commands: CommandGrid, motion: MotionGrid, assumed: Assumptions) -> AxisFit:
-    """Yaw rate per unit yaw command, its lag and dead time (flag 1)."""
+def fit_yaw(commands: CommandGrid, motion: MotionGrid, assumed: Assumptions,
+            dead_time_start_s: float | None = None) -> AxisFit:
+    """Yaw rate per unit yaw command, its lag and dead time (flag 1); the dead time starts as in
+    `fit_vertical`."""
     step = float(motion.t_s[1] - motion.t_s[0])
     active = motion.airborne & commands.flag_steady(hover=False)
     yaw_cmd = commands.delayed_mean("yaw", 0.0)
@@ -446,11 +452,12 @@ def fit_yaw(commands: CommandGrid, motion: MotionGrid, assumed: Assumptions) -> 
     names = ["yaw_rate_rad_s", "yaw_rate_time_constant_s", "yaw_dead_time_s"]
     problem = _Problem(
         residual,
-        [assumed.yaw_rate_rad_s, assumed.yaw_rate_time_constant_s, assumed.dead_time_s],
+        [assumed.yaw_rate_rad_s, assumed.yaw_rate_time_constant_s,
+         assumed.dead_time_s if dead_time_start_s is None else dead_time_start_s],
         [0.01, 0.005, 0.0],
         [20.0, 5.0, _MAX_DEAD_TIME_S],
         [1e-4, 1e-3, 2e-3],
-        dead_time_index=2,
+        dead_time_index=2 if dead_time_start_s is None else None,
     )
     result = _solve(problem)
     nothing = (_do_nothing(rate_meas, active)[:-1] - turned)[steps]

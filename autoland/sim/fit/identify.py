@@ -93,8 +93,10 @@ def identify(data: FlightData, assumed: Assumptions) -> FitResult:
         if data.commands is not None:
             grid = CommandGrid(data.commands, motion.t_s)
             tilt = dynamics.fit_tilt(grid, motion, assumed)
-            result.axes += [tilt, horizontal, dynamics.fit_vertical(grid, motion, assumed),
-                            dynamics.fit_yaw(grid, motion, assumed)]
+            dead_time = tilt.estimate("dead_time_s")
+            known = dead_time.value if tilt.identified and dead_time is not None and dead_time.identified else None
+            result.axes += [tilt, horizontal, dynamics.fit_vertical(grid, motion, assumed, known),
+                            dynamics.fit_yaw(grid, motion, assumed, known)]
             result.axes.append(dynamics.fit_hover(
                 grid, motion, assumed,
                 tilt_time_constant_s=_value(tilt, "tilt_time_constant_s", assumed.tilt_time_constant_s),

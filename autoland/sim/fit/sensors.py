@@ -24,6 +24,7 @@ from autoland.sim.fit.signals import AIRBORNE_HEIGHT_M, body_from_ground_rows, p
 
 OUTLIER_SIGMAS = 5.0  # the shared real-flight figures count outliers beyond 5 sigma
 LAG_STEP_S = 0.005  # the lag search's grid
+FINE_LAG_STEP_S = 0.001  # the ultrasound lag's second search, about the first's best
 MAX_LAG_S = 0.3
 BLOCKS = 5
 MIN_SAMPLES = 200  # chosen: fewer airborne navdata samples beside the pose fit nothing
@@ -123,8 +124,12 @@ def fit_altitude(nav: NavdataSeries, pose: PoseSeries) -> AxisFit:
         return height[index] - np.interp(t[index], pose.t_s, first_order_lag(pose.t_s, z_pose, tau))
 
     def search(index: np.ndarray) -> float:
+        """The coarse grid, then 1 ms steps within a coarse step of its best."""
         costs = np.array([robust_std(residuals(float(tau), index))[0] for tau in lags])
-        return max(0.0, _refine_minimum(lags, costs))
+        best = float(lags[int(np.argmin(costs))])
+        fine = np.arange(max(0.0, best - 2 * LAG_STEP_S), best + 2 * LAG_STEP_S + 1e-9, FINE_LAG_STEP_S)
+        fine_costs = np.array([robust_std(residuals(float(tau), index))[0] for tau in fine])
+        return max(0.0, _refine_minimum(fine, fine_costs))
 
     everything = np.arange(use.size)
     lag = search(everything)
