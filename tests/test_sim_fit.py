@@ -16,7 +16,13 @@ from autoland.cli.sim_fit import sim_fit_command
 from autoland.params import load_config
 from autoland.sim.fit.excitation import fly_excitation
 from autoland.sim.fit.identify import assumptions_from, identify
-from autoland.sim.fit.readers import read_mocap_csv, read_navdata_csv, read_recording_flight, write_flight_csv
+from autoland.sim.fit.readers import (
+    read_mocap_csv,
+    read_navdata_csv,
+    read_recording_flight,
+    read_recording_flight_and_config,
+    write_flight_csv,
+)
 from autoland.sim.fit.report import overlay, write_report
 from autoland.sim.world import SimWorld
 
@@ -184,6 +190,21 @@ def test_cli_refuses_without_data_and_names_a_bad_file(tmp_path):
     refused = runner.invoke(sim_fit_command, ["--mocap", str(bad), "-o", str(tmp_path / "o")])
     assert refused.exit_code != 0
     assert f"{bad}: line 3: field z_m: 'oops' is not a number" in refused.output
+
+
+def test_a_recorded_simulated_landing_is_fitted_back_to_the_drone_it_flew():
+    """tests/data/clean.mcap was flown by the simulated drone of its recorded config, whose model had
+    tilt = pcmd x euler_angle_max, lag tilt_time_constant_s, the command delay alone as dead time."""
+    data, recorded = read_recording_flight_and_config(DATA / "clean.mcap")
+    sim = recorded["sim"]
+    result = identify(data, assumptions_from(load_config().sim))
+    found = result.identified()
+    assert found["tilt_gain_rad"].value == pytest.approx(sim["euler_angle_max_rad"], rel=0.05)
+    assert found["tilt_time_constant_s"].value == pytest.approx(sim["dynamics"]["tilt_time_constant_s"], rel=0.10)
+    assert found["dead_time_s"].value == pytest.approx(sim["scenario"]["command_delay_s"], rel=0.10)
+    assert found["yaw_rate_rad_s"].value == pytest.approx(sim["control_yaw_rad_s"], rel=0.05)
+    assert found["velocity_time_constant_s"].value == pytest.approx(
+        sim["dynamics"]["velocity_time_constant_s"], rel=0.10)
 
 
 def test_recording_gives_the_pcmds_sent_and_the_navdata():
