@@ -264,3 +264,17 @@ def test_write_flight_csv_then_read_gives_the_same_flight(tmp_path_factory, rows
     assert back.commands.roll.tolist() == np.where(hover, 0.0, table[:, 1]).tolist()  # a hover's values: 0
     assert back.pose.position_g_m.tolist() == table[:, 5:8].tolist()
     assert back.pose.yaw_rad.tolist() == table[:, 10].tolist()
+
+
+def test_outlier_mixture_recovers_a_known_share_and_size():
+    from autoland.sim.fit.sensors import outlier_mixture
+
+    rng = np.random.default_rng(11)
+    n = 20000
+    noise = 0.0075 * rng.standard_normal(n)
+    outlier = rng.random(n) < 0.02
+    residuals = noise + np.where(outlier, 0.06 * rng.standard_normal(n), 0.0)
+    share, size = outlier_mixture(residuals, 0.0075)
+    assert share == pytest.approx(0.02, rel=0.15)
+    assert size == pytest.approx(0.06, rel=0.1)
+    assert outlier_mixture(0.0075 * rng.standard_normal(n), 0.0075)[0] < 0.005  # no outliers: hardly any share

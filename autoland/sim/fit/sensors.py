@@ -105,6 +105,25 @@ def first_order_lag(t_s: np.ndarray, values: np.ndarray, tau_s: float) -> np.nda
     return out
 
 
+def outlier_mixture(residuals: np.ndarray, noise: float, iterations: int = 200) -> tuple[float, float]:
+    """(share, size) of the outliers among zero-mean residuals with white noise `noise`: the mixture
+    (1 - share) N(0, noise^2) + share N(0, noise^2 + size^2) by expectation-maximisation, `noise` held.
+    The simulator draws each outlier's offset N(0, height_outlier_m^2)."""
+    r2 = residuals * residuals
+    share, size = 0.01, 10.0 * noise
+    for _ in range(iterations):
+        wide = noise * noise + size * size
+        narrow_density = (1.0 - share) * np.exp(-r2 / (2.0 * noise * noise)) / noise
+        wide_density = share * np.exp(-r2 / (2.0 * wide)) / math.sqrt(wide)
+        weight = wide_density / np.maximum(narrow_density + wide_density, 1e-300)
+        total = float(weight.sum())
+        if total <= 0.0:
+            return 0.0, 0.0
+        share = total / residuals.size
+        size = math.sqrt(max(float((weight * r2).sum()) / total - noise * noise, 1e-12))
+    return share, size
+
+
 def fit_altitude(nav: NavdataSeries, pose: PoseSeries) -> AxisFit:
     """Ultrasound noise (outliers left out), outlier share, first-order lag and offset against the
     pose's height."""
@@ -145,6 +164,11 @@ def fit_altitude(nav: NavdataSeries, pose: PoseSeries) -> AxisFit:
     slope = (residuals(lag + delta, everything) - residuals(max(0.0, lag - delta), everything)) / (
         lag + delta - max(0.0, lag - delta))
     lag_std = float(parameter_std((residuals(lag, everything) - offset)[inliers], slope[inliers, None])[0])
+    centred = residuals(lag, everything) - offset
+    share, size = outlier_mixture(centred, noise)
+    mixtures = [outlier_mixture(residuals(lag, b) - offset, noise) for b in blocks]
+    size_std = _block_std([m[1] for m in mixtures])
+    share_std = _block_std([m[0] for m in mixtures])
     fit = AxisFit("altitude", True, "ultrasound height against the pose's z", active_s=float(t[-1] - t[0]),
                   unit="m")
     spread = float(np.std(z_pose[(pose.t_s >= t[0]) & (pose.t_s <= t[-1])]))
@@ -154,8 +178,13 @@ def fit_altitude(nav: NavdataSeries, pose: PoseSeries) -> AxisFit:
     fit.estimates = [
         Estimate("height_noise_m", noise, noise_std, _identified(noise, noise_std)),
         Estimate("height_lag_s", lag, lag_std, _identified(lag, lag_std), "a first-order lag"),
-        Estimate("height_outlier_fraction", outliers, math.sqrt(outliers * (1 - outliers) / use.size), False,
-                 f"beyond {OUTLIER_SIGMAS:.0f} sigma; the simulator's outliers (their size drawn) are not all"),
+        Estimate("height_outliers_beyond_5_sigma", outliers, math.sqrt(outliers * (1 - outliers) / use.size), False,
+                 f"the share of readings beyond {OUTLIER_SIGMAS:.0f} sigma, as the real-flight figures count them"),
+        Estimate("height_outlier_m", size, size_std, False,
+                 "the outliers' offset std, of a two-Gaussian mixture with the share below; reported only"),
+        Estimate("height_outlier_share", share, share_std, False,
+                 "the share of readings in an outlier (the mixture); reported only: the simulator's 5 ms ticks "
+                 "hold each outlier longer than its height_outlier_fraction says"),
         Estimate("height_offset_m", offset, _block_std([float(np.median(residuals(lag, b))) for b in blocks]),
                  False, "sensor mounting: not a simulator constant"),
     ]
