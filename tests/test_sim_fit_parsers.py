@@ -278,3 +278,26 @@ def test_outlier_mixture_recovers_a_known_share_and_size():
     assert share == pytest.approx(0.02, rel=0.15)
     assert size == pytest.approx(0.06, rel=0.1)
     assert outlier_mixture(0.0075 * rng.standard_normal(n), 0.0075)[0] < 0.005  # no outliers: hardly any share
+
+
+_READERS = {"navdata": (read_navdata_csv, NAVDATA_COLUMNS), "mocap": (read_mocap_csv, MOCAP_COLUMNS)}
+
+
+@settings(max_examples=40, deadline=None)
+@given(kind=st.sampled_from(sorted(_READERS)), data=st.data(),
+       bad=st.sampled_from(["x", "nan", "-inf", "", "0x1p", "1e999"]))
+def test_a_bad_navdata_or_mocap_value_is_one_line_naming_file_line_field_value(tmp_path_factory, kind, data, bad):
+    reader, columns = _READERS[kind]
+    column = data.draw(st.sampled_from(columns))
+    path = tmp_path_factory.mktemp(kind) / f"{kind}.csv"
+    good = {name: "0.5" for name in columns}
+    good["qw"] = "1"
+    rows = [dict(good, t_s="0.0"), dict(good, t_s="0.1"), dict(good, t_s="0.2")]
+    rows[2][column] = bad
+    path.write_text("# a comment\n" + ",".join(columns) + "\n"
+                    + "".join(",".join(row[c] for c in columns) + "\n" for row in rows))
+    with pytest.raises(FitDataError) as error:
+        reader(path)
+    message = str(error.value)
+    assert "\n" not in message
+    assert message.startswith(f"{path}: line 5: field {column}: {bad!r} is not ")
