@@ -17,6 +17,7 @@ from autoland.cli import (
     marker,
     record_cmds,
     sim,
+    sim_fit,
     trials,
     tune,
 )
@@ -36,6 +37,7 @@ main.add_command(decode.decode_group)
 for _command in record_cmds.COMMANDS:
     main.add_command(_command)
 main.add_command(sim.sim_command)
+sim.sim_command.add_command(sim_fit.sim_fit_command)  # autoland sim fit
 main.add_command(detect.detect_command)
 main.add_command(bench.bench_group)
 main.add_command(trials.trials_command)

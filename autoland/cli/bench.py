@@ -241,7 +241,7 @@ def bench_latency(config_path, flights, strategy, seed, dry_run_s, json_path, ma
 @click.option("--markdown", "markdown_path", type=click.Path(dir_okay=False), help="Write the Markdown report here.")
 def bench_scale(config_path, trials, strategy, seed, json_path, markdown_path) -> None:
     """Trial throughput per core, on 1 and 2 local processes and a local Dask cluster, in one run."""
-    from autoland.bench import scale as scale_bench
+    from autoland.trials import scale as scale_bench
 
     config = _config(config_path)
     names = tuple(s for s in (strategy or ",".join(config.trials.strategies)).split(",") if s)
