@@ -68,6 +68,33 @@ estimator:
   marker_timeout_s: 0.5            # chosen: 15 frames at 30 fps
   initial_position_std_m: 0.5      # chosen: the operator's marker guess is rough
   initial_velocity_std_m_s: 0.1    # on the floor before takeoff
+  identification:                  # docs/control.md, "Identification": the drone measured in flight
+    enabled: true
+    update_period_s: 2.0           # chosen: a fit costs ~50 ms; the constants do not change in flight
+    max_samples: 20000             # chosen: 2 min of 15 Hz navdata, 30 fps fixes and 24 Hz commands
+    min_height_m: 0.25             # chosen: above the floor's ground effect (paper 4.4: 20 cm)
+    loop_delay_range_s: [0.0, 0.8] # chosen: real dead time 0.1-0.35 s plus navdata 0.04-0.14 s, with margin
+    relative_video_delay_range_s: [-0.1, 0.4]  # chosen: protocol section 3, video 75-240 ms minus navdata 40-140 ms, with margin
+    dead_time_range_s: [0.0, 0.6]  # sanity: real drones 0.1-0.35 s (shared real-flight figures)
+    tilt_gain_range_rad: [0.1, 1.0]  # sanity: 12-40 deg/unit measured (0.21-0.70 rad), with margin
+    tilt_time_constant_range_s: [0.03, 0.5]  # sanity: 0.10-0.20 s measured, with margin
+    video_delay_range_s: [0.0, 0.45]  # sanity: protocol section 3, 75-120 ms (x2 harsh), with margin
+    velocity_gain_range_m_s: [8.0, 45.0]  # sanity: K 17-25 measured, with margin
+    velocity_time_constant_range_s: [0.6, 5.0]  # sanity: tau_v 1.5-2.6 s measured, with margin
+    flow_scale_range: [0.6, 1.3]   # sanity: 0.75-1.03 measured, with margin
+    max_delay_std_s: 0.04          # chosen: a delay known worse than this is no better than the configured one
+    max_relative_std: 0.2          # chosen: the same for gains and time constants
+    min_tilt_excitation_rad: 0.005 # chosen: 0.3 deg of commanded tilt, above the attitude noise
+    min_video_excitation_rad: 0.003  # chosen: 0.2 deg of high-passed tilt while the marker is seen
+    min_velocity_excitation: 0.005 # chosen: 0.3 deg of tilt
+    min_flow_excitation_m: 0.03    # chosen: 3 cm moved per window, above vision's 1 cm noise
+    flow_window_s: 1.5             # chosen: the flow bias (a few cm/s) costs a few cm per window
+    nominal:                       # the drone the gains were tuned on (docs/simulator.md)
+      tilt_gain_rad: 0.2094        # protocol: control:euler_angle_max default (12 deg per unit)
+      tilt_time_constant_s: 0.1    # tum_ardrone c3 = 10 /s
+      velocity_gain_m_s: 17.8      # tum_ardrone c2
+      velocity_time_constant_s: 1.72  # tum_ardrone 1/c1
+      flow_scale: 1.0              # the simulator's default: unbiased flow
 control:
   # Outputs are fractions of the drone's maxima (PCMD values), as the paper's drivers send them.
   strategy: slicing                # paper, section 4.2 (slicing | pid | predictive | px4 | ardupilot)

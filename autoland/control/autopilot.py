@@ -31,11 +31,27 @@ from autoland.control.perception import Percept, Perception
 from autoland.control.pid import Pid
 from autoland.control.states import State
 from autoland.control.strategies import make_strategy
+from autoland.estimation.identification import FlightIdentifier, Identification
 from autoland.estimation.kalman import LandingEstimator
 from autoland.types import FlightAction, MarkerFix, NavSample, PilotCommand
+from autoland.vision.camera import CameraModel
 
 if TYPE_CHECKING:
     from autoland.params import AutolandConfig
+
+
+# States in which the identifier refits every update_period_s (and once more when the flight ends).
+_IDENTIFY_IN = frozenset({State.CLIMB, State.APPROACH, State.ACQUIRE, State.CENTRE, State.ALIGN, State.DESCEND,
+                          State.HOLD, State.REACQUIRE})
+
+
+def _identifier(config: AutolandConfig) -> FlightIdentifier:
+    matrix = CameraModel.from_params(config.camera).camera_matrix
+    return FlightIdentifier(
+        config.estimator.identification, dead_time_s=config.control.command_delay_s,
+        video_delay_s=config.estimator.video_delay_s, navdata_delay_s=config.estimator.navdata_delay_s,
+        camera_intrinsics=(float(matrix[0, 0]), float(matrix[1, 1]), float(matrix[0, 2]), float(matrix[1, 2])),
+    )
 
 
 class Autopilot:
@@ -73,21 +89,32 @@ class Autopilot:
         self.finished = False
         self.outcome: Outcome | None = None
         self._machine = StateMachine(self._specs(), State.IDLE)
+        self.identifier = _identifier(config)
+        self._identified_at_s: float | None = None
+        self._identified_final = False
 
     # ------------------------------------------------------------------ inputs
 
     def on_navdata(self, sample: NavSample) -> None:
         self.perception.on_navdata(sample)
+        self.identifier.on_navdata(sample)
 
     def on_frame(self, t_capture_s: float, fix: MarkerFix | None) -> None:
         """Every processed frame, so that "marker unseen" is known as well as "seen"."""
         self.perception.on_frame(fix)
+        if fix is not None:
+            self.identifier.on_fix(fix)
 
     def request_abort(self, now_s: float) -> None:
         """Ctrl-C: land where it is; a second request cuts the motors."""
         self.failsafes.request_abort()
 
     # ----------------------------------------------------------------- outputs
+
+    @property
+    def identification(self) -> Identification:
+        """The drone as identified so far (configured values where not identified)."""
+        return self.identifier.result
 
     @property
     def transitions(self) -> list[Transition]:
@@ -130,9 +157,24 @@ class Autopilot:
         action, command = self._machine.step(now_s, self._failsafe_guard)
         assert self._machine.state is not None
         self.failsafes.watch.sent(now_s, action, command)
+        self._identify(now_s, command)
         p = self._p
         return ControlOutput(action, command, self._machine.state, p.height_m, self._error_m(), p.marker_seen,
                              p.yaw_error_rad)
+
+    def _identify(self, now_s: float, command: PilotCommand) -> None:
+        """Feed the identifier what was sent; fit every update_period_s in flight, and at the end."""
+        identifier = self.identifier
+        identifier.on_command(now_s, command)
+        if not identifier.params.enabled:
+            return
+        state = self._machine.state
+        due = self._identified_at_s is None or now_s - self._identified_at_s >= identifier.params.update_period_s
+        final = state is State.DONE and not self._identified_final
+        if (due and state in _IDENTIFY_IN) or final:
+            identifier.update(now_s)
+            self._identified_at_s = now_s
+            self._identified_final = final
 
     # ------------------------------------------------------------- knowledge
 

@@ -9,6 +9,59 @@ from autoland.config import NON_NEGATIVE, POSITIVE
 
 
 @dataclass(frozen=True)
+class NominalDroneParams:
+    """The drone the station assumes until it has identified its own (docs/control.md)."""
+
+    tilt_gain_rad: float = field(metadata={**POSITIVE, "max": 1.5708})  # tilt per unit PCMD roll/pitch
+    tilt_time_constant_s: float = field(metadata={**POSITIVE, "max": 10})
+    velocity_gain_m_s: float = field(metadata={**POSITIVE, "max": 1000})  # K: steady speed per unit sin(tilt)
+    velocity_time_constant_s: float = field(metadata={**POSITIVE, "max": 100})  # tau_v
+    flow_scale: float = field(metadata={**POSITIVE, "max": 10})  # optical-flow speed per true speed
+
+
+_RANGE = {"min": 0, "max": 1000}
+
+
+@dataclass(frozen=True)
+class IdentificationParams:
+    """Identification in flight (estimation/identification.py): sanity ranges, minimum excitation,
+    maximum uncertainty (1 sigma) of a value that is used."""
+
+    enabled: bool
+    update_period_s: float = field(metadata={**POSITIVE, "max": 3600})  # a new fit this often in flight
+    max_samples: int = field(metadata={"min": 100})  # of each input kept (a flight's worth)
+    min_height_m: float = field(metadata={**NON_NEGATIVE, "max": 100})  # navdata lower than this: not flying
+    loop_delay_range_s: tuple[float, float] = field(metadata=_RANGE)  # searched: command sent -> navdata received
+    relative_video_delay_range_s: tuple[float, float] = field(metadata={"min": -1, "max": 10})  # video - navdata
+    dead_time_range_s: tuple[float, float] = field(metadata=_RANGE)
+    tilt_gain_range_rad: tuple[float, float] = field(metadata=_RANGE)
+    tilt_time_constant_range_s: tuple[float, float] = field(metadata=_RANGE)
+    video_delay_range_s: tuple[float, float] = field(metadata=_RANGE)
+    velocity_gain_range_m_s: tuple[float, float] = field(metadata=_RANGE)
+    velocity_time_constant_range_s: tuple[float, float] = field(metadata=_RANGE)
+    flow_scale_range: tuple[float, float] = field(metadata=_RANGE)
+    max_delay_std_s: float = field(metadata={**POSITIVE, "max": 10})
+    max_relative_std: float = field(metadata={**POSITIVE, "max": 10})  # of the nominal value
+    min_tilt_excitation_rad: float = field(metadata={**NON_NEGATIVE, "max": 1})  # std of the commanded tilt
+    min_video_excitation_rad: float = field(metadata={**NON_NEGATIVE, "max": 1})  # rms of the high-passed tilt
+    min_velocity_excitation: float = field(metadata={**NON_NEGATIVE, "max": 1})  # std of sin(tilt)
+    min_flow_excitation_m: float = field(metadata={**NON_NEGATIVE, "max": 100})  # rms vision displacement
+    flow_window_s: float = field(metadata={**POSITIVE, "max": 100})  # fixes this far apart are compared
+    nominal: NominalDroneParams
+
+    def validate(self) -> str | None:
+        for name in ("loop_delay_range_s", "relative_video_delay_range_s", "dead_time_range_s", "tilt_gain_range_rad",
+                     "tilt_time_constant_range_s", "video_delay_range_s", "velocity_gain_range_m_s",
+                     "velocity_time_constant_range_s", "flow_scale_range"):
+            low, high = getattr(self, name)
+            if not low < high:
+                return f"{name}: the low end must be below the high end, got [{low:g}, {high:g}]"
+        if self.tilt_time_constant_range_s[0] <= 0 or self.velocity_time_constant_range_s[0] <= 0:
+            return "tilt_time_constant_range_s: time constants must be positive"
+        return None
+
+
+@dataclass(frozen=True)
 class EstimatorParams:
     # Eq. 7: Q = diag(q_position I3, q_velocity I3) per step of eq. 4's dt; scaled by the real
     # interval / q_reference_dt_s so that one long step and many short ones agree.
@@ -49,6 +102,7 @@ class EstimatorParams:
     marker_timeout_s: float = field(metadata={**POSITIVE, "max": 3600})  # marker_visible turns false after this
     initial_position_std_m: float = field(metadata={**POSITIVE, "max": 100})  # at takeoff, around the guess
     initial_velocity_std_m_s: float = field(metadata={**POSITIVE, "max": 100})
+    identification: IdentificationParams
 
     def validate(self) -> str | None:
         total = self.height_weight_ultrasound + self.height_weight_vision

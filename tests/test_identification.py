@@ -1,0 +1,164 @@
+"""Identification in flight: the fits on synthetic data with known constants, the refusals, and
+seeded lock-step flights of drawn drones (dead time, tilt gain, tilt lag, video delay)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from autoland.control.autopilot import Autopilot
+from autoland.estimation.identification import (
+    FlightIdentifier,
+    fit_command_to_tilt,
+    fit_tilt_to_velocity,
+    fit_video_delay,
+)
+from autoland.params import load_config
+from autoland.sim.world import SimWorld
+from autoland.station.lockstep import LockstepRuntime
+from autoland.types import PilotCommand
+
+
+@pytest.fixture(scope="module")
+def config():
+    return load_config(overrides={"station": {"lockstep_frame_stride": 2}})
+
+
+def _first_order(t: np.ndarray, u: np.ndarray, tau: float) -> np.ndarray:
+    y = np.zeros_like(u)
+    for k in range(1, t.size):
+        a = math.exp(-(t[k] - t[k - 1]) / tau)
+        y[k] = a * y[k - 1] + (1.0 - a) * u[k - 1]
+    return y
+
+
+def _synthetic_flight(seed: int, *, loop_delay: float, gain: float, tau: float, relative_video_delay: float):
+    """Commands held 0.2-0.8 s at random values, tilt = gain * lag(command delayed), navdata at
+    15 Hz with attitude noise, marker angles = tilt + a slow translation term, at 15 Hz."""
+    rng = np.random.default_rng(seed)
+    t_fine = np.arange(0.0, 30.0, 0.001)
+    change = np.cumsum(rng.uniform(0.2, 0.8, 80))
+    values = rng.uniform(-0.3, 0.3, (80, 2))
+    index = np.searchsorted(change, t_fine)
+    commands_roll = np.where(index < 80, values[np.minimum(index, 79), 0], 0.0)
+    commands_pitch = np.where(index < 80, values[np.minimum(index, 79), 1], 0.0)
+    delayed = np.searchsorted(t_fine, t_fine - loop_delay)
+    roll = gain * _first_order(t_fine, commands_roll[delayed], tau) + 0.01
+    pitch = -gain * _first_order(t_fine, commands_pitch[delayed], tau) - 0.005
+    # Held from t: values[0] from 0, values[k] from change[k - 1] (the index's searchsorted rule).
+    t_cmd = np.concatenate([[0.0], change[:-1]])
+    keep = t_cmd < 30.0
+    cmd_rows = np.column_stack([t_cmd[keep], np.zeros(int(keep.sum())), values[keep, 0], values[keep, 1]])
+    t_nav = np.arange(1.0, 30.0, 1.0 / 15.0)
+    t_nav = t_nav + rng.uniform(0.0, 0.01, t_nav.size)  # link jitter
+    nav_roll = np.interp(t_nav, t_fine, roll) + rng.normal(0, 0.002, t_nav.size)
+    nav_pitch = np.interp(t_nav, t_fine, pitch) + rng.normal(0, 0.002, t_nav.size)
+    nav_rows = np.column_stack([t_nav, nav_roll, nav_pitch, np.ones(t_nav.size)])
+    t_fix = np.arange(10.0, 29.0, 1.0 / 15.0)
+    drift = 0.05 * np.sin(0.4 * t_fix)  # the translation's slow part of the marker's direction
+    u = -np.interp(t_fix - relative_video_delay, t_fine, roll) + drift + rng.normal(0, 0.003, t_fix.size)
+    v = -np.interp(t_fix - relative_video_delay, t_fine, pitch) - drift + rng.normal(0, 0.003, t_fix.size)
+    fix_rows = np.column_stack([t_fix, u, v])
+    return cmd_rows, nav_rows, fix_rows
+
+
+@pytest.mark.parametrize("seed, loop_delay, gain, tau, video", [
+    (1, 0.14, 0.21, 0.10, 0.06), (2, 0.35, 0.63, 0.18, 0.12), (3, 0.25, 0.45, 0.14, 0.02)])
+def test_synthetic_fits_recover_the_constants(config, seed, loop_delay, gain, tau, video):
+    p = config.estimator.identification
+    cmd_rows, nav_rows, fix_rows = _synthetic_flight(seed, loop_delay=loop_delay, gain=gain, tau=tau,
+                                                     relative_video_delay=video)
+    tilt = fit_command_to_tilt(cmd_rows, nav_rows, p)
+    assert not isinstance(tilt, str), tilt
+    assert abs(tilt.estimates["loop_delay_s"] - loop_delay) < 0.015
+    assert abs(tilt.estimates["tilt_gain_rad"] / gain - 1.0) < 0.05
+    assert abs(tilt.estimates["tilt_time_constant_s"] / tau - 1.0) < 0.15
+    assert 0.0 < tilt.stds["loop_delay_s"] < 0.02
+    fit = fit_video_delay(fix_rows, nav_rows[:, :3], p)
+    assert not isinstance(fit, str), fit
+    assert abs(fit.estimates["relative_video_delay_s"] - video) < 0.015
+
+
+def test_tilt_to_velocity_recovers_k_and_tau_v(config):
+    rng = np.random.default_rng(7)
+    t = np.arange(0.0, 40.0, 1.0 / 15.0)
+    roll = np.repeat(rng.uniform(-0.08, 0.08, t.size // 15 + 1), 15)[: t.size]
+    pitch = np.repeat(rng.uniform(-0.08, 0.08, t.size // 15 + 1), 15)[: t.size]
+    k, tau_v, scale = 22.0, 2.2, 0.8
+    force_x, force_y = np.sin(pitch) * np.cos(roll), -np.sin(roll)
+    vx = scale * _first_order(t, k * force_x, tau_v) + 0.02 + rng.normal(0, 0.02, t.size)
+    vy = scale * _first_order(t, k * force_y, tau_v) - 0.01 + rng.normal(0, 0.02, t.size)
+    rows = np.column_stack([t, roll, pitch, np.zeros(t.size), vx, vy, np.ones(t.size)])
+    fit = fit_tilt_to_velocity(rows, config.estimator.identification)
+    assert not isinstance(fit, str), fit
+    assert abs(fit.estimates["velocity_gain_flow_m_s"] / (scale * k) - 1.0) < 0.1
+    assert abs(fit.estimates["velocity_time_constant_s"] / tau_v - 1.0) < 0.15
+
+
+def test_nothing_to_fit_keeps_the_configured_values(config):
+    p = config.estimator.identification
+    identifier = FlightIdentifier(p, dead_time_s=0.1, video_delay_s=0.1, navdata_delay_s=0.04,
+                                  camera_intrinsics=(700.0, 700.0, 320.0, 180.0))
+    for k in range(50):
+        identifier.on_command(0.05 * k, PilotCommand.hovering())  # only hover: nothing commanded
+    result = identifier.update(3.0)
+    for name, value in result.values().items():
+        assert not value.identified, name
+        assert value.value == value.configured
+        assert value.reason
+    assert result.dead_time_s.value == 0.1
+    assert result.tilt_gain_rad.value == p.nominal.tilt_gain_rad
+    assert "[" in result.summary_line()
+
+
+def test_an_estimate_outside_its_sanity_range_is_refused(config):
+    p = dataclasses.replace(config.estimator.identification, tilt_gain_range_rad=(0.5, 1.0))
+    cmd_rows, nav_rows, _ = _synthetic_flight(4, loop_delay=0.15, gain=0.21, tau=0.1, relative_video_delay=0.05)
+    identifier = FlightIdentifier(p, dead_time_s=0.1, video_delay_s=0.1, navdata_delay_s=0.04,
+                                  camera_intrinsics=(700.0, 700.0, 320.0, 180.0))
+    identifier._commands.extend(tuple(r) for r in cmd_rows)
+    identifier._navdata.extend((r[0], r[1], r[2], 0.0, 0.0, 0.0, 1.0) for r in nav_rows)
+    result = identifier.update(30.0)
+    assert result.dead_time_s.identified and abs(result.dead_time_s.value - 0.11) < 0.015
+    gain = result.tilt_gain_rad
+    assert not gain.identified and gain.value == p.nominal.tilt_gain_rad
+    assert gain.estimate is not None and abs(gain.estimate - 0.21) < 0.01
+    assert "sanity range" in gain.reason
+
+
+def _drawn_world(config, seed: int):
+    """A drone drawn over the real spread: tilt gain 1-3x nominal, dead time, tilt lag, video delay."""
+    rng = np.random.default_rng(seed)
+    gain_factor, dead, tau, video = rng.uniform(1.0, 3.0), rng.uniform(0.1, 0.3), rng.uniform(0.1, 0.2), \
+        rng.uniform(0.075, 0.2)
+    sim = config.sim
+    world_config = dataclasses.replace(config, sim=dataclasses.replace(
+        sim, euler_angle_max_rad=sim.euler_angle_max_rad * gain_factor,
+        dynamics=dataclasses.replace(sim.dynamics, tilt_time_constant_s=tau),
+        scenario=dataclasses.replace(sim.scenario, command_delay_s=dead, video_delay_s=video,
+                                     navdata_delay_s=config.estimator.navdata_delay_s)))
+    return world_config, {"dead_time_s": dead, "tilt_gain_rad": world_config.sim.euler_angle_max_rad,
+                          "tilt_time_constant_s": tau, "video_delay_s": video}
+
+
+@pytest.mark.slow
+def test_lockstep_flights_identify_drawn_drones(config):
+    """Median over three seeded flights (40 s each at most) of drawn drones: dead time within
+    30 ms, tilt gain within 15 %, video delay within 20 ms (the acceptance figures)."""
+    errors: dict[str, list[float]] = {"dead_time_s": [], "tilt_gain_rad": [], "video_delay_s": []}
+    for seed in (1001, 1002, 1003):
+        world_config, truth = _drawn_world(config, seed)
+        autopilot = Autopilot(config, "predictive")
+        runtime = LockstepRuntime(config, SimWorld(world_config, seed), autopilot)
+        result = runtime.run(max_time_s=40.0)
+        identified = autopilot.identifier.update(result.sim_time_s)
+        assert identified.dead_time_s.identified and identified.tilt_gain_rad.identified
+        errors["dead_time_s"].append(abs(identified.dead_time_s.value - truth["dead_time_s"]))
+        errors["tilt_gain_rad"].append(abs(identified.tilt_gain_rad.value / truth["tilt_gain_rad"] - 1.0))
+        errors["video_delay_s"].append(abs(identified.video_delay_s.value - truth["video_delay_s"]))
+    assert float(np.median(errors["dead_time_s"])) < 0.03, errors
+    assert float(np.median(errors["tilt_gain_rad"])) < 0.15, errors
+    assert float(np.median(errors["video_delay_s"])) < 0.02, errors
