@@ -19,7 +19,7 @@ from autoland.params import load_config
 from autoland.record.replay_link import ReplayDrone
 
 SUMMARY_FIELDS = {"landed", "on_marker", "final_error_m", "yaw_error_deg", "duration_s", "states", "frames_processed",
-                  "vision_hz", "latency_ms_p50", "latency_ms_p95", "counters"}
+                  "vision_hz", "latency_ms_p50", "latency_ms_p95", "counters", "identified"}
 STATUS_LINE = re.compile(r"^\S+\s+h \S+ (m|)\s+marker (yes|no )")
 
 

@@ -17,8 +17,13 @@ from autoland.estimation.identification import (
     fit_video_delay,
 )
 from autoland.params import load_config
+from autoland.record.reader import read_recording
+from autoland.record.recorder import FlightRecorder
 from autoland.sim.world import SimWorld
 from autoland.station.lockstep import LockstepRuntime
+from autoland.station.status import format_identification
+from autoland.trials.report import aggregate_identification
+from autoland.trials.runner import TrialTask, run_trial
 from autoland.types import PilotCommand
 
 
@@ -162,3 +167,38 @@ def test_lockstep_flights_identify_drawn_drones(config):
     assert float(np.median(errors["dead_time_s"])) < 0.03, errors
     assert float(np.median(errors["tilt_gain_rad"])) < 0.15, errors
     assert float(np.median(errors["video_delay_s"])) < 0.02, errors
+
+
+def test_a_recorded_lockstep_flight_reports_its_identification(config, tmp_path):
+    """The summary's `identified`, the recording's /identification channel (read back, no unknown
+    topic), the status line: all from one short landing of the nominal drone."""
+
+    autopilot = Autopilot(config, "predictive")
+    with FlightRecorder(tmp_path / "f.mcap", {}) as recorder:
+        result = LockstepRuntime(config, SimWorld(config, 5), autopilot, recorder=recorder).run(max_time_s=40.0)
+    identified = result.summary["identified"]
+    assert set(identified) >= {"t_s", "dead_time_s", "tilt_gain_rad", "video_delay_s", "flow_scale"}
+    dead = identified["dead_time_s"]
+    assert dead["identified"] and dead["configured"] == config.control.command_delay_s
+    assert abs(dead["value"] - config.sim.scenario.command_delay_s) < 0.03 and 0 < dead["std"] < 0.04
+    assert abs(identified["tilt_gain_rad"]["value"] / config.sim.euler_angle_max_rad - 1.0) < 0.1
+    recording = read_recording(tmp_path / "f.mcap")
+    messages = recording.values("identification")
+    assert len(messages) == autopilot.identifier.updates >= 2
+    assert messages[-1][1]["dead_time_s"]["value"] == dead["value"]
+    assert "/identification" not in recording.unknown_topics()
+    line = format_identification(autopilot.identification)
+    assert line.startswith("id dead ") and "gain 12" in line
+
+
+def test_trial_records_carry_the_identification_error(config):
+
+    record = run_trial(config, "default", TrialTask("predictive", 0, 1000), max_sim_time_s=30.0)
+    ident = record["identification"]
+    assert set(ident) == {"dead_time_s", "tilt_gain_rad", "tilt_time_constant_s", "video_delay_s",
+                          "velocity_gain_m_s", "velocity_time_constant_s", "flow_scale"}
+    dead = ident["dead_time_s"]
+    assert dead["truth"] is not None and dead["error"] == pytest.approx(dead["value"] - dead["truth"], abs=1e-4)
+    assert abs(dead["error"]) < 0.03
+    summary = aggregate_identification([record])
+    assert summary["dead_time_s"]["error_median"] == pytest.approx(abs(dead["error"]), abs=1e-5)

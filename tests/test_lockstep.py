@@ -27,7 +27,7 @@ from autoland.station.lockstep import LockstepRuntime
 TRIALS = 10
 STRATEGIES = ("slicing", "pid", "predictive")
 SUMMARY_FIELDS = {"landed", "on_marker", "final_error_m", "yaw_error_deg", "duration_s", "states", "frames_processed",
-                  "vision_hz", "latency_ms_p50", "latency_ms_p95", "counters"}
+                  "vision_hz", "latency_ms_p50", "latency_ms_p95", "counters", "identified"}
 
 
 @dataclass(frozen=True)

@@ -97,7 +97,8 @@ def test_summary_has_exactly_the_documented_fields_and_relative_state_times():
                                          Transition("TAKEOFF", 100.5, "on the ground")])
     summary = flight_summary(pilot, t0_s=100.0, vision_hz=29.97, latencies_s=[0.02, 0.03, 0.04])
     assert set(summary) == {"landed", "on_marker", "final_error_m", "yaw_error_deg", "duration_s", "states",
-                            "frames_processed", "vision_hz", "latency_ms_p50", "latency_ms_p95", "counters"}
+                            "frames_processed", "vision_hz", "latency_ms_p50", "latency_ms_p95", "counters",
+                            "identified"}
     assert summary["counters"] == {"navdata_rejected": 2, "cuts_refused": 1, "nonfinite_demands": 0}
     assert summary["states"][1] == {"state": "TAKEOFF", "t_s": 0.5, "reason": "on the ground"}
     assert summary["latency_ms_p50"] == pytest.approx(30.0)

@@ -21,7 +21,9 @@ from typing import TYPE_CHECKING
 import click
 
 from autoland.control.params import STRATEGY_NAMES
+from autoland.record.messages import identification_message
 from autoland.station import summary as codes
+from autoland.station.status import format_identification
 
 if TYPE_CHECKING:
     from autoland.params import AutolandConfig
@@ -191,6 +193,7 @@ def fly(sim, host, config_path, strategy, marker_id, marker_size, dry_run, summa
         if recorder is not None:
             status.message(f"recording to {recorder.path}")
         station = RealtimeStation(config, link, strategy=strategy, recorder=recorder, status=status, dry_run=dry_run)
+        station.core.identification_listeners.append(_identification_reporter(recorder, status))
 
         def on_sigint(signum, frame):
             station.request_abort()
@@ -220,9 +223,27 @@ def fly(sim, host, config_path, strategy, marker_id, marker_size, dry_run, summa
             result.summary["sim_truth"] = codes.sim_truth(server.touchdown)
     if truth:
         status.message(truth)
+    if result.summary.get("identified") is not None:
+        status.message(format_identification(station.core.autopilot.identification))
     for error in result.action_errors:
         status.message(f"note: {error}")
     _finish(summary_json, result, codes.exit_code(result.outcome), status)
+
+
+def _identification_reporter(recorder, status):
+    """Each refit of the drone to the recording's /identification channel; a status line when the
+    set of identified values changes."""
+    shown: list[tuple[bool, ...]] = []
+
+    def report(t_s: float, identification) -> None:
+        if recorder is not None:
+            recorder.derived("identification", t_s, identification_message(t_s, identification))
+        flags = tuple(v.identified for v in identification.values().values())
+        if not shown or flags != shown[-1]:
+            shown.append(flags)
+            status.message(format_identification(identification))
+
+    return report
 
 
 def _finish(summary_json, result, code: int, status) -> None:

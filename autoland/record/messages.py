@@ -130,3 +130,9 @@ def transition_message(t_s: float, state: str, reason: str, from_state: str | No
 
 def summary_message(t_s: float, outcome: str | None, **values: Any) -> dict:
     return {"t_s": t_s, "outcome": outcome, **values}
+
+
+def identification_message(t_s: float, identification) -> dict:
+    """The drone as identified at t_s: each value with its std, the configured one and whether
+    identified (an estimation.identification.Identification, read through its `to_dict`)."""
+    return {"t_s": _time(t_s), **identification.to_dict()}

@@ -138,6 +138,19 @@ DERIVED_SCHEMAS: dict[str, dict] = {
         },
         ("t_s", "state", "reason"),
     ),
+    "identification": _object(
+        "autoland.Identification",
+        "The drone identified in flight: per constant its value in use, std, configured value, estimate, reason.",
+        {
+            "t_s": _TIME,
+            **{name: {"type": "object", "properties": {"value": _NUM, "std": _NUM, "configured": _NUM,
+                                                        "identified": {"type": "boolean"}, "estimate": _NUM,
+                                                        "reason": {"type": "string"}}}
+               for name in ("dead_time_s", "tilt_gain_rad", "tilt_time_constant_s", "video_delay_s",
+                            "velocity_gain_m_s", "velocity_time_constant_s", "flow_scale")},
+        },
+        ("t_s",),
+    ),
     "summary": _object(
         "autoland.FlightSummary",
         "The flight's outcome, as the station saw it at the end.",

@@ -69,6 +69,10 @@ class StationCore:
         self.navdata_delay_s = config.estimator.navdata_delay_s
         self.video_delay_s = config.estimator.video_delay_s
         self._received: deque[NavSample] = deque(maxlen=_HINT_CANDIDATES)
+        # Called with (now_s, Identification) after every step that refitted the drone (the recorder's
+        # /identification channel, the status line); the runtime or the CLI adds them.
+        self.identification_listeners: list[Callable[[float, Any], None]] = []
+        self._identification_updates = 0
 
     # -- inputs -------------------------------------------------------------------------------
 
@@ -114,4 +118,10 @@ class StationCore:
 
     def step(self, now_s: float) -> Any:
         """The autopilot's output for `now_s` (its command and action)."""
-        return self.autopilot.step(now_s)
+        out = self.autopilot.step(now_s)
+        identifier = getattr(self.autopilot, "identifier", None)
+        if identifier is not None and identifier.updates != self._identification_updates:
+            self._identification_updates = identifier.updates
+            for listener in self.identification_listeners:
+                listener(now_s, identifier.result)
+        return out

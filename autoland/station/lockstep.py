@@ -30,6 +30,7 @@ from autoland.ardrone.states import DroneState
 from autoland.control.outcome import Outcome
 from autoland.record.messages import (
     control_message,
+    identification_message,
     marker_message,
     navdata_message,
     summary_message,
@@ -101,6 +102,10 @@ class LockstepRuntime:
         self.navdata_period_s = 1.0 / (config.server.navdata_demo_hz if demo else config.server.navdata_full_hz)
         self.frame_period_s = 1.0 / config.server.video_fps
         self.core = StationCore(config, autopilot, vision if vision is not None else VisionPipeline(config))
+        if recorder is not None:
+            self.core.identification_listeners.append(
+                lambda t_s, identification: recorder.derived("identification", t_s,
+                                                             identification_message(t_s, identification)))
         self.frame_transform = frame_transform  # tests: hide the marker in the picture
         self.navdata_gate = navdata_gate  # tests: stop navdata
         self._codec = None

@@ -26,6 +26,12 @@ def format_status(
     )
 
 
+def format_identification(identification) -> str:
+    """The identification's line (estimation.identification.Identification.summary_line):
+    identified values plain, configured ones kept in brackets."""
+    return identification.summary_line()
+
+
 class StatusLine:
     def __init__(self, stream: TextIO | None = None, *, tty: bool | None = None, tty_period_s: float = 0.2,
                  plain_period_s: float = 2.0):

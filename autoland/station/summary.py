@@ -88,7 +88,15 @@ def flight_summary(autopilot, *, t0_s: float, vision_hz: float | None, latencies
         "latency_ms_p50": _round(p50, 2),
         "latency_ms_p95": _round(p95, 2),
         "counters": dict(autopilot.counters),  # navdata rejected, cuts refused, non-finite demands
+        "identified": _identified(autopilot),
     }
+
+
+def _identified(autopilot) -> dict | None:
+    """`identified`: the drone measured in flight (estimation.identification), each value with its
+    std, the configured value and whether identified; None for an autopilot without an identifier."""
+    identification = getattr(autopilot, "identification", None)
+    return None if identification is None else identification.to_dict()
 
 
 def sim_truth(touchdown) -> dict:

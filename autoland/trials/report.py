@@ -71,8 +71,27 @@ def aggregate_strategy(records: list[dict]) -> tuple[dict, dict]:
         "landing_time_s_mean_ignoring_yaw": _r(_mean(o["landing_time_s"] for o in ignoring_yaw), 3),
         "final_error_m_mean_ignoring_yaw": _r(_mean(o["final_error_m"] for o in ignoring_yaw), 4),
         "sim_time_s": _r(sim, 1),
+        "identification": aggregate_identification(records),
     }
     return main, details
+
+
+def aggregate_identification(records: list[dict]) -> dict:
+    """Per identified constant: the fraction of trials that identified it and the median |error|
+    of the value used (identified or configured) against the simulated truth."""
+    out: dict = {}
+    names = sorted({name for r in records for name in r.get("identification", {})})
+    for name in names:
+        rows = [r["identification"][name] for r in records if name in r.get("identification", {})]
+        errors = [abs(row["error"]) for row in rows if row["error"] is not None]
+        relative = [abs(row["error"] / row["truth"]) for row in rows if row["error"] is not None and row["truth"]]
+        identified = [row for row in rows if row["identified"]]
+        out[name] = {
+            "identified_fraction": _r(len(identified) / len(rows) if rows else None, 4),
+            "error_median": _r(percentile(errors, 50), 5),
+            "relative_error_median": _r(percentile(relative, 50), 4),
+        }
+    return out
 
 
 def build_report(records: list[dict], strategies: tuple[str, ...], run: dict) -> dict:

@@ -74,6 +74,42 @@ def judge(outcome, touchdown, camera_xy, trials_params) -> tuple[bool, bool, str
     return False, False, f"final error > {100 * trials_params.success_error_m:g} cm"
 
 
+def identification_truth(world_config, station_config, conditions, world) -> dict[str, float | None]:
+    """The simulated drone's constants in the station's conventions (estimation.identification):
+    the dead time and the video delay as the station dates navdata (its configured navdata delay),
+    mean jitter included; None where the world does not say."""
+    scenario, dynamics = world_config.sim.scenario, world_config.sim.dynamics
+    navdata_late_s = scenario.navdata_delay_s + 0.5 * conditions.navdata_jitter_s
+    navdata_configured_s = station_config.estimator.navdata_delay_s
+    flow_scale = getattr(world, "_flow_scale", None)
+    return {
+        "dead_time_s": scenario.command_delay_s + 0.5 * conditions.command_jitter_s + navdata_late_s
+        - navdata_configured_s,
+        "tilt_gain_rad": world_config.sim.euler_angle_max_rad,
+        "tilt_time_constant_s": dynamics.tilt_time_constant_s,
+        "video_delay_s": scenario.video_delay_s + 0.5 * conditions.video_jitter_s - navdata_late_s
+        + navdata_configured_s,
+        "velocity_gain_m_s": dynamics.velocity_per_sin_tilt_m_s,
+        "velocity_time_constant_s": dynamics.velocity_time_constant_s,
+        "flow_scale": None if flow_scale is None else float(sum(flow_scale) / len(flow_scale)),
+    }
+
+
+def identification_record(identification, truth: dict[str, float | None]) -> dict:
+    """Per constant: identified or not, the value used, the truth, the error (value - truth)."""
+    out = {}
+    for name, value in identification.values().items():
+        true = truth.get(name)
+        out[name] = {
+            "identified": value.identified,
+            "value": _round(value.value, 5),
+            "std": _round(value.std, 5),
+            "truth": _round(true, 5),
+            "error": None if true is None else _round(value.value - true, 5),
+        }
+    return out
+
+
 def run_trial(config: AutolandConfig, profile_name: str, task: TrialTask, max_sim_time_s: float | None = None) -> dict:
     """One landing; its record (seed, parameters, outcome) plus its wall time."""
     profile = config.trials.profiles[profile_name]
@@ -125,6 +161,8 @@ def run_trial(config: AutolandConfig, profile_name: str, task: TrialTask, max_si
             "sim_time_s": _round(result.sim_time_s, 3),
             "end_position_g_m": [_round(v) for v in truth.position_g_m],
         },
+        "identification": identification_record(
+            autopilot.identification, identification_truth(world_config, station_config, conditions, world)),
         "wall_s": round(wall_s, 3),
     }
     return record
