@@ -191,9 +191,18 @@ control:
     lost_high_radius_m: 0.03
     lost_high_recover_s: 2.5
     lost_high_climb_command: 0.3
+  adaptation:                      # docs/control.md, "Identification": our strategies on the identified drone
+    enabled: true
+    command_scale_range: [0.25, 2.0]  # sanity: real tilt gains 12-40 deg/unit against the nominal 12
+    max_extra_delay_s: 0.4         # sanity: real dead time up to 0.35 s against the nominal 0.1 s, lag 0.2 vs 0.1 s
+    velocity_gain_ratio_range: [0.7, 1.5]  # sanity: K 17-25 measured against the nominal 17.8
+    schedule_gains: true           # docs/control.md, "Identification": margins over the spread
+    min_gain_factor: 0.5           # chosen: half the crossover at most (0.4 s of loop delay)
   failsafe:
     marker_lost_s: 0.5
     hold_s: 1.0
+    hold_mode: steer               # measured (docs/control.md, "Identification"): the own hover drifts with gusts
+    hold_climb_m: 0.2              # chosen: +15 % of view at 1.3 m, before REACQUIRE's 0.5 m
     reacquire_climb_m: 0.5
     reacquire_max_height_m: 2.5
     reacquire_timeout_s: 6.0

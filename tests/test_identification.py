@@ -202,3 +202,19 @@ def test_trial_records_carry_the_identification_error(config):
     assert abs(dead["error"]) < 0.03
     summary = aggregate_identification([record])
     assert summary["dead_time_s"]["error_median"] == pytest.approx(abs(dead["error"]), abs=1e-5)
+
+
+def test_a_drone_with_three_times_the_tilt_gain_and_0_3_s_dead_time_lands(config):
+    """Lock-step: 3x the nominal tilt gain (36 deg per unit), 0.3 s command dead time, tilt lag
+    0.18 s: identified in the climb, flown with scaled commands and a longer prediction."""
+    sim = config.sim
+    world_config = dataclasses.replace(config, sim=dataclasses.replace(
+        sim, euler_angle_max_rad=3.0 * sim.euler_angle_max_rad,
+        dynamics=dataclasses.replace(sim.dynamics, tilt_time_constant_s=0.18),
+        scenario=dataclasses.replace(sim.scenario, command_delay_s=0.3)))
+    autopilot = Autopilot(config, "predictive")
+    result = LockstepRuntime(config, SimWorld(world_config, 4), autopilot).run(max_time_s=60.0)
+    assert result.outcome is not None and result.outcome.result == "landed"
+    assert result.true_error_m is not None and result.true_error_m < 0.04
+    assert autopilot.command_scale == pytest.approx(1.0 / 3.0, rel=0.05)
+    assert autopilot.identification.dead_time_s.identified

@@ -83,6 +83,7 @@ class Autopilot:
         self._climb_since_ok: float | None = None
         self._cut_used = False
         self._climb_target_m = config.control.climb_height_m
+        self._hold_target_m = config.control.climb_height_m
         self._hold_xy = np.zeros(2)
         self._started_s: float | None = None
         self._touchdown: tuple[float, float | None, float] | None = None  # (t_s, error_m, yaw_error_rad)
@@ -91,6 +92,9 @@ class Autopilot:
         self._machine = StateMachine(self._specs(), State.IDLE)
         self.identifier = _identifier(config)
         self._identified_at_s: float | None = None
+        self.command_scale = 1.0  # horizontal demand -> PCMD: nominal / identified tilt gain (adaptation)
+        # The identified video delay for the station to date frames with (None: the configured one).
+        self.video_delay_s: float | None = None
         self._identified_final = False
 
     # ------------------------------------------------------------------ inputs
@@ -172,9 +176,34 @@ class Autopilot:
         due = self._identified_at_s is None or now_s - self._identified_at_s >= identifier.params.update_period_s
         final = state is State.DONE and not self._identified_final
         if (due and state in _IDENTIFY_IN) or final:
-            identifier.update(now_s)
+            self._adapt(identifier.update(now_s))
             self._identified_at_s = now_s
             self._identified_final = final
+
+    def _adapt(self, identification: Identification) -> None:
+        """Our strategies on the identified drone (control.adaptation; docs/control.md)."""
+        adaptation = self.control.adaptation
+        if not (adaptation.enabled and self.strategy.traits.adapts_to_drone):
+            return
+        nominal = self.config.estimator.identification.nominal
+        low, high = adaptation.command_scale_range
+        self.command_scale = min(high, max(low, nominal.tilt_gain_rad / identification.tilt_gain_rad.value))
+        # Configured values where not identified: those differences are then zero.
+        extra = (identification.dead_time_s.value - self.control.command_delay_s
+                 + identification.tilt_time_constant_s.value - nominal.tilt_time_constant_s)
+        extra = min(adaptation.max_extra_delay_s, max(-self.control.command_delay_s, extra))
+        model = None
+        configured_model = self.control.predictive.velocity_model
+        if len(configured_model) == 2:
+            low, high = adaptation.velocity_gain_ratio_range
+            ratio = identification.velocity_gain_m_s.value / nominal.velocity_gain_m_s
+            tau_v = identification.velocity_time_constant_s.value
+            model = (configured_model[0] * min(high, max(low, ratio)),
+                     tau_v if identification.velocity_time_constant_s.identified else configured_model[1])
+        self.strategy.adapt(extra, model, self.control.command_delay_s + nominal.tilt_time_constant_s)
+        self.perception.extend_prediction(extra)
+        if identification.video_delay_s.identified:
+            self.video_delay_s = identification.video_delay_s.value
 
     # ------------------------------------------------------------- knowledge
 
@@ -201,6 +230,7 @@ class Autopilot:
     # ------------------------------------------------------------- commands
 
     def _command(self, demand_g: np.ndarray, climb: float = 0.0, yaw_rate_ccw: float = 0.0) -> PilotCommand:
+        demand_g = demand_g * self.command_scale
         if not finite_demand(demand_g, climb, yaw_rate_ccw, self._p.yaw_rad):
             self.nonfinite_demands += 1
         return pilot_command(demand_g, climb, yaw_rate_ccw, self._p.yaw_rad)
@@ -271,7 +301,7 @@ class Autopilot:
                 lambda now: finish(self._result(), "landed (emergency flag still set at timeout)"),
             ),
             State.HOLD: StateSpec(
-                none, self._step_hold, fs.hold_s,
+                self._enter_hold, self._step_hold, fs.hold_s,
                 lambda now: Go(State.REACQUIRE, f"marker not back after {fs.hold_s:g} s"),
             ),
             State.REACQUIRE: StateSpec(
@@ -498,9 +528,18 @@ class Autopilot:
             return self.failsafes.finish(self._result(), "motors off" + (", emergency reset" if self._cut_used else ""))
         return PilotCommand.hovering()
 
+    def _enter_hold(self, now_s: float) -> FlightAction:
+        self.approach.reset()
+        height = self._p.height_m or self.control.climb_height_m
+        self._hold_target_m = min(self.failsafe.reacquire_max_height_m, height + self.failsafe.hold_climb_m)
+        return FlightAction.NONE
+
     def _step_hold(self, now_s: float) -> PilotCommand | Go:
         if self._p.acquired:
             return Go(self._resume_state, "marker back in view")
+        steer = self.failsafe.hold_mode == "steer" and self.strategy.traits.adapts_to_drone  # baselines: as before
+        if steer and self._p.height_m is not None and self._error_m() is not None:
+            return self._approach_command(now_s, np.zeros(2), self._hold_target_m)
         return PilotCommand.hovering()
 
     def _enter_reacquire(self, now_s: float) -> FlightAction:

@@ -38,7 +38,8 @@ class FirmwareBaseline(Strategy):
     keeps the heading it had), tracking the target in CENTRE and in its own DESCEND."""
 
     def __init__(self, control: ControlParams, target_timeout_s: float):
-        super().__init__(control, halts_on_acquire=False, yaw_tolerance_to_descend_rad=math.inf)
+        super().__init__(control, halts_on_acquire=False, yaw_tolerance_to_descend_rad=math.inf,
+                         adapts_to_drone=False)
         self._target_timeout_s = target_timeout_s
         self.reset(0.0)
 

@@ -197,6 +197,10 @@ class PredictiveParams:
 class FailsafeParams:
     marker_lost_s: float = field(metadata={**POSITIVE, "max": 3600})  # no fix this long: the marker is lost
     hold_s: float = field(metadata={**POSITIVE, "max": 3600})  # hover this long waiting for it
+    # "steer": meanwhile fly back over the marker's last estimate (dead reckoning) while climbing
+    # hold_climb_m to widen the view; "hover": the drone's own hover (flag 0), drifting with the air.
+    hold_mode: Literal["steer", "hover"]
+    hold_climb_m: float = field(metadata={**NON_NEGATIVE, "max": 100})
     reacquire_climb_m: float = field(metadata={**POSITIVE, "max": 100})  # then climb this much to see more floor
     reacquire_max_height_m: float = field(metadata={**POSITIVE, "max": 100})
     reacquire_timeout_s: float = field(metadata={**POSITIVE, "max": 3600})
@@ -260,6 +264,28 @@ class VelocityBiasParams:
 
 
 @dataclass(frozen=True)
+class AdaptationParams:
+    """Our strategies flown on the identified drone (docs/control.md, "Identification"): commands
+    scaled so that a unit of demand tilts as on the nominal drone, the prediction horizon and the
+    observer's delay and model from the identified dead time, tilt lag, K and tau_v. The px4 and
+    ardupilot baselines fly as their firmware would, on the configured drone."""
+
+    enabled: bool
+    command_scale_range: tuple[float, float] = field(metadata={**POSITIVE, "max": 10})  # nominal / identified gain
+    max_extra_delay_s: float = field(metadata={**NON_NEGATIVE, "max": 10})  # added horizon, at most
+    velocity_gain_ratio_range: tuple[float, float] = field(metadata={**POSITIVE, "max": 10})  # identified K / nominal
+    schedule_gains: bool  # predictive's gains fall with the identified delay
+    min_gain_factor: float = field(metadata={**POSITIVE, "max": 1})
+
+    def validate(self) -> str | None:
+        for name in ("command_scale_range", "velocity_gain_ratio_range"):
+            low, high = getattr(self, name)
+            if not low <= 1.0 <= high:
+                return f"{name}: must contain 1, got [{low:g}, {high:g}]"
+        return None
+
+
+@dataclass(frozen=True)
 class ControlParams:
     strategy: StrategyName
     climb_height_m: float = field(metadata={"min": 0, "min_exclusive": True, "max": 100})
@@ -284,6 +310,7 @@ class ControlParams:
     failsafe: FailsafeParams
     evidence: EvidenceParams
     velocity_bias: VelocityBiasParams
+    adaptation: AdaptationParams
     # The baselines' parameters (autoland/control/baseline_params.py).
     px4: Px4Params | None = None
     ardupilot: ArduPilotParams | None = None

@@ -172,6 +172,7 @@ class Perception:
         self._yaw_target_rad = control.yaw_target_rad
         self._marker_lost_s = control.failsafe.marker_lost_s
         self._prediction_horizon_s = prediction_horizon_s
+        self._configured_horizon_s = prediction_horizon_s
         ox, oy = np.asarray(config.camera.mount_offset_body_m, dtype=float)[:2].tolist()
         self._camera_offset_xy: tuple[float, float] = (ox, oy)
         self._image_size = (config.camera.width_px, config.camera.height_px)
@@ -195,6 +196,11 @@ class Perception:
         self._received_heights: deque[HeightPoint] = deque()
 
     # ------------------------------------------------------------------ inputs
+
+    def extend_prediction(self, extra_s: float) -> None:
+        """The prediction horizon: the configured one plus `extra_s` (the identified drone's extra delay)."""
+        if self._configured_horizon_s is not None:
+            self._prediction_horizon_s = max(0.0, self._configured_horizon_s + extra_s)
 
     def on_navdata(self, sample: NavSample) -> None:
         """A sample that physics allows goes on to the estimator; one that it does not is counted."""

@@ -261,6 +261,7 @@ class Predictive(Strategy):
         )
         self.p = p
         self.horizon_s = control.command_delay_s + p.lookahead_s
+        self.kp, self.kd, self.ki = p.kp, p.kd, p.ki  # scheduled on the identified delay (adapt)
         # The estimate's velocity carries the flow's noise (~4 cm/s a report): low-passed, it
         # damps and extrapolates without shaking the drone (kd * noise is a random push).
         self.observer = CommandedVelocityObserver(
@@ -270,6 +271,20 @@ class Predictive(Strategy):
 
     def reset(self, now_s: float) -> None:
         self._still_since = None
+
+    def adapt(self, extra_delay_s: float, velocity_model: tuple[float, float] | None,
+              nominal_delay_s: float = 0.0) -> None:
+        # Gains scheduled on the loop's delay: the crossover falls as 1 / delay (kd x f, kp x f^2,
+        # ki x f^3 keep the PID's shape, so the phase margin, docs/control.md), never below floor.
+        floor = self.control.adaptation.min_gain_factor
+        f = min(1.0, max(floor, nominal_delay_s / max(1e-3, nominal_delay_s + extra_delay_s)))
+        if not self.control.adaptation.schedule_gains:
+            f = 1.0
+        self.kp, self.kd, self.ki = self.p.kp * f * f, self.p.kd * f, self.p.ki * f ** 3
+        self.horizon_s = self.control.command_delay_s + self.p.lookahead_s + extra_delay_s
+        self.observer.command_delay_s = self.control.command_delay_s + extra_delay_s
+        if velocity_model is not None and self.p.velocity_model:
+            self.observer.velocity_model = velocity_model
 
     def on_acquire(self, now_s: float) -> None:
         self._integral = np.zeros(2)  # of the predicted error, m s
@@ -298,22 +313,22 @@ class Predictive(Strategy):
             # integral learnt while vision saw the marker already cancels it: damp, keep it,
             # and trust the dead-reckoned position only while the last fix is fresh.
             trust = float(np.exp(-max(0.0, s.fix_age_s) / self.p.blind_position_time_constant_s))
-            demand = (trust * self.p.kp * error - self.p.kd * velocity + self.p.ki * self._integral
+            demand = (trust * self.kp * error - self.kd * velocity + self.ki * self._integral
                       + self._disturbance_trim())
             return _clip_norm(demand, self.p.output_limit), float(np.hypot(*camera_xy)), float(np.hypot(*velocity))
         # Integrate only near the marker: far off, the P term does the work and an integral
         # wound up during the acquisition would push the drone past it later.
-        if self._integral_t is not None and self.p.ki > 0:
+        if self._integral_t is not None and self.ki > 0:
             dt = min(0.1, max(0.0, s.now_s - self._integral_t))
             step = error * dt
             if not _norm_within(*_xy(error), self.p.integral_zone * s.hold_radius_m):
                 # Outside the zone it may only unwind: an integral frozen at a wrong value holds
                 # the drone outside the zone by kp e = ki I (measured: 3 cm, then blind).
                 step = np.where(step * self._integral < 0, step, 0.0)
-            bound = self.p.integral_limit / self.p.ki
+            bound = self.p.integral_limit / self.ki
             self._integral = np.clip(self._integral + step, -bound, bound)
         self._integral_t = s.now_s
-        demand = self.p.kp * error - self.p.kd * velocity + self.p.ki * self._integral + self._disturbance_trim()
+        demand = self.kp * error - self.kd * velocity + self.ki * self._integral + self._disturbance_trim()
         return _clip_norm(demand, self.p.output_limit), float(np.hypot(*camera_xy)), float(np.hypot(*velocity))
 
     def _disturbance_trim(self) -> np.ndarray:
@@ -330,7 +345,7 @@ class Predictive(Strategy):
         return Horizontal(hover=False, demand_g=demand, centred=centred)
 
     def feed_forward(self) -> np.ndarray:
-        return self.p.ki * self._integral + self._disturbance_trim()
+        return self.ki * self._integral + self._disturbance_trim()
 
     def hold(self, s: Situation) -> np.ndarray:
         return self._demand(s)[0]

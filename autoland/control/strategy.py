@@ -43,6 +43,8 @@ class StrategyTraits:
     lost_high_climb_command: float = 0.0
     # The situation carries the estimator's prediction for now + this (None: no prediction).
     prediction_horizon_s: float | None = None
+    # Flown on the identified drone (control.adaptation): False for the firmware baselines.
+    adapts_to_drone: bool = True
 
     @classmethod
     def defaults(cls, control: ControlParams, **changes: Any) -> StrategyTraits:
@@ -110,6 +112,13 @@ class Strategy:
     def descend(self, s: Situation) -> Descent | None:
         """The strategy's own descent (the baselines); None: the autopilot's (Figures 8-9)."""
         return None
+
+    def adapt(self, extra_delay_s: float, velocity_model: tuple[float, float] | None,
+              nominal_delay_s: float = 0.0) -> None:
+        """The identified drone: `extra_delay_s` more (or less) delay than the nominal loop delay
+        `nominal_delay_s` (configured command delay plus nominal tilt lag); the command -> velocity
+        model (m/s per unit demand, tau_v s) in the strategy's own demand units (commands are
+        scaled to the nominal tilt gain)."""
 
     def feed_forward(self) -> np.ndarray:
         """The learnt part of the hold (frame G) that holds the drone still against a draught, a

@@ -4,9 +4,10 @@
 runtime and the replay runtime decide *when* things happen and call it; it decides *what*:
 
 - navdata: a parsed packet becomes a NavSample (station.inputs), remembered as a vision hint;
-- video: a frame's capture time is its receive time minus the configured video delay (the one
-  place it is computed), vision gets the attitude of the newest navdata received before the
-  frame itself, and the fix carries the frame's receive time;
+- video: a frame's capture time is its receive time minus the video delay (the one place it is
+  computed): the configured one until the autopilot has identified the drone's (control.adaptation);
+  vision gets the attitude of the newest navdata received before the frame itself, and the fix
+  carries the frame's receive time;
 - the hand-over: navdata before vision results, then `step`;
 - the action table: which DroneLink call performs an autopilot action.
 """
@@ -124,4 +125,7 @@ class StationCore:
             self._identification_updates = identifier.updates
             for listener in self.identification_listeners:
                 listener(now_s, identifier.result)
+            identified_delay = getattr(self.autopilot, "video_delay_s", None)
+            if identified_delay is not None:
+                self.video_delay_s = identified_delay  # frames from now on dated by the identified delay
         return out
