@@ -85,12 +85,13 @@ estimator:
     max_delay_std_s: 0.04          # chosen: a delay known worse than this is no better than the configured one
     max_relative_std: 0.2          # chosen: the same for gains and time constants
     min_tilt_excitation_rad: 0.005 # chosen: 0.3 deg of commanded tilt, above the attitude noise
-    min_video_excitation_rad: 0.003  # chosen: 0.2 deg of high-passed tilt while the marker is seen
+    min_video_excitation_rad: 0.0015 # chosen: 0.09 deg rms of high-passed tilt while the marker is seen, above the 0.06 deg attitude noise
     min_velocity_excitation: 0.005 # chosen: 0.3 deg of tilt
     min_flow_excitation_m: 0.03    # chosen: 3 cm moved per window, above vision's 1 cm noise
     flow_window_s: 1.5             # chosen: the flow bias (a few cm/s) costs a few cm per window
     nominal:                       # the drone the gains were tuned on (docs/simulator.md)
       tilt_gain_rad: 0.2094        # protocol: control:euler_angle_max default (12 deg per unit)
+      tilt_limit_rad: 0.2094       # protocol: control:euler_angle_max default: the firmware tilts no more
       tilt_time_constant_s: 0.1    # tum_ardrone c3 = 10 /s
       velocity_gain_m_s: 17.8      # tum_ardrone c2
       velocity_time_constant_s: 1.72  # tum_ardrone 1/c1
@@ -197,7 +198,13 @@ control:
     max_extra_delay_s: 0.4         # sanity: real dead time up to 0.35 s against the nominal 0.1 s, lag 0.2 vs 0.1 s
     velocity_gain_ratio_range: [0.7, 1.5]  # sanity: K 17-25 measured against the nominal 17.8
     schedule_gains: true           # docs/control.md, "Identification": margins over the spread
+    approach_velocity_gain: 0.5    # docs/control.md: eq. 21's kp 0.4 with v' = (3.73 u - v) / 1.72 s damped to zeta 0.9
     min_gain_factor: 0.5           # chosen: half the crossover at most (0.4 s of loop delay)
+    excitation: true               # measured (docs/control.md): the climb's commands are too small to identify the gain
+    excitation_command: 0.05       # chosen: 0.6 deg on the nominal drone, 2 deg at 40 deg/unit (moves ~3 cm)
+    excitation_step_s: 0.5         # chosen: longer than the 0.45 s of the slowest loop delay
+    excitation_steps: 4            # roll +, roll -, pitch +, pitch -: each axis comes back to rest
+    excitation_settle_s: 0.5       # chosen: the last step's response seen before the fit
   failsafe:
     marker_lost_s: 0.5
     hold_s: 1.0

@@ -125,7 +125,7 @@ def test_an_estimate_outside_its_sanity_range_is_refused(config):
     identifier = FlightIdentifier(p, dead_time_s=0.1, video_delay_s=0.1, navdata_delay_s=0.04,
                                   camera_intrinsics=(700.0, 700.0, 320.0, 180.0))
     identifier._commands.extend(tuple(r) for r in cmd_rows)
-    identifier._navdata.extend((r[0], r[1], r[2], 0.0, 0.0, 0.0, 1.0) for r in nav_rows)
+    identifier._navdata.extend((r[0], r[1], r[2], 0.0, 0.0, 0.0, 1.0, 1.3) for r in nav_rows)
     result = identifier.update(30.0)
     assert result.dead_time_s.identified and abs(result.dead_time_s.value - 0.11) < 0.015
     gain = result.tilt_gain_rad
@@ -141,11 +141,11 @@ def _drawn_world(config, seed: int):
         rng.uniform(0.075, 0.2)
     sim = config.sim
     world_config = dataclasses.replace(config, sim=dataclasses.replace(
-        sim, euler_angle_max_rad=sim.euler_angle_max_rad * gain_factor,
-        dynamics=dataclasses.replace(sim.dynamics, tilt_time_constant_s=tau),
+        sim, dynamics=dataclasses.replace(sim.dynamics, tilt_gain_rad_per_unit=sim.euler_angle_max_rad * gain_factor,
+                                          tilt_time_constant_s=tau, command_dead_time_s=0.0),
         scenario=dataclasses.replace(sim.scenario, command_delay_s=dead, video_delay_s=video,
                                      navdata_delay_s=config.estimator.navdata_delay_s)))
-    return world_config, {"dead_time_s": dead, "tilt_gain_rad": world_config.sim.euler_angle_max_rad,
+    return world_config, {"dead_time_s": dead, "tilt_gain_rad": world_config.sim.dynamics.tilt_gain_rad_per_unit,
                           "tilt_time_constant_s": tau, "video_delay_s": video}
 
 
@@ -180,15 +180,17 @@ def test_a_recorded_lockstep_flight_reports_its_identification(config, tmp_path)
     assert set(identified) >= {"t_s", "dead_time_s", "tilt_gain_rad", "video_delay_s", "flow_scale"}
     dead = identified["dead_time_s"]
     assert dead["identified"] and dead["configured"] == config.control.command_delay_s
-    assert abs(dead["value"] - config.sim.scenario.command_delay_s) < 0.03 and 0 < dead["std"] < 0.04
-    assert abs(identified["tilt_gain_rad"]["value"] / config.sim.euler_angle_max_rad - 1.0) < 0.1
+    true_dead = config.sim.scenario.command_delay_s + config.sim.dynamics.command_dead_time_s
+    assert abs(dead["value"] - true_dead) < 0.03 and 0 < dead["std"] < 0.04
+    true_gain = config.sim.dynamics.tilt_gain_rad_per_unit
+    assert abs(identified["tilt_gain_rad"]["value"] / true_gain - 1.0) < 0.1
     recording = read_recording(tmp_path / "f.mcap")
     messages = recording.values("identification")
     assert len(messages) == autopilot.identifier.updates >= 2
     assert messages[-1][1]["dead_time_s"]["value"] == dead["value"]
     assert "/identification" not in recording.unknown_topics()
     line = format_identification(autopilot.identification)
-    assert line.startswith("id dead ") and "gain 12" in line
+    assert line.startswith("id dead ") and f"gain {math.degrees(true_gain):.2g}" in line
 
 
 def test_trial_records_carry_the_identification_error(config):
@@ -209,8 +211,8 @@ def test_a_drone_with_three_times_the_tilt_gain_and_0_3_s_dead_time_lands(config
     0.18 s: identified in the climb, flown with scaled commands and a longer prediction."""
     sim = config.sim
     world_config = dataclasses.replace(config, sim=dataclasses.replace(
-        sim, euler_angle_max_rad=3.0 * sim.euler_angle_max_rad,
-        dynamics=dataclasses.replace(sim.dynamics, tilt_time_constant_s=0.18),
+        sim, dynamics=dataclasses.replace(sim.dynamics, tilt_gain_rad_per_unit=3.0 * sim.euler_angle_max_rad,
+                                          tilt_time_constant_s=0.18, command_dead_time_s=0.0),
         scenario=dataclasses.replace(sim.scenario, command_delay_s=0.3)))
     autopilot = Autopilot(config, "predictive")
     result = LockstepRuntime(config, SimWorld(world_config, 4), autopilot).run(max_time_s=60.0)

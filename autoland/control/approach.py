@@ -12,9 +12,14 @@ from autoland.control.pid import Pid
 
 
 class ApproachController:
-    def __init__(self, gains: PidGains, xy_output_limit: float):
+    """`velocity_gain` (demand per m/s of the estimate's velocity, 0: the paper's PID alone) damps
+    the approach so that it arrives slowly enough to stop with the marker still in view."""
+
+    def __init__(self, gains: PidGains, xy_output_limit: float, velocity_gain: float = 0.0):
         xy = dataclasses.replace(gains, output_limit=xy_output_limit)
         self.x, self.y, self.z = Pid(xy), Pid(xy), Pid(gains)
+        self.velocity_gain = velocity_gain
+        self.xy_output_limit = xy_output_limit
 
     def reset(self) -> None:
         for pid in (self.x, self.y, self.z):
@@ -27,4 +32,7 @@ class ApproachController:
             self.x.update(float(target_xy[0]), float(xy[0]), now_s, float(velocity_xy[0])),
             self.y.update(float(target_xy[1]), float(xy[1]), now_s, float(velocity_xy[1])),
         ])
+        if self.velocity_gain > 0.0:
+            demand = np.clip(demand - self.velocity_gain * np.asarray(velocity_xy, dtype=float),
+                             -self.xy_output_limit, self.xy_output_limit)
         return demand, self.z.update(target_z_m, height_m, now_s, vz_m_s)

@@ -70,7 +70,9 @@ class Autopilot:
         self.perception = Perception(config, estimator, traits.prediction_horizon_s)
         self.descent = DescentController(config.control, self.strategy)
 
-        self.approach = ApproachController(config.control.approach, traits.approach_limit)
+        adaptation = config.control.adaptation
+        damping = adaptation.approach_velocity_gain if adaptation.enabled and traits.adapts_to_drone else 0.0
+        self.approach = ApproachController(config.control.approach, traits.approach_limit, damping)
         self._yaw_pid = Pid(traits.yaw_gains, angle=True)  # eq. 26
 
         self._p: Percept = self.perception.sense(0.0)  # this tick's knowledge
@@ -84,6 +86,7 @@ class Autopilot:
         self._cut_used = False
         self._climb_target_m = config.control.climb_height_m
         self._hold_target_m = config.control.climb_height_m
+        self._excited = False
         self._hold_xy = np.zeros(2)
         self._started_s: float | None = None
         self._touchdown: tuple[float, float | None, float] | None = None  # (t_s, error_m, yaw_error_rad)
@@ -277,6 +280,7 @@ class Autopilot:
                 lambda now: land_here("takeoff_failed", f"not flying after {ph.takeoff_timeout_s:g} s"),
             ),
             State.CLIMB: StateSpec(self._enter_climb, self._step_climb, ph.climb_timeout_s, self._climb_timeout),
+            State.EXCITE: StateSpec(self._enter_excite, self._step_excite),
             State.APPROACH: StateSpec(
                 self._enter_approach, self._step_approach, ph.approach_timeout_s,
                 lambda now: Go(State.REACQUIRE, f"approach timeout ({ph.approach_timeout_s:g} s) without the marker"),
@@ -383,9 +387,44 @@ class Autopilot:
         return self._after_climb(f"climb timeout at {self._height():.2f} m")
 
     def _after_climb(self, reason: str) -> Go:
+        adaptation = self.control.adaptation
+        if (adaptation.enabled and adaptation.excitation and self.strategy.traits.adapts_to_drone
+                and self.identifier.params.enabled and not self._excited):
+            self._excited = True
+            return Go(State.EXCITE, f"{reason}; identifying the drone")
         if self._p.acquired:
             return Go(State.ACQUIRE, f"{reason}; marker already in view")
         return Go(State.APPROACH, f"{reason}; flying to the guessed marker position")
+
+    def _enter_excite(self, now_s: float) -> FlightAction:
+        self.approach.reset()
+        return FlightAction.NONE
+
+    def _step_excite(self, now_s: float) -> PilotCommand | Go:
+        """Steps of +-excitation_command on roll, then pitch (drone frame), holding the height."""
+        a = self.control.adaptation
+        t = self.time_in_state(now_s)
+        step = int(t // a.excitation_step_s)
+        if step >= a.excitation_steps and t >= a.excitation_steps * a.excitation_step_s + a.excitation_settle_s:
+            self._adapt(self.identifier.update(now_s))
+            self._identified_at_s = now_s
+            return self._after_climb(f"identified: {self.identification.summary_line()}")
+        _, climb = self.approach.update(now_s, *self._approach_inputs(self.control.climb_height_m))
+        roll = pitch = 0.0
+        if step < a.excitation_steps:
+            sign = 1.0 if step % 2 == 0 else -1.0
+            if (step // 2) % 2 == 0:
+                roll = sign * a.excitation_command
+            else:
+                pitch = sign * a.excitation_command
+        # In the drone's own axes (PCMD), scaled as any demand of ours is.
+        return PilotCommand(hover=False, roll=roll * self.command_scale, pitch=pitch * self.command_scale,
+                            gaz=max(-1.0, min(1.0, climb)))
+
+    def _approach_inputs(self, target_z: float):
+        xy, velocity, _ = self._p.view(self._blind())
+        assert xy is not None
+        return xy, velocity, self._height(), self._p.vz_m_s, self._hold_xy, target_z
 
     def _enter_approach(self, now_s: float) -> FlightAction:
         if self._started_s is None:

@@ -15,7 +15,7 @@ from autoland.types import FlightAction, PilotCommand
 
 # Flying under our commands (PCMD flag 1 or our hover): the drone landing here was not ordered.
 COMMANDED_FLIGHT = frozenset({
-    State.CLIMB, State.APPROACH, State.ACQUIRE, State.CENTRE, State.ALIGN, State.DESCEND, State.HOLD,
+    State.CLIMB, State.EXCITE, State.APPROACH, State.ACQUIRE, State.CENTRE, State.ALIGN, State.DESCEND, State.HOLD,
     State.REACQUIRE,
 })
 # Where a LAND was ordered and the drone must follow it.

@@ -275,7 +275,16 @@ class AdaptationParams:
     max_extra_delay_s: float = field(metadata={**NON_NEGATIVE, "max": 10})  # added horizon, at most
     velocity_gain_ratio_range: tuple[float, float] = field(metadata={**POSITIVE, "max": 10})  # identified K / nominal
     schedule_gains: bool  # predictive's gains fall with the identified delay
+    approach_velocity_gain: float = field(metadata={**NON_NEGATIVE, "max": 10})  # approach damping, per m/s
     min_gain_factor: float = field(metadata={**POSITIVE, "max": 1})
+
+    # EXCITE, after the climb: `excitation_steps` steps of +-`excitation_command` (roll, then pitch,
+    # each held `excitation_step_s`), then `excitation_settle_s` level; the drone is identified at its end.
+    excitation: bool
+    excitation_command: float = field(metadata={**POSITIVE, "max": 0.2})  # nominal units (x the nominal tilt gain)
+    excitation_step_s: float = field(metadata={**POSITIVE, "max": 2})
+    excitation_steps: int = field(metadata={"min": 2, "max": 8})
+    excitation_settle_s: float = field(metadata={**NON_NEGATIVE, "max": 5})
 
     def validate(self) -> str | None:
         for name in ("command_scale_range", "velocity_gain_ratio_range"):

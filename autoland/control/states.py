@@ -19,6 +19,7 @@ class State(str, Enum):
     DRY_RUN = "DRY_RUN"
     TAKEOFF = "TAKEOFF"
     CLIMB = "CLIMB"
+    EXCITE = "EXCITE"  # a few small tilt steps at the climb height: the drone identified
     APPROACH = "APPROACH"
     ACQUIRE = "ACQUIRE"
     CENTRE = "CENTRE"
@@ -37,6 +38,6 @@ class State(str, Enum):
 
 # The states in which the drone is in the air under the autopilot's control.
 AIRBORNE = frozenset({
-    State.TAKEOFF, State.CLIMB, State.APPROACH, State.ACQUIRE, State.CENTRE, State.ALIGN, State.DESCEND,
+    State.TAKEOFF, State.CLIMB, State.EXCITE, State.APPROACH, State.ACQUIRE, State.CENTRE, State.ALIGN, State.DESCEND,
     State.HOLD, State.REACQUIRE, State.LAND_HERE,
 })

@@ -199,14 +199,19 @@ def fit_command_to_tilt(commands: np.ndarray, navdata: np.ndarray, p: Identifica
     delays = np.arange(p.loop_delay_range_s[0], p.loop_delay_range_s[1] + 1e-9, 0.01)
     taus = np.geomspace(p.tilt_time_constant_range_s[0], p.tilt_time_constant_range_s[1], 14)
 
-    def mask_for(delay_low: float, delay_high: float, tau_high: float) -> np.ndarray:
-        """Navdata samples with no hover command within [t - delay_high - 4 tau_high, t - delay_low]."""
-        hover_cum = np.concatenate([[0.0], np.cumsum(hover)])
+    limit = p.nominal.tilt_limit_rad
+    # Below the tilt limit (the firmware clips the target there): a measured tilt near it is left out.
+    unclipped = (np.abs(navdata[:, 1]) < 0.85 * limit) & (np.abs(navdata[:, 2]) < 0.85 * limit)
+
+    def mask_for(delay_low: float, delay_high: float, tau_high: float, excluded: np.ndarray = hover) -> np.ndarray:
+        """Navdata samples with no excluded grid point (hover commands, clipped targets) within
+        [t - delay_high - 4 tau_high, t - delay_low]."""
+        excluded_cum = np.concatenate([[0.0], np.cumsum(excluded)])
         start = np.searchsorted(grid_t, navdata[:, 0] - delay_high - 4.0 * tau_high)
         end = np.searchsorted(grid_t, navdata[:, 0] - delay_low, side="right")
         inside = (start > 0) & (end > start)
-        hovering = hover_cum[np.clip(end, 0, grid_t.size)] - hover_cum[np.clip(start, 0, grid_t.size)]
-        return inside & (hovering == 0) & (navdata[:, 3] > 0.5)
+        hits = excluded_cum[np.clip(end, 0, grid_t.size)] - excluded_cum[np.clip(start, 0, grid_t.size)]
+        return inside & (hits == 0) & (navdata[:, 3] > 0.5) & unclipped
 
     def cost_grid(mask: np.ndarray, delay_grid: np.ndarray, tau_grid: np.ndarray):
         t_nav = navdata[mask, 0]
@@ -239,7 +244,9 @@ def fit_command_to_tilt(commands: np.ndarray, navdata: np.ndarray, p: Identifica
     i, j = np.unravel_index(int(np.argmin(costs)), costs.shape)
     # Second pass: the mask around the first estimate (more samples), a finer delay grid.
     d1, tau1 = float(delays[j]), float(taus[i])
-    mask2 = mask_for(max(0.0, d1 - 0.05), d1 + 0.05, min(taus[-1], 1.5 * tau1))
+    costs_first, gains_first = cost_grid(mask, delays[j: j + 1], taus[i: i + 1])
+    clipped = np.abs(gains_first[0, 0]) * np.maximum(np.abs(u_roll), np.abs(u_pitch)) > 0.95 * limit
+    mask2 = mask_for(max(0.0, d1 - 0.05), d1 + 0.05, min(taus[-1], 1.5 * tau1), np.maximum(hover, clipped))
     if int(mask2.sum()) >= int(mask.sum()):
         mask = mask2
     fine_delays = np.arange(max(delays[0], d1 - 0.06), min(delays[-1], d1 + 0.06) + 1e-9, 0.005)
@@ -277,7 +284,8 @@ def _high_pass(times: np.ndarray, values: np.ndarray, half_window_s: float) -> n
 
 def fit_video_delay(fixes: np.ndarray, navdata: np.ndarray, p: IdentificationParams) -> Fit | str:
     """The video's delay relative to navdata: fixes rows (t_recv, angle_u, angle_v) (image direction
-    of the marker centre, rad); navdata rows (t_recv, roll, pitch)."""
+    of the marker centre, rad); navdata rows (t_recv, roll, pitch, further regressors...): the
+    flow-integrated displacement over the height, the translation's part of the image motion."""
     if fixes.shape[0] < _MIN_SAMPLES or navdata.shape[0] < _MIN_SAMPLES:
         return "too few fixes"
     lags = np.arange(p.relative_video_delay_range_s[0], p.relative_video_delay_range_s[1] + 1e-9, 0.005)
@@ -297,8 +305,8 @@ def fit_video_delay(fixes: np.ndarray, navdata: np.ndarray, p: IdentificationPar
         return f"only {n} fixes inside the navdata"
     costs = np.empty(lags.size)
     for k, lag in enumerate(lags):
-        shifted = np.column_stack([np.interp(t_fix - lag, navdata[:, 0], navdata[:, 1]),
-                                   np.interp(t_fix - lag, navdata[:, 0], navdata[:, 2])])
+        shifted = np.column_stack([np.interp(t_fix - lag, navdata[:, 0], navdata[:, c])
+                                   for c in range(1, navdata.shape[1])])
         regressors = np.vstack([_high_pass(t_fix[seg_of_row == s], shifted[seg_of_row == s], _HIGH_PASS_HALF_WINDOW_S)
                                 for s in np.unique(seg_of_row)])
         coef, *_ = np.linalg.lstsq(regressors, target, rcond=None)
@@ -306,14 +314,15 @@ def fit_video_delay(fixes: np.ndarray, navdata: np.ndarray, p: IdentificationPar
         costs[k] = float(np.sum(residual * residual))
     best = int(np.argmin(costs))
     sigma2 = costs[best] / max(1, 2 * n - 4)
-    shifted = np.column_stack([np.interp(t_fix - lags[best], navdata[:, 0], navdata[:, c]) for c in (1, 2)])
+    shifted = np.column_stack([np.interp(t_fix - lags[best], navdata[:, 0], navdata[:, c])
+                               for c in range(1, navdata.shape[1])])
     regressors = np.vstack([_high_pass(t_fix[seg_of_row == s], shifted[seg_of_row == s], _HIGH_PASS_HALF_WINDOW_S)
                             for s in np.unique(seg_of_row)])
     coef, *_ = np.linalg.lstsq(regressors, target, rcond=None)
     residual = target - regressors @ coef
     inflation2 = _correlation_inflation(residual[:, 0]) ** 2
     lag, lag_std = _parabola_minimum(lags, costs, best, sigma2 * inflation2)
-    excitation = float(np.sqrt(np.mean(np.sum(regressors * regressors, axis=1))))  # rad of high-passed tilt
+    excitation = float(np.sqrt(np.mean(np.sum(regressors[:, :2] * regressors[:, :2], axis=1))))  # rad, high-passed tilt
     return Fit({"relative_video_delay_s": lag}, {"relative_video_delay_s": lag_std}, n, excitation)
 
 
@@ -490,7 +499,7 @@ class FlightIdentifier:
         t = sample.t_recv_s if math.isfinite(sample.t_recv_s) else sample.t_capture_s + self.navdata_delay_s
         flying = 1.0 if sample.airborne and sample.height_m >= self.params.min_height_m else 0.0
         vx, vy, _ = sample.velocity_body_m_s
-        self._navdata.append((t, sample.roll_rad, sample.pitch_rad, sample.yaw_rad, vx, vy, flying))
+        self._navdata.append((t, sample.roll_rad, sample.pitch_rad, sample.yaw_rad, vx, vy, flying, sample.height_m))
 
     def on_fix(self, fix: MarkerFix) -> None:
         u, v = fix.center_px
@@ -523,7 +532,7 @@ class FlightIdentifier:
         """Fit everything collected so far; the result is also kept in `self.result`."""
         p, n = self.params, self.params.nominal
         commands = np.array(self._commands, dtype=float).reshape(-1, 4)
-        navdata = np.array(self._navdata, dtype=float).reshape(-1, 7)
+        navdata = np.array(self._navdata, dtype=float).reshape(-1, 8)
         fixes = np.array(self._fixes, dtype=float).reshape(-1, 6)
         if navdata.shape[0]:
             navdata = navdata[np.argsort(navdata[:, 0], kind="stable")]
@@ -540,7 +549,15 @@ class FlightIdentifier:
                           min_excitation=p.min_tilt_excitation_rad)
 
         in_flight = navdata[navdata[:, 6] > 0.5] if navdata.shape[0] else navdata
-        video_fit = fit_video_delay(fixes[:, :3], in_flight[:, :3], p) if fixes.shape[0] else "no fixes"
+        video_fit: Fit | str = "no fixes"
+        if fixes.shape[0] and in_flight.shape[0] > 1:
+            # The body-frame displacement integrated from the flow, over the height: the image
+            # moves with it too (heading changes are slow enough to ignore over the fit's window).
+            steps = 0.5 * (in_flight[1:, 4:6] + in_flight[:-1, 4:6]) * np.diff(in_flight[:, 0])[:, None]
+            displacement = np.vstack([np.zeros((1, 2)), np.cumsum(steps, axis=0)])
+            height = np.maximum(in_flight[:, 7], 0.1)
+            rows = np.column_stack([in_flight[:, :3], displacement / height[:, None]])
+            video_fit = fit_video_delay(fixes[:, :3], rows, p)
         video = self._judge(self._configured_video_delay_s, video_fit, "relative_video_delay_s",
                             offset=self.navdata_delay_s, value_range=p.video_delay_range_s,
                             max_std=p.max_delay_std_s, min_excitation=p.min_video_excitation_rad)

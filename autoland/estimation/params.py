@@ -13,6 +13,7 @@ class NominalDroneParams:
     """The drone the station assumes until it has identified its own (docs/control.md)."""
 
     tilt_gain_rad: float = field(metadata={**POSITIVE, "max": 1.5708})  # tilt per unit PCMD roll/pitch
+    tilt_limit_rad: float = field(metadata={**POSITIVE, "max": 1.5708})  # control:euler_angle_max: no more tilt
     tilt_time_constant_s: float = field(metadata={**POSITIVE, "max": 10})
     velocity_gain_m_s: float = field(metadata={**POSITIVE, "max": 1000})  # K: steady speed per unit sin(tilt)
     velocity_time_constant_s: float = field(metadata={**POSITIVE, "max": 100})  # tau_v

@@ -81,11 +81,11 @@ def identification_truth(world_config, station_config, conditions, world) -> dic
     scenario, dynamics = world_config.sim.scenario, world_config.sim.dynamics
     navdata_late_s = scenario.navdata_delay_s + 0.5 * conditions.navdata_jitter_s
     navdata_configured_s = station_config.estimator.navdata_delay_s
-    flow_scale = getattr(world, "_flow_scale", None)
+    flow_scale = getattr(world, "_flow_scale", None)  # the world's per-flight draw, per axis
     return {
-        "dead_time_s": scenario.command_delay_s + 0.5 * conditions.command_jitter_s + navdata_late_s
-        - navdata_configured_s,
-        "tilt_gain_rad": world_config.sim.euler_angle_max_rad,
+        "dead_time_s": scenario.command_delay_s + dynamics.command_dead_time_s + 0.5 * conditions.command_jitter_s
+        + navdata_late_s - navdata_configured_s,
+        "tilt_gain_rad": dynamics.tilt_gain_rad_per_unit,
         "tilt_time_constant_s": dynamics.tilt_time_constant_s,
         "video_delay_s": scenario.video_delay_s + 0.5 * conditions.video_jitter_s - navdata_late_s
         + navdata_configured_s,
