@@ -198,7 +198,9 @@ control:
     max_extra_delay_s: 0.4         # sanity: real dead time up to 0.35 s against the nominal 0.1 s, lag 0.2 vs 0.1 s
     velocity_gain_ratio_range: [0.7, 1.5]  # sanity: K 17-25 measured against the nominal 17.8
     schedule_gains: true           # docs/control.md, "Identification": margins over the spread
-    approach_velocity_gain: 0.5    # docs/control.md: eq. 21's kp 0.4 with v' = (3.73 u - v) / 1.72 s damped to zeta 0.9
+    approach_velocity_gain: 0.5    # chosen: about the own hover's brake (docs/control.md, "Identification")
+    approach_speed_m_s: 0.3        # chosen: stops within ~0.15 m at 0.5 m/s^2 plus 0.4 s of delay, inside the view
+    approach_time_constant_s: 1.2  # chosen: the setpoint slows from 0.36 m out
     min_gain_factor: 0.5           # chosen: half the crossover at most (0.4 s of loop delay)
     excitation: true               # measured (docs/control.md): the climb's commands are too small to identify the gain
     excitation_command: 0.05       # chosen: 0.6 deg on the nominal drone, 2 deg at 40 deg/unit (moves ~3 cm)

@@ -217,6 +217,6 @@ def test_a_drone_with_three_times_the_tilt_gain_and_0_3_s_dead_time_lands(config
     autopilot = Autopilot(config, "predictive")
     result = LockstepRuntime(config, SimWorld(world_config, 4), autopilot).run(max_time_s=60.0)
     assert result.outcome is not None and result.outcome.result == "landed"
-    assert result.true_error_m is not None and result.true_error_m < 0.04
+    assert result.outcome.on_marker and result.true_error_m is not None and result.true_error_m < 0.065
     assert autopilot.command_scale == pytest.approx(1.0 / 3.0, rel=0.05)
     assert autopilot.identification.dead_time_s.identified

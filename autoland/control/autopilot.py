@@ -71,8 +71,14 @@ class Autopilot:
         self.descent = DescentController(config.control, self.strategy)
 
         adaptation = config.control.adaptation
-        damping = adaptation.approach_velocity_gain if adaptation.enabled and traits.adapts_to_drone else 0.0
-        self.approach = ApproachController(config.control.approach, traits.approach_limit, damping)
+        if adaptation.enabled and traits.adapts_to_drone:
+            nominal = config.estimator.identification.nominal  # the speed per unit demand of the nominal drone
+            self.approach = ApproachController(
+                config.control.approach, traits.approach_limit, adaptation.approach_velocity_gain,
+                adaptation.approach_speed_m_s, adaptation.approach_time_constant_s,
+                nominal.velocity_gain_m_s * math.sin(nominal.tilt_gain_rad))
+        else:
+            self.approach = ApproachController(config.control.approach, traits.approach_limit)
         self._yaw_pid = Pid(traits.yaw_gains, angle=True)  # eq. 26
 
         self._p: Percept = self.perception.sense(0.0)  # this tick's knowledge

@@ -276,6 +276,8 @@ class AdaptationParams:
     velocity_gain_ratio_range: tuple[float, float] = field(metadata={**POSITIVE, "max": 10})  # identified K / nominal
     schedule_gains: bool  # predictive's gains fall with the identified delay
     approach_velocity_gain: float = field(metadata={**NON_NEGATIVE, "max": 10})  # approach damping, per m/s
+    approach_speed_m_s: float = field(metadata={**NON_NEGATIVE, "max": 10})  # approach speed limit (0: eq. 21's PID)
+    approach_time_constant_s: float = field(metadata={**POSITIVE, "max": 100})  # setpoint = distance / this
     min_gain_factor: float = field(metadata={**POSITIVE, "max": 1})
 
     # EXCITE, after the climb: `excitation_steps` steps of +-`excitation_command` (roll, then pitch,

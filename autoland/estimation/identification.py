@@ -150,8 +150,7 @@ def _correlation_inflation(residual: np.ndarray) -> float:
 def _parabola_minimum(grid: np.ndarray, cost: np.ndarray, index: int, sigma2: float) -> tuple[float, float]:
     """The minimum through the best grid point and its neighbours, and its 1-sigma half-width (Δ cost = sigma2)."""
     if index <= 0 or index >= grid.size - 1:
-        spacing = float(grid[1] - grid[0]) if grid.size > 1 else 0.0
-        return float(grid[index]), max(spacing, 1e-6)
+        return float(grid[index]), math.inf  # at the end of the searched range: no minimum found
     x0, x1, x2 = grid[index - 1: index + 2]
     y0, y1, y2 = cost[index - 1: index + 2]
     # Through three (possibly unevenly spaced) points.
