@@ -4,7 +4,10 @@ seeded lock-step flights of drawn drones (dead time, tilt gain, tilt lag, video 
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -22,6 +25,7 @@ from autoland.record.recorder import FlightRecorder
 from autoland.sim.world import SimWorld
 from autoland.station.lockstep import LockstepRuntime
 from autoland.station.status import format_identification
+from autoland.trials.randomise import draw_conditions
 from autoland.trials.report import aggregate_identification
 from autoland.trials.runner import TrialTask, run_trial
 from autoland.types import PilotCommand
@@ -220,3 +224,25 @@ def test_a_drone_with_three_times_the_tilt_gain_and_0_3_s_dead_time_lands(config
     assert result.outcome.on_marker and result.true_error_m is not None and result.true_error_m < 0.065
     assert autopilot.command_scale == pytest.approx(1.0 / 3.0, rel=0.05)
     assert autopilot.identification.dead_time_s.identified
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(240)
+def test_a_three_times_gain_0_36_s_dead_time_drone_lands_over_loopback_in_real_time(tmp_path, config):
+    """`autoland fly --sim --profile field --seed 1016`: trial 1016's drone (tilt gain 3.0x nominal,
+    36 deg/unit; command delay plus firmware dead time 0.36 s) flown in real time over loopback;
+    exit 0 (on the marker), the summary's `identified` near the drawn constants."""
+    drawn = draw_conditions(config.trials.profiles["field"], 0, 1016)
+    assert drawn.tilt_gain_rad_per_unit == pytest.approx(3.0 * 0.2094, rel=0.02)
+    summary_path = tmp_path / "summary.json"
+    run = subprocess.run(
+        [sys.executable, "-m", "autoland", "fly", "--sim", "--profile", "field", "--seed", "1016", "--strategy",
+         "predictive", "--no-record", "--summary-json", str(summary_path)],
+        capture_output=True, text=True, timeout=220,
+    )
+    assert run.returncode == 0, run.stderr[-2000:]
+    identified = json.loads(summary_path.read_text())["identified"]
+    assert identified["tilt_gain_rad"]["identified"]
+    assert abs(identified["tilt_gain_rad"]["value"] / drawn.tilt_gain_rad_per_unit - 1.0) < 0.15
+    assert identified["dead_time_s"]["identified"] and identified["dead_time_s"]["value"] > 0.25
+    assert "id dead " in run.stderr

@@ -1,9 +1,10 @@
 """The autolanding state machine: the paper's Figures 8-9, clock-injected.
 
-    IDLE -> TAKEOFF -> CLIMB -> APPROACH -> ACQUIRE -> CENTRE <-> ALIGN
-                                                        |  ^
-                                                        v  | re-centre
-                                                      DESCEND -> TOUCHDOWN -> LANDED
+    IDLE -> TAKEOFF -> CLIMB -> EXCITE -> APPROACH -> ACQUIRE -> CENTRE <-> ALIGN
+                                                                  |  ^
+                                                                  v  | re-centre
+                                                                DESCEND -> TOUCHDOWN -> LANDED
+    EXCITE: small tilt steps that identify the drone (our strategies; docs/control.md)
     failsafes: HOLD -> REACQUIRE (marker lost, retried), LAND_HERE (battery, abort, timeout,
     retries exhausted), LINK_LOST (no navdata: land), EMERGENCY (second abort), LOST_CONTROL
     (the drone fell, went into an emergency not ordered, or stopped obeying: land, report it)
