@@ -201,7 +201,7 @@ control:
     approach_velocity_gain: 0.5    # chosen: about the own hover's brake (docs/control.md, "Identification")
     approach_speed_m_s: 0.3        # chosen: stops within ~0.15 m at 0.5 m/s^2 plus 0.4 s of delay, inside the view
     approach_time_constant_s: 1.2  # chosen: the setpoint slows from 0.36 m out
-    min_gain_factor: 0.5           # chosen: half the crossover at most (0.4 s of loop delay)
+    min_gain_factor: 0.75          # measured (field/default seed 1000): 0.5 left offsets the centring never removed
     excitation: true               # measured (docs/control.md): the climb's commands are too small to identify the gain
     excitation_command: 0.05       # chosen: 0.6 deg on the nominal drone, 2 deg at 40 deg/unit (moves ~3 cm)
     excitation_step_s: 0.5         # chosen: longer than the 0.45 s of the slowest loop delay
@@ -212,6 +212,8 @@ control:
     hold_s: 1.0
     hold_mode: steer               # measured (docs/control.md, "Identification"): the own hover drifts with gusts
     hold_climb_m: 0.2              # chosen: +15 % of view at 1.3 m, before REACQUIRE's 0.5 m
+    search_radius_m: 0.4           # chosen: the view at 1.8 m is +-0.65 m: neighbouring looks overlap
+    search_dwell_s: 1.2            # chosen: 0.4 m at the approach's 0.3 m/s, and a look
     reacquire_climb_m: 0.5
     reacquire_max_height_m: 2.5
     reacquire_timeout_s: 6.0

@@ -601,7 +601,19 @@ class Autopilot:
             return self.failsafes.land_here("marker_lost", reason)
         if self._p.acquired:
             return Go(State.ACQUIRE, f"marker reacquired at {self._height():.2f} m (retry {self._retries})")
-        return self._approach_command(now_s, np.zeros(2), self._climb_target_m)
+        return self._approach_command(now_s, self._search_target(now_s), self._climb_target_m)
+
+    def _search_target(self, now_s: float) -> np.ndarray:
+        """Where REACQUIRE looks: the estimate first, then around it (failsafe.search_radius_m)."""
+        fs = self.failsafe
+        if fs.search_radius_m <= 0.0 or not self.strategy.traits.adapts_to_drone:
+            return np.zeros(2)
+        slot = int(self.time_in_state(now_s) // fs.search_dwell_s)
+        if slot == 0:
+            return np.zeros(2)
+        radius = fs.search_radius_m * max(1, self._retries)
+        side = (slot - 1) % 4
+        return radius * np.array([(1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0)][side])
 
     def _step_land_here(self, now_s: float) -> PilotCommand | Go:
         if self._p.nav is not None and self._p.nav.landed:

@@ -201,6 +201,10 @@ class FailsafeParams:
     # hold_climb_m to widen the view; "hover": the drone's own hover (flag 0), drifting with the air.
     hold_mode: Literal["steer", "hover"]
     hold_climb_m: float = field(metadata={**NON_NEGATIVE, "max": 100})
+    # REACQUIRE (our strategies): the target steps around the estimate, search_radius_m times the
+    # retry out, to the four sides in turn, search_dwell_s each (0: the estimate only).
+    search_radius_m: float = field(metadata={**NON_NEGATIVE, "max": 100})
+    search_dwell_s: float = field(metadata={**POSITIVE, "max": 3600})
     reacquire_climb_m: float = field(metadata={**POSITIVE, "max": 100})  # then climb this much to see more floor
     reacquire_max_height_m: float = field(metadata={**POSITIVE, "max": 100})
     reacquire_timeout_s: float = field(metadata={**POSITIVE, "max": 3600})

@@ -274,13 +274,14 @@ class Predictive(Strategy):
 
     def adapt(self, extra_delay_s: float, velocity_model: tuple[float, float] | None,
               nominal_delay_s: float = 0.0) -> None:
-        # Gains scheduled on the loop's delay: the crossover falls as 1 / delay (kd x f, kp x f^2,
-        # ki x f^3 keep the PID's shape, so the phase margin, docs/control.md), never below floor.
+        # Gains scheduled on the loop's delay: the crossover falls as 1 / delay (kd x f, kp x f^2
+        # keep the PD's shape, so the phase margin, docs/control.md), never below floor; ki x f
+        # only: the integral is there for slow offsets (the flow's bias), not for the crossover.
         floor = self.control.adaptation.min_gain_factor
         f = min(1.0, max(floor, nominal_delay_s / max(1e-3, nominal_delay_s + extra_delay_s)))
         if not self.control.adaptation.schedule_gains:
             f = 1.0
-        self.kp, self.kd, self.ki = self.p.kp * f * f, self.p.kd * f, self.p.ki * f ** 3
+        self.kp, self.kd, self.ki = self.p.kp * f * f, self.p.kd * f, self.p.ki * f
         self.horizon_s = self.control.command_delay_s + self.p.lookahead_s + extra_delay_s
         self.observer.command_delay_s = self.control.command_delay_s + extra_delay_s
         if velocity_model is not None and self.p.velocity_model:
