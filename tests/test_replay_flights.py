@@ -174,7 +174,7 @@ def test_a_flight_killed_mid_recording_still_replays(tmp_path):
 
 
 def test_replay_with_another_config_reports_the_difference(tmp_path):
-    cut = _cut(_flight("clean"), 0.35, tmp_path / "part.mcap")
+    cut = _cut(_flight("clean"), 0.6, tmp_path / "part.mcap")  # past EXCITE: the marker seen
     tuned = tmp_path / "tuned.yaml"
     tuned.write_text("camera:\n  fx_px: 770.0\n  fy_px: 770.0\n")  # another calibration: fixes scale by 10 %
     result = CliRunner().invoke(main, ["replay", str(cut), "--fast", "--config", str(tuned)])

@@ -212,7 +212,7 @@ class Autopilot:
                      tau_v if identification.velocity_time_constant_s.identified else configured_model[1])
         self.strategy.adapt(extra, model, self.control.command_delay_s + nominal.tilt_time_constant_s)
         self.perception.extend_prediction(extra)
-        if identification.video_delay_s.identified:
+        if identification.video_delay_s.identified and self.identifier.params.apply_video_delay:
             self.video_delay_s = identification.video_delay_s.value
 
     # ------------------------------------------------------------- knowledge

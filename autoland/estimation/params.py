@@ -29,6 +29,9 @@ class IdentificationParams:
     maximum uncertainty (1 sigma) of a value that is used."""
 
     enabled: bool
+    # The station dates frames with the identified video delay (station/core.py). Off: a replay
+    # keys recorded frames by the configured delay and cannot yet follow a delay changed in flight.
+    apply_video_delay: bool
     update_period_s: float = field(metadata={**POSITIVE, "max": 3600})  # a new fit this often in flight
     max_samples: int = field(metadata={"min": 100})  # of each input kept (a flight's worth)
     min_height_m: float = field(metadata={**NON_NEGATIVE, "max": 100})  # navdata lower than this: not flying
