@@ -75,7 +75,7 @@ estimator:
     max_samples: 20000             # chosen: 2 min of 15 Hz navdata, 30 fps fixes and 24 Hz commands
     min_height_m: 0.25             # chosen: above the floor's ground effect (paper 4.4: 20 cm)
     loop_delay_range_s: [0.0, 0.8] # chosen: real dead time 0.1-0.35 s plus navdata 0.04-0.14 s, with margin
-    relative_video_delay_range_s: [-0.1, 0.4]  # chosen: protocol section 3, video 75-240 ms minus navdata 40-140 ms, with margin
+    relative_video_delay_range_s: [-0.1, 0.3]  # chosen: protocol section 3, video 75-240 ms minus navdata 40-140 ms (-0.07-0.2 s), with margin
     dead_time_range_s: [0.0, 0.6]  # sanity: real drones 0.1-0.35 s (shared real-flight figures)
     tilt_gain_range_rad: [0.1, 1.0]  # sanity: 12-40 deg/unit measured (0.21-0.70 rad), with margin
     tilt_time_constant_range_s: [0.03, 0.5]  # sanity: 0.10-0.20 s measured, with margin

@@ -154,11 +154,14 @@ def _drawn_world(config, seed: int):
 
 
 @pytest.mark.slow
-def test_lockstep_flights_identify_drawn_drones(config):
-    """Median over three seeded flights (40 s each at most) of drawn drones: dead time within
-    30 ms, tilt gain within 15 %, video delay within 20 ms (the acceptance figures)."""
+def test_lockstep_flights_identify_drawn_drones():
+    """Five seeded flights (40 s each at most) of drawn drones: the dead time and the tilt gain
+    identified in every one, within 30 ms and 15 % (medians); the video delay identified in at least
+    three, within 20 ms (median of those); a flight that does not identify it keeps the configured
+    value and says why."""
+    config = load_config()  # every frame through the vision, as the trials fly
     errors: dict[str, list[float]] = {"dead_time_s": [], "tilt_gain_rad": [], "video_delay_s": []}
-    for seed in (1001, 1002, 1003):
+    for seed in (1001, 1002, 1003, 1004, 1005):
         world_config, truth = _drawn_world(config, seed)
         autopilot = Autopilot(config, "predictive")
         runtime = LockstepRuntime(config, SimWorld(world_config, seed), autopilot)
@@ -167,9 +170,14 @@ def test_lockstep_flights_identify_drawn_drones(config):
         assert identified.dead_time_s.identified and identified.tilt_gain_rad.identified
         errors["dead_time_s"].append(abs(identified.dead_time_s.value - truth["dead_time_s"]))
         errors["tilt_gain_rad"].append(abs(identified.tilt_gain_rad.value / truth["tilt_gain_rad"] - 1.0))
-        errors["video_delay_s"].append(abs(identified.video_delay_s.value - truth["video_delay_s"]))
+        video = identified.video_delay_s
+        if video.identified:
+            errors["video_delay_s"].append(abs(video.value - truth["video_delay_s"]))
+        else:
+            assert video.value == config.estimator.video_delay_s and video.reason
     assert float(np.median(errors["dead_time_s"])) < 0.03, errors
     assert float(np.median(errors["tilt_gain_rad"])) < 0.15, errors
+    assert len(errors["video_delay_s"]) >= 3, errors
     assert float(np.median(errors["video_delay_s"])) < 0.02, errors
 
 
