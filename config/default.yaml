@@ -57,7 +57,7 @@ estimator:
   eq23_max_vision_age_s: 0.5       # chosen: an older vision height is no longer "the" vision height
   video_delay_s: 0.1               # protocol, section 3 (tum_ardrone: 75-120 ms)
   navdata_delay_s: 0.04            # protocol, section 3 (tum_ardrone: 40-70 ms)
-  command_delay_s: 0.2             # nominal drone: link 0.1 s + firmware dead time 0.1 s (sim.dynamics, docs/simulator.md)
+  command_delay_s: 0.1             # protocol, section 3 (tum_ardrone: control effect 100-120 ms)
   delay_compensation: true         # issue 4: late measurements fused at their capture time
   history_s: 1.0                   # chosen: 10x the video delay
   history_max_entries: 1024        # chosen: 1 s of 200 Hz navdata plus 30 fps fixes, bounded
@@ -69,26 +69,52 @@ estimator:
   marker_timeout_s: 0.5            # chosen: 15 frames at 30 fps
   initial_position_std_m: 0.5      # chosen: the operator's marker guess is rough
   initial_velocity_std_m_s: 0.1    # on the floor before takeoff
+  identification:                  # docs/control.md, "Identification": the drone measured in flight
+    enabled: true
+    apply_video_delay: false       # measured: on, a replay of the flight no longer reproduces it (frames keyed by the configured delay)
+    update_period_s: 2.0           # chosen: a fit costs ~50 ms; the constants do not change in flight
+    max_samples: 20000             # chosen: 2 min of 15 Hz navdata, 30 fps fixes and 24 Hz commands
+    min_height_m: 0.25             # chosen: above the floor's ground effect (paper 4.4: 20 cm)
+    loop_delay_range_s: [0.0, 0.8] # chosen: real dead time 0.1-0.35 s plus navdata 0.04-0.14 s, with margin
+    relative_video_delay_range_s: [-0.1, 0.3]  # chosen: protocol section 3, video 75-240 ms minus navdata 40-140 ms (-0.07-0.2 s), with margin
+    dead_time_range_s: [0.0, 0.6]  # sanity: real drones 0.1-0.35 s (shared real-flight figures)
+    tilt_gain_range_rad: [0.1, 1.0]  # sanity: 12-40 deg/unit measured (0.21-0.70 rad), with margin
+    tilt_time_constant_range_s: [0.03, 0.5]  # sanity: 0.10-0.20 s measured, with margin
+    video_delay_range_s: [0.0, 0.45]  # sanity: protocol section 3, 75-120 ms (x2 harsh), with margin
+    velocity_gain_range_m_s: [8.0, 45.0]  # sanity: K 17-25 measured, with margin
+    velocity_time_constant_range_s: [0.6, 5.0]  # sanity: tau_v 1.5-2.6 s measured, with margin
+    flow_scale_range: [0.6, 1.3]   # sanity: 0.75-1.03 measured, with margin
+    max_delay_std_s: 0.04          # chosen: a delay known worse than this is no better than the configured one
+    max_relative_std: 0.2          # chosen: the same for gains and time constants
+    min_tilt_excitation_rad: 0.005 # chosen: 0.3 deg of commanded tilt, above the attitude noise
+    min_video_excitation_rad: 0.0015 # chosen: 0.09 deg rms of high-passed tilt while the marker is seen, above the 0.06 deg attitude noise
+    min_velocity_excitation: 0.005 # chosen: 0.3 deg of tilt
+    min_flow_excitation_m: 0.03    # chosen: 3 cm moved per window, above vision's 1 cm noise
+    flow_window_s: 1.5             # chosen: the flow bias (a few cm/s) costs a few cm per window
+    nominal:                       # the drone the gains were tuned on (docs/simulator.md)
+      tilt_gain_rad: 0.2094        # protocol: control:euler_angle_max default (12 deg per unit)
+      tilt_limit_rad: 0.2094       # protocol: control:euler_angle_max default: the firmware tilts no more
+      tilt_time_constant_s: 0.1    # tum_ardrone c3 = 10 /s
+      velocity_gain_m_s: 17.8      # tum_ardrone c2
+      velocity_time_constant_s: 1.72  # tum_ardrone 1/c1
+      flow_scale: 1.0              # the simulator's default: unbiased flow
 control:
   # Outputs are fractions of the drone's maxima (PCMD values), as the paper's drivers send them.
   strategy: slicing                # paper, section 4.2 (slicing | pid | predictive | px4 | ardupilot)
   climb_height_m: 1.3              # paper, section 5.2
   marker_guess_m: [1.0, 0.0]       # paper, Table 1 note: start 1 m from the marker
   # PID gains of the paper; output_limit and integral_limit (anti-windup) are ours.
-  # paper eq. 21 kp and ki; kd and the limit ours, for the nominal drone's 27 deg/unit: the x, y limit 0.09
-  # (2.4 deg) and the damping keep the approach slow enough to stop with the marker in view (measured,
-  # seed 1000, 20 trials: 0.25 / kd 0.01 1 of 10 slicing, 0.12 / 0.4 15 of 20, 0.09 / 0.5 17 of 20)
-  approach: {kp: 0.3, ki: 0.001, kd: 0.5, output_limit: 0.09, integral_limit: 0.1}
+  approach: {kp: 0.4, ki: 0.001, kd: 0.01, output_limit: 0.25, integral_limit: 0.1}  # paper eq. 21
   yaw: {kp: 0.5, ki: 0.001, kd: 0.001, output_limit: 0.8, integral_limit: 0.1}      # paper eq. 27
   descent: {kp: 0.5, ki: 0.01, kd: 0.001, output_limit: 0.5, integral_limit: 0.1}   # paper eq. 29
   cut_height_m: 0.15               # paper, section 4.4
   touchdown: cut                   # paper, section 4.4: motors off (or land: the drone's own)
-  command_delay_s: 0.2             # nominal drone: link 0.1 s + firmware dead time 0.1 s (sim.dynamics, docs/simulator.md)
+  command_delay_s: 0.1             # protocol, section 3 (tum_ardrone: control effect 100-120 ms)
   yaw_target_rad: 0.0              # paper eq. 25: nose along the marker's x_G axis
   descent_target_m: 0.0            # paper eq. 28: descend towards the floor
   phases:                          # Figures 8-9; timeouts and tolerances are ours
     takeoff_timeout_s: 10.0        # the drone's own takeoff takes about 4 s
-    climb_tolerance_m: 0.15        # measured (seed 1000): the approach climbs on; a shorter CLIMB drifts less on the flow's bias
+    climb_tolerance_m: 0.08
     climb_timeout_s: 10.0
     approach_timeout_s: 20.0
     approach_arrival_radius_m: 0.15
@@ -120,10 +146,10 @@ control:
     landed_timeout_s: 3.0
     mission_timeout_s: 120.0
   slicing:                         # paper eqs. 22 and 24, Figure 6; gains are ours (unpublished)
-    kp: 0.5                        # eq. 22, command per metre: 1.8 x 12/27 = 0.8 overshot (dead time 0.2 s, braking 0.68 s); measured seed 1000
+    kp: 1.8                        # eq. 22, command per metre: a slice covers ~80 % of the error
     kpt: 3.0                       # eq. 24, seconds per metre (measured: d = 1.56 f T^1.35 m)
-    min_command: 0.009             # 0.02 x 12/27 (same tilt)
-    max_command: 0.08              # 3 deg tilt on the nominal drone (0.25 x 12/27 = 0.11 overshot, seed 1000)
+    min_command: 0.02
+    max_command: 0.25
     min_move_s: 0.4
     max_move_s: 1.0
     axis_tolerance_m: 0.01
@@ -131,31 +157,29 @@ control:
     drift_horizon_s: 1.5           # ours: a halt lasts ~1.5 s; the own hover drifts meanwhile
     max_drift_m_s: 0.1
     halt_timeout_s: 4.0
-    descent_kp: 0.222              # eq. 22's proportional law while descending, plus damping (0.5 x 12/27)
-    descent_kd: 0.222              # 0.5 x 12/27
-    descent_limit: 0.044           # 0.1 x 12/27
-    descent_ki: 0.111              # chosen: wind trim, ki/kp = 0.5 /s
-    trim_limit: 0.027              # chosen: a 10 cm/s draught needs ~0.01 (0.1 m/s / 22 m/s / 0.47 rad per unit)
+    descent_kp: 0.5                # eq. 22's proportional law while descending, plus damping
+    descent_kd: 0.5
+    descent_limit: 0.1
+    descent_ki: 0.25               # chosen: wind trim, ki/kp = 0.5 /s
+    trim_limit: 0.06               # chosen: a 10 cm/s draught needs ~0.03 (sin(0.03 * 12 deg) * 17.8 m/s)
     trim_zone_m: 0.1               # chosen: the wind trim integrates only within 10 cm of the marker
     active_halt: true              # measured: the own hover drifts 5-6 cm/s in a draught and loses the marker low down
-    halt_kv: 0.2                   # chosen: ~ the nominal own hover's brake (2.07 / (22 m/s x 0.47 rad per unit))
-    halt_ki: 0.133                 # chosen: trim learnt in ~2 s (0.3 x 12/27)
+    halt_kv: 0.6                   # chosen: ~ the own hover's brake (2.5 / 17.8 m/s per sin 12 deg)
+    halt_ki: 0.3                   # chosen: trim learnt in ~2 s
     halt_settle_s: 0.5             # measured: braking a slice's momentum takes ~0.5 s
   pid:                             # the Figure 12 baseline: the approach PID kept on vision
-    gains: {kp: 0.178, ki: 0.00044, kd: 0.0044, output_limit: 0.178, integral_limit: 0.044}  # paper eq. 21 x 12/27 (same tilt)
+    gains: {kp: 0.4, ki: 0.001, kd: 0.01, output_limit: 0.4, integral_limit: 0.1}  # paper eq. 21
   predictive:                      # ours: PD on the delay-compensated prediction
-    # With the nominal drone (v' = (10.4 u - v) / 2.2 s, docs/simulator.md) kp 0.42 and kd 0.5 give
-    # about the loop kp 1.0, kd 1.1 gave on the 12 deg/unit model; the 0.2 s dead time wants more
-    # damping (measured, seed 1000, 20 trials: kp 0.42 / kd 0.5 18 of 20, 0.35 / 0.6 19, 0.35 / 0.8 20;
-    # seed 2000: 0.35 / 0.8 17 of 20).
-    kp: 0.35
-    kd: 0.8
-    ki: 0.2                        # the residual offset the velocity-bias observer leaves (0.5 x 12/27; measured, 20 trials each: 0.2 / 0.022 seed 1000 20, seed 2000 17; 0.4 / 0.04 16 and 20)
-    integral_limit: 0.022          # 0.05 x 12/27
-    output_limit: 0.222            # 0.5 x 12/27: 6 deg
+    # With the identified model (v' = (3.73 u - v) / 1.72 s, docs/simulator.md) kp 1.0 and
+    # kd 1.1 give a critically damped loop of natural frequency 1.5 rad/s.
+    kp: 1.0
+    kd: 1.1
+    ki: 0.5                        # the residual offset the velocity-bias observer leaves
+    integral_limit: 0.05
+    output_limit: 0.5
     lookahead_s: 0.1
     velocity_time_constant_s: 0.3  # measured (seed 1000, 40 trials): 0 2.44 cm, 0.15 2.12 cm, 0.3 1.75 cm, 0.5 1.92 cm, 0.8 2.16 cm
-    velocity_model: [8.4, 2.2]     # nominal drone as the flow reads it: K 22 x 0.4712 rad/unit x flow scale 0.81, tau_v 2.2 s
+    velocity_model: [3.73, 1.72]   # docs/simulator.md: tum_ardrone c2 sin(12 deg) = 3.73 m/s, 1/c1 = 1.72 s
     disturbance_time_constant_s: 2.0  # measured (seed 1000, 40 trials): 0 1.75 cm 9.59 s, 2 s 1.73 cm 9.56 s; seed 2000 trial 38 (5 cm/s draught) 6.8 -> 6.3 cm
     integral_zone: 1.0             # measured (seed 2000, 80 trials): 2 (twice the hold radius) 97.5 %, 2.01 cm vs 1: 97.5 %, 1.96 cm
     disturbance_feed_forward: false  # measured, on vs off: seed 2000 (80) 100 % 1.89 cm 9.19 s vs 98.8 % 1.83 cm 9.25 s; seed 3000 (80) 97.5 % 1.70 cm 9.06 s vs 98.8 % 1.68 cm 9.12 s: no gain
@@ -165,14 +189,33 @@ control:
     descent_limit: 0.7              # measured (seed 1000, 40 trials): 0.5 (the old clamp) 9.81 s, 0.6 9.28 s; with the observer 0.6 1.63 cm 9.52 s, 0.7 1.56 cm 9.20 s
     descend_yaw_tolerance_rad: 0.35  # 20 deg: the rest is aligned while descending
     yaw: {kp: 1.5, ki: 0.0, kd: 0.05, output_limit: 1.0, integral_limit: 0.0}  # tau 0.4 s vs eq. 27's 1.15 s
-    approach_limit: 0.156          # 0.35 x 12/27
+    approach_limit: 0.35
     lost_high_height_m: 0.42
     lost_high_radius_m: 0.03
     lost_high_recover_s: 2.5
     lost_high_climb_command: 0.3
+  adaptation:                      # docs/control.md, "Identification": our strategies on the identified drone
+    enabled: true
+    command_scale_range: [0.25, 2.0]  # sanity: real tilt gains 12-40 deg/unit against the nominal 12
+    max_extra_delay_s: 0.4         # sanity: real dead time up to 0.35 s against the nominal 0.1 s, lag 0.2 vs 0.1 s
+    velocity_gain_ratio_range: [0.7, 1.5]  # sanity: K 17-25 measured against the nominal 17.8
+    schedule_gains: true           # docs/control.md, "Identification": margins over the spread
+    approach_velocity_gain: 0.5    # chosen: about the own hover's brake (docs/control.md, "Identification")
+    approach_speed_m_s: 0.3        # chosen: stops within ~0.15 m at 0.5 m/s^2 plus 0.4 s of delay, inside the view
+    approach_time_constant_s: 1.2  # chosen: the setpoint slows from 0.36 m out
+    min_gain_factor: 0.75          # measured (field/default seed 1000): 0.5 left offsets the centring never removed
+    excitation: true               # measured (docs/control.md): the climb's commands are too small to identify the gain
+    excitation_command: 0.05       # chosen: 0.6 deg on the nominal drone, 2 deg at 40 deg/unit (moves ~3 cm)
+    excitation_step_s: 0.5         # chosen: longer than the 0.45 s of the slowest loop delay
+    excitation_steps: 4            # roll +, roll -, pitch +, pitch -: each axis comes back to rest
+    excitation_settle_s: 0.5       # chosen: the last step's response seen before the fit
   failsafe:
     marker_lost_s: 0.5
     hold_s: 1.0
+    hold_mode: steer               # measured (docs/control.md, "Identification"): the own hover drifts with gusts
+    hold_climb_m: 0.2              # chosen: +15 % of view at 1.3 m, before REACQUIRE's 0.5 m
+    search_radius_m: 0.4           # chosen: the view at 1.8 m is +-0.65 m: neighbouring looks overlap
+    search_dwell_s: 1.2            # chosen: 0.4 m at the approach's 0.3 m/s, and a look
     reacquire_climb_m: 0.5
     reacquire_max_height_m: 2.5
     reacquire_timeout_s: 6.0
@@ -191,12 +234,12 @@ control:
     confirm_margin_m: 0.05         # measured (docs/control.md): 0 (two readings below the cut) 1.69 cm predictive, 0.05 1.63, 0.1 1.60; 0.1 lets a 5 cm glitch cut at 0.22 m
     ground_effect_height_m: 0.3    # chosen: the zone the last readings must all lie in (paper 4.4: 20 cm)
     ground_effect_window_s: 0.2
-    max_descent_speed_m_s: 1.0     # chosen: the nominal drone's 0.86 m/s per unit gaz plus margin
+    max_descent_speed_m_s: 1.0     # chosen: control_vz_max 0.7 m/s plus margin
     vision_margin_m: 0.1           # chosen: vision's height error at 0.3 m is a few cm
     fall_speed_m_s: 1.2            # chosen: faster than any commanded descent
     fall_drop_m: 0.3               # chosen: twice the cut height: a cut at 15 cm drops 15 cm
     crash_height_m: 0.4            # chosen: "landed" reported this high is no landing
-    disobey_s: 1.0                 # chosen: the vertical lag (0.2 s) and dead time (0.2 s) with margin
+    disobey_s: 1.0                 # chosen: the vertical lag is 0.71 s
     disobey_m: 0.3                 # chosen: an overshoot of the 1.3 m climb is ~8 cm
     disobey_gaz: 0.1
     land_follow_s: 1.5             # chosen: the firmware answers a LAND within a few navdata
@@ -228,7 +271,7 @@ control:
     xy_p: 0.95                     # MPC_XY_P
     xy_vel_p: 1.8                  # MPC_XY_VEL_P_ACC
     xy_vel_max_m_s: 5.0            # MPC_XY_CRUISE
-    drone: {tilt_max_rad: 0.4712, vz_max_m_s: 0.86, gravity_m_s2: 9.81}  # nominal drone: tilt and climb per unit command (sim.dynamics)
+    drone: {tilt_max_rad: 0.2094, vz_max_m_s: 0.7, gravity_m_s2: 9.81}  # protocol: euler_angle_max, control_vz_max defaults
   ardupilot:                       # ArduCopter LAND mode with PLND (mode.cpp, AC_PrecLand.cpp)
     land_speed_m_s: 0.5            # LAND_SPEED 50 cm/s
     xy_dist_max_m: 2.5             # PLND_XY_DIST_MAX
@@ -242,7 +285,7 @@ control:
     pos_p: 1.0                     # PSC_POSXY_P
     vel_p: 2.0                     # PSC_VELXY_P (Copter 4.x)
     vel_max_m_s: 10.0              # WPNAV_SPEED 1000 cm/s: no limit at these offsets
-    drone: {tilt_max_rad: 0.4712, vz_max_m_s: 0.86, gravity_m_s2: 9.81}  # nominal drone: tilt and climb per unit command (sim.dynamics)
+    drone: {tilt_max_rad: 0.2094, vz_max_m_s: 0.7, gravity_m_s2: 9.81}  # protocol: euler_angle_max, control_vz_max defaults
   velocity_bias:                   # ours: the optical flow's bias (a few cm/s) learnt against vision
     enabled: true
     window_s: 0.5

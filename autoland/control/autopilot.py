@@ -1,9 +1,10 @@
 """The autolanding state machine: the paper's Figures 8-9, clock-injected.
 
-    IDLE -> TAKEOFF -> CLIMB -> APPROACH -> ACQUIRE -> CENTRE <-> ALIGN
-                                                        |  ^
-                                                        v  | re-centre
-                                                      DESCEND -> TOUCHDOWN -> LANDED
+    IDLE -> TAKEOFF -> CLIMB -> EXCITE -> APPROACH -> ACQUIRE -> CENTRE <-> ALIGN
+                                                                  |  ^
+                                                                  v  | re-centre
+                                                                DESCEND -> TOUCHDOWN -> LANDED
+    EXCITE: small tilt steps that identify the drone (our strategies; docs/control.md)
     failsafes: HOLD -> REACQUIRE (marker lost, retried), LAND_HERE (battery, abort, timeout,
     retries exhausted), LINK_LOST (no navdata: land), EMERGENCY (second abort), LOST_CONTROL
     (the drone fell, went into an emergency not ordered, or stopped obeying: land, report it)
@@ -33,11 +34,27 @@ from autoland.control.perception import Percept, Perception
 from autoland.control.pid import Pid
 from autoland.control.states import AIRBORNE, State
 from autoland.control.strategies import make_strategy
+from autoland.estimation.identification import FlightIdentifier, Identification
 from autoland.estimation.kalman import LandingEstimator
 from autoland.types import FlightAction, MarkerFix, NavSample, PilotCommand
+from autoland.vision.camera import CameraModel
 
 if TYPE_CHECKING:
     from autoland.params import AutolandConfig
+
+
+# States in which the identifier refits every update_period_s (and once more when the flight ends).
+_IDENTIFY_IN = frozenset({State.CLIMB, State.APPROACH, State.ACQUIRE, State.CENTRE, State.ALIGN, State.DESCEND,
+                          State.HOLD, State.REACQUIRE})
+
+
+def _identifier(config: AutolandConfig) -> FlightIdentifier:
+    matrix = CameraModel.from_params(config.camera).camera_matrix
+    return FlightIdentifier(
+        config.estimator.identification, dead_time_s=config.control.command_delay_s,
+        video_delay_s=config.estimator.video_delay_s, navdata_delay_s=config.estimator.navdata_delay_s,
+        camera_intrinsics=(float(matrix[0, 0]), float(matrix[1, 1]), float(matrix[0, 2]), float(matrix[1, 2])),
+    )
 
 
 class Autopilot:
@@ -56,7 +73,15 @@ class Autopilot:
         self.perception = Perception(config, estimator, traits.prediction_horizon_s)
         self.descent = DescentController(config.control, self.strategy)
 
-        self.approach = ApproachController(config.control.approach, traits.approach_limit)
+        adaptation = config.control.adaptation
+        if adaptation.enabled and traits.adapts_to_drone:
+            nominal = config.estimator.identification.nominal  # the speed per unit demand of the nominal drone
+            self.approach = ApproachController(
+                config.control.approach, traits.approach_limit, adaptation.approach_velocity_gain,
+                adaptation.approach_speed_m_s, adaptation.approach_time_constant_s,
+                nominal.velocity_gain_m_s * math.sin(nominal.tilt_gain_rad))
+        else:
+            self.approach = ApproachController(config.control.approach, traits.approach_limit)
         self._yaw_pid = Pid(traits.yaw_gains, angle=True)  # eq. 26
 
         self._p: Percept = self.perception.sense(0.0)  # this tick's knowledge
@@ -69,6 +94,8 @@ class Autopilot:
         self._climb_since_ok: float | None = None
         self._cut_used = False
         self._climb_target_m = config.control.climb_height_m
+        self._hold_target_m = config.control.climb_height_m
+        self._excited = False
         self._hold_xy = np.zeros(2)
         self._started_s: float | None = None
         self._touchdown: tuple[float, float | None, float] | None = None  # (t_s, error_m, yaw_error_rad)
@@ -79,17 +106,26 @@ class Autopilot:
         self.operator = Operator(config.control.operator)
         self.reset_attempts = 0  # emergency resets ordered after the motor cut
         self._machine = StateMachine(self._specs(), State.IDLE)
+        self.identifier = _identifier(config)
+        self._identified_at_s: float | None = None
+        self.command_scale = 1.0  # horizontal demand -> PCMD: nominal / identified tilt gain (adaptation)
+        # The identified video delay for the station to date frames with (None: the configured one).
+        self.video_delay_s: float | None = None
+        self._identified_final = False
 
     # ------------------------------------------------------------------ inputs
 
     def on_navdata(self, sample: NavSample) -> None:
         self.perception.on_navdata(sample)
         self.limits.on_navdata(sample)
+        self.identifier.on_navdata(sample)
 
     def on_frame(self, t_capture_s: float, fix: MarkerFix | None) -> None:
         """Every processed frame, so that "marker unseen" is known as well as "seen"."""
         self.perception.on_frame(fix)
         self.limits.on_frame(t_capture_s)
+        if fix is not None:
+            self.identifier.on_fix(fix)
 
     def request_abort(self, now_s: float) -> None:
         """Ctrl-C: land where it is; a second request cuts the motors."""
@@ -100,6 +136,11 @@ class Autopilot:
         return self.operator.command(command, now_s, self._machine.state)
 
     # ----------------------------------------------------------------- outputs
+
+    @property
+    def identification(self) -> Identification:
+        """The drone as identified so far (configured values where not identified)."""
+        return self.identifier.result
 
     @property
     def transitions(self) -> list[Transition]:
@@ -144,9 +185,49 @@ class Autopilot:
         action, command = held if held is not None else self._machine.step(now_s, self._failsafe_guard)
         assert self._machine.state is not None
         self.failsafes.watch.sent(now_s, action, command)
+        self._identify(now_s, command)
         p = self._p
         return ControlOutput(action, command, self._machine.state, p.height_m, self._error_m(), p.marker_seen,
                              p.yaw_error_rad)
+
+    def _identify(self, now_s: float, command: PilotCommand) -> None:
+        """Feed the identifier what was sent; fit every update_period_s in flight, and at the end."""
+        identifier = self.identifier
+        identifier.on_command(now_s, command)
+        if not identifier.params.enabled:
+            return
+        state = self._machine.state
+        due = self._identified_at_s is None or now_s - self._identified_at_s >= identifier.params.update_period_s
+        final = state is State.DONE and not self._identified_final
+        if (due and state in _IDENTIFY_IN) or final:
+            self._adapt(identifier.update(now_s))
+            self._identified_at_s = now_s
+            self._identified_final = final
+
+    def _adapt(self, identification: Identification) -> None:
+        """Our strategies on the identified drone (control.adaptation; docs/control.md)."""
+        adaptation = self.control.adaptation
+        if not (adaptation.enabled and self.strategy.traits.adapts_to_drone):
+            return
+        nominal = self.config.estimator.identification.nominal
+        low, high = adaptation.command_scale_range
+        self.command_scale = min(high, max(low, nominal.tilt_gain_rad / identification.tilt_gain_rad.value))
+        # Configured values where not identified: those differences are then zero.
+        extra = (identification.dead_time_s.value - self.control.command_delay_s
+                 + identification.tilt_time_constant_s.value - nominal.tilt_time_constant_s)
+        extra = min(adaptation.max_extra_delay_s, max(-self.control.command_delay_s, extra))
+        model = None
+        configured_model = self.control.predictive.velocity_model
+        if len(configured_model) == 2:
+            low, high = adaptation.velocity_gain_ratio_range
+            ratio = identification.velocity_gain_m_s.value / nominal.velocity_gain_m_s
+            tau_v = identification.velocity_time_constant_s.value
+            model = (configured_model[0] * min(high, max(low, ratio)),
+                     tau_v if identification.velocity_time_constant_s.identified else configured_model[1])
+        self.strategy.adapt(extra, model, self.control.command_delay_s + nominal.tilt_time_constant_s)
+        self.perception.extend_prediction(extra)
+        if identification.video_delay_s.identified and self.identifier.params.apply_video_delay:
+            self.video_delay_s = identification.video_delay_s.value
 
     # ------------------------------------------------------------- knowledge
 
@@ -173,6 +254,7 @@ class Autopilot:
     # ------------------------------------------------------------- commands
 
     def _command(self, demand_g: np.ndarray, climb: float = 0.0, yaw_rate_ccw: float = 0.0) -> PilotCommand:
+        demand_g = demand_g * self.command_scale
         if not finite_demand(demand_g, climb, yaw_rate_ccw, self._p.yaw_rad):
             self.nonfinite_demands += 1
         return pilot_command(demand_g, climb, yaw_rate_ccw, self._p.yaw_rad)
@@ -234,6 +316,7 @@ class Autopilot:
                 lambda now: land_here("takeoff_failed", f"not flying after {ph.takeoff_timeout_s:g} s"),
             ),
             State.CLIMB: StateSpec(self._enter_climb, self._step_climb, ph.climb_timeout_s, self._climb_timeout),
+            State.EXCITE: StateSpec(self._enter_excite, self._step_excite),
             State.APPROACH: StateSpec(
                 self._enter_approach, self._step_approach, ph.approach_timeout_s,
                 lambda now: Go(State.REACQUIRE, f"approach timeout ({ph.approach_timeout_s:g} s) without the marker"),
@@ -258,7 +341,7 @@ class Autopilot:
                 self._landed_timeout,
             ),
             State.HOLD: StateSpec(
-                none, self._step_hold, fs.hold_s,
+                self._enter_hold, self._step_hold, fs.hold_s,
                 lambda now: Go(State.REACQUIRE, f"marker not back after {fs.hold_s:g} s"),
             ),
             State.REACQUIRE: StateSpec(
@@ -340,9 +423,44 @@ class Autopilot:
         return self._after_climb(f"climb timeout at {self._height():.2f} m")
 
     def _after_climb(self, reason: str) -> Go:
+        adaptation = self.control.adaptation
+        if (adaptation.enabled and adaptation.excitation and self.strategy.traits.adapts_to_drone
+                and self.identifier.params.enabled and not self._excited):
+            self._excited = True
+            return Go(State.EXCITE, f"{reason}; identifying the drone")
         if self._p.acquired:
             return Go(State.ACQUIRE, f"{reason}; marker already in view")
         return Go(State.APPROACH, f"{reason}; flying to the guessed marker position")
+
+    def _enter_excite(self, now_s: float) -> FlightAction:
+        self.approach.reset()
+        return FlightAction.NONE
+
+    def _step_excite(self, now_s: float) -> PilotCommand | Go:
+        """Steps of +-excitation_command on roll, then pitch (drone frame), holding the height."""
+        a = self.control.adaptation
+        t = self.time_in_state(now_s)
+        step = int(t // a.excitation_step_s)
+        if step >= a.excitation_steps and t >= a.excitation_steps * a.excitation_step_s + a.excitation_settle_s:
+            self._adapt(self.identifier.update(now_s))
+            self._identified_at_s = now_s
+            return self._after_climb(f"identified: {self.identification.summary_line()}")
+        _, climb = self.approach.update(now_s, *self._approach_inputs(self.control.climb_height_m))
+        roll = pitch = 0.0
+        if step < a.excitation_steps:
+            sign = 1.0 if step % 2 == 0 else -1.0
+            if (step // 2) % 2 == 0:
+                roll = sign * a.excitation_command
+            else:
+                pitch = sign * a.excitation_command
+        # In the drone's own axes (PCMD), scaled as any demand of ours is.
+        return PilotCommand(hover=False, roll=roll * self.command_scale, pitch=pitch * self.command_scale,
+                            gaz=max(-1.0, min(1.0, climb)))
+
+    def _approach_inputs(self, target_z: float):
+        xy, velocity, _ = self._p.view(self._blind())
+        assert xy is not None
+        return xy, velocity, self._height(), self._p.vz_m_s, self._hold_xy, target_z
 
     def _enter_approach(self, now_s: float) -> FlightAction:
         if self._started_s is None:
@@ -495,9 +613,18 @@ class Autopilot:
             return self.failsafes.finish(self._result(), "motors off" + (", emergency reset" if self._cut_used else ""))
         return PilotCommand.hovering()
 
+    def _enter_hold(self, now_s: float) -> FlightAction:
+        self.approach.reset()
+        height = self._p.height_m or self.control.climb_height_m
+        self._hold_target_m = min(self.failsafe.reacquire_max_height_m, height + self.failsafe.hold_climb_m)
+        return FlightAction.NONE
+
     def _step_hold(self, now_s: float) -> PilotCommand | Go:
         if self._p.acquired:
             return Go(self._resume_state, "marker back in view")
+        steer = self.failsafe.hold_mode == "steer" and self.strategy.traits.adapts_to_drone  # baselines: as before
+        if steer and self._p.height_m is not None and self._error_m() is not None:
+            return self._approach_command(now_s, np.zeros(2), self._hold_target_m)
         return PilotCommand.hovering()
 
     def _enter_reacquire(self, now_s: float) -> FlightAction:
@@ -513,7 +640,19 @@ class Autopilot:
             return self.failsafes.land_here("marker_lost", reason)
         if self._p.acquired:
             return Go(State.ACQUIRE, f"marker reacquired at {self._height():.2f} m (retry {self._retries})")
-        return self._approach_command(now_s, np.zeros(2), self._climb_target_m)
+        return self._approach_command(now_s, self._search_target(now_s), self._climb_target_m)
+
+    def _search_target(self, now_s: float) -> np.ndarray:
+        """Where REACQUIRE looks: the estimate first, then around it (failsafe.search_radius_m)."""
+        fs = self.failsafe
+        if fs.search_radius_m <= 0.0 or not self.strategy.traits.adapts_to_drone:
+            return np.zeros(2)
+        slot = int(self.time_in_state(now_s) // fs.search_dwell_s)
+        if slot == 0:
+            return np.zeros(2)
+        radius = fs.search_radius_m * max(1, self._retries)
+        side = (slot - 1) % 4
+        return radius * np.array([(1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0)][side])
 
     def _step_land_here(self, now_s: float) -> PilotCommand | Go:
         if self._p.nav is not None and self._p.nav.landed:

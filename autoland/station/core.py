@@ -4,9 +4,10 @@
 runtime and the replay runtime decide *when* things happen and call it; it decides *what*:
 
 - navdata: a parsed packet becomes a NavSample (station.inputs), remembered as a vision hint;
-- video: a frame's capture time is its receive time minus the configured video delay (the one
-  place it is computed), vision gets the attitude of the newest navdata received before the
-  frame itself, and the fix carries the frame's receive time;
+- video: a frame's capture time is its receive time minus the video delay (the one place it is
+  computed): the configured one until the autopilot has identified the drone's (control.adaptation);
+  vision gets the attitude of the newest navdata received before the frame itself, and the fix
+  carries the frame's receive time;
 - the hand-over: navdata before vision results, then `step`;
 - the action table: which DroneLink call performs an autopilot action.
 """
@@ -69,6 +70,10 @@ class StationCore:
         self.navdata_delay_s = config.estimator.navdata_delay_s
         self.video_delay_s = config.estimator.video_delay_s
         self._received: deque[NavSample] = deque(maxlen=_HINT_CANDIDATES)
+        # Called with (now_s, Identification) after every step that refitted the drone (the recorder's
+        # /identification channel, the status line); the runtime or the CLI adds them.
+        self.identification_listeners: list[Callable[[float, Any], None]] = []
+        self._identification_updates = 0
 
     # -- inputs -------------------------------------------------------------------------------
 
@@ -114,4 +119,13 @@ class StationCore:
 
     def step(self, now_s: float) -> Any:
         """The autopilot's output for `now_s` (its command and action)."""
-        return self.autopilot.step(now_s)
+        out = self.autopilot.step(now_s)
+        identifier = getattr(self.autopilot, "identifier", None)
+        if identifier is not None and identifier.updates != self._identification_updates:
+            self._identification_updates = identifier.updates
+            for listener in self.identification_listeners:
+                listener(now_s, identifier.result)
+            identified_delay = getattr(self.autopilot, "video_delay_s", None)
+            if identified_delay is not None:
+                self.video_delay_s = identified_delay  # frames from now on dated by the identified delay
+        return out
