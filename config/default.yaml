@@ -271,7 +271,7 @@ control:
     xy_p: 0.95                     # MPC_XY_P
     xy_vel_p: 1.8                  # MPC_XY_VEL_P_ACC
     xy_vel_max_m_s: 5.0            # MPC_XY_CRUISE
-    drone: {tilt_max_rad: 0.2094, vz_max_m_s: 0.7, gravity_m_s2: 9.81}  # protocol: euler_angle_max, control_vz_max defaults
+    drone: {tilt_max_rad: 0.4712, vz_max_m_s: 0.86, gravity_m_s2: 9.81}  # the real drone: tilt and climb per unit command (sim.dynamics defaults)
   ardupilot:                       # ArduCopter LAND mode with PLND (mode.cpp, AC_PrecLand.cpp)
     land_speed_m_s: 0.5            # LAND_SPEED 50 cm/s
     xy_dist_max_m: 2.5             # PLND_XY_DIST_MAX
@@ -285,7 +285,7 @@ control:
     pos_p: 1.0                     # PSC_POSXY_P
     vel_p: 2.0                     # PSC_VELXY_P (Copter 4.x)
     vel_max_m_s: 10.0              # WPNAV_SPEED 1000 cm/s: no limit at these offsets
-    drone: {tilt_max_rad: 0.2094, vz_max_m_s: 0.7, gravity_m_s2: 9.81}  # protocol: euler_angle_max, control_vz_max defaults
+    drone: {tilt_max_rad: 0.4712, vz_max_m_s: 0.86, gravity_m_s2: 9.81}  # the real drone: tilt and climb per unit command (sim.dynamics defaults)
   velocity_bias:                   # ours: the optical flow's bias (a few cm/s) learnt against vision
     enabled: true
     window_s: 0.5

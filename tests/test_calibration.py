@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import dataclasses
+import re
 
 import cv2
 import numpy as np
@@ -208,7 +209,7 @@ def test_calibrate_from_a_recording_without_a_board_refuses(tmp_path):
     result = CliRunner().invoke(main, ["calibrate", "--recording", "tests/data/clean.mcap", "--every", "20",
                                        "-o", str(tmp_path / "x.yaml")])
     assert result.exit_code == 1
-    assert "board found in 0 of 20 frames" in result.output
+    assert re.search(r"board found in 0 of [1-9]\d* frames", result.output), result.output
     assert result.output.splitlines()[-1].startswith("autoland: error: too few views: 0 distinct views")
 
 

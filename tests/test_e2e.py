@@ -90,7 +90,9 @@ def test_flight_over_loopback_matches_the_world():
             assert server.truth.position_g_m[1] >= 0.1, "PCMD moved the drone forward"
             fast = [(reported, true) for _, _, reported, true in samples if true > 0.2]
             assert fast, "it picked up speed"
-            assert all(abs(reported - true) < 0.15 for reported, true in fast), "optical flow reads the world's speed"
+            # The real drone's optical flow reads low (sim.sensors.flow_scale, with its per-flight spread).
+            scale = CONFIG.sim.sensors.flow_scale
+            assert all(abs(reported - scale * true) < 0.15 for reported, true in fast), "optical flow reads the speed"
             seen = [distance for distance, detected, _, _ in samples if detected]
             assert seen and min(seen) < 0.35, "over the marker the bottom camera shows it"
             assert max(seen) < 0.6, "and only near it"

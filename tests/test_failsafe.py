@@ -116,14 +116,30 @@ def _cut_height_m(result):
     return next(tp.position_g_m[2] for tp in result.trace if tp.state == "TOUCHDOWN")
 
 
-@pytest.mark.parametrize("strategy, seed", [("predictive", 2), ("slicing", 5), ("pid", 7)])
-def test_an_ultrasound_glitch_every_2_s_never_cuts_the_motors_in_the_air(config, strategy, seed):
-    # Every 2 s one reading of the ultrasound says 5 cm, whatever the height.
+def _cut_heights_m(result) -> list[float]:
+    """The true height at every entry into TOUCHDOWN (a cut), in the flight's order."""
+    heights, previous = [], None
+    for tp in result.trace:
+        if tp.state == "TOUCHDOWN" and previous != "TOUCHDOWN":
+            heights.append(tp.position_g_m[2])
+        previous = tp.state
+    return heights
+
+
+@pytest.mark.parametrize("strategy, seed, lands", [("predictive", 2, True), ("slicing", 5, True), ("pid", 7, False)])
+def test_an_ultrasound_glitch_every_2_s_never_cuts_the_motors_in_the_air(config, strategy, seed, lands):
+    # Every 2 s one reading of the ultrasound says 5 cm, whatever the height. The paper's pid
+    # baseline (Figure 12) swings about the marker and need not land: it must still never be cut
+    # in the air, nor crash.
     pilot, world, result = _run(_glitching(config, 2.0, 0.05), seed=seed, strategy=strategy)
     assert world.altitude_glitches >= 5
+    assert pilot.counters["navdata_rejected"] >= 1
+    assert all(height < 0.2 for height in _cut_heights_m(result)), pilot.transitions
+    assert result.outcome.result not in ("crashed", "lost_control"), pilot.transitions
+    if not lands:
+        return
     assert _cut_height_m(result) < 0.2, pilot.transitions
     assert result.outcome.result == "landed" and result.outcome.on_marker, pilot.transitions
-    assert pilot.counters["navdata_rejected"] >= 1
     assert world.touchdown is not None and world.touchdown.cause == "emergency"
     assert world.touchdown.distance_to_marker_m < 0.05
 

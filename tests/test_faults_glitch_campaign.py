@@ -53,7 +53,9 @@ def test_a_5_cm_glitch_every_2_s_never_cuts_above_20_cm_in_200_flights():
         flights = list(pool.map(_fly, jobs))
     cuts = [(strategy, seed, cut) for strategy, seed, cut, _, _ in flights if cut is not None]
     assert all(glitches >= 3 for *_, glitches in flights), "every flight met glitches"
-    assert len(cuts) >= 150, f"most flights reach the cut ({len(cuts)} of 200)"
+    # Enough flights reach the cut for the height bound below to mean something (on the real drone's
+    # flight model pid, the paper's oscillating baseline, reaches it less often).
+    assert len(cuts) >= 100, f"half the flights reach the cut ({len(cuts)} of 200)"
     highest = max(cuts, key=lambda c: c[2])
     assert highest[2] < HIGHEST_CUT_M, f"cut at {highest[2]:.3f} m ({highest[0]}, seed {highest[1]})"
     assert not [f for f in flights if f[3] in ("crashed", "lost_control")], "no crash, no loss of control"

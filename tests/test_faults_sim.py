@@ -94,10 +94,15 @@ class Client:
         self.nav.sendto(b"\x01\x00\x00\x00", ("127.0.0.1", self.ports["navdata"]))
 
     def receive(self, timeout_s: float, wake: bool = True):
-        """(receive time, Navdata) of every datagram for `timeout_s`, waking the drone when silent."""
+        """(receive time, Navdata) of every datagram for `timeout_s`, waking the drone when silent and
+        keeping its link up (a COMWDG every 0.5 s: a silent controller has its drone land)."""
         got = []
         deadline = time.monotonic() + timeout_s
+        next_keepalive = time.monotonic()
         while time.monotonic() < deadline:
+            if wake and time.monotonic() >= next_keepalive:
+                self.send(at.comwdg())
+                next_keepalive = time.monotonic() + 0.5
             try:
                 data, _ = self.nav.recvfrom(65536)
                 got.append((time.monotonic(), parse_navdata(data)))

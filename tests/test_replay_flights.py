@@ -236,8 +236,8 @@ def test_the_real_time_station_flies_unchanged_on_a_replay_drone():
         station.run(max_s=60.0)
     recorded = [v["state"] for _, v in recording.values("transition")]
     replayed = [tr.state for tr in station.autopilot.transitions]
-    # Without video the marker is never seen, so it follows the recording up to the approach.
-    assert replayed[:4] == recorded[:4] == ["IDLE", "TAKEOFF", "CLIMB", "APPROACH"]
+    # Without video the marker is never seen, so it follows the recording up to the excitation steps.
+    assert replayed[:4] == recorded[:4] == ["IDLE", "TAKEOFF", "CLIMB", "EXCITE"]
     received = [c.name for c in drone.commands]
     assert "takeoff" in received and received.count("pilot") > 20
     comparison = drone.compare_commands()  # at 3x its steps fall elsewhere: only the actions line up

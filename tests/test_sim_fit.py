@@ -193,18 +193,19 @@ def test_cli_refuses_without_data_and_names_a_bad_file(tmp_path):
 
 
 def test_a_recorded_simulated_landing_is_fitted_back_to_the_drone_it_flew():
-    """tests/data/clean.mcap was flown by the simulated drone of its recorded config, whose model had
-    tilt = pcmd x euler_angle_max, lag tilt_time_constant_s, the command delay alone as dead time."""
+    """tests/data/clean.mcap was flown by the simulated drone of its recorded config: fitted with the
+    recording's own assumptions (its flow scale, its link delay), its flight model comes back."""
     data, recorded = read_recording_flight_and_config(DATA / "clean.mcap")
     sim = recorded["sim"]
-    result = identify(data, assumptions_from(load_config().sim))
+    dynamics = sim["dynamics"]
+    result = identify(data, assumptions_from(load_config(base=recorded).sim))
     found = result.identified()
-    assert found["tilt_gain_rad"].value == pytest.approx(sim["euler_angle_max_rad"], rel=0.05)
-    assert found["tilt_time_constant_s"].value == pytest.approx(sim["dynamics"]["tilt_time_constant_s"], rel=0.10)
-    assert found["dead_time_s"].value == pytest.approx(sim["scenario"]["command_delay_s"], rel=0.10)
+    assert found["tilt_gain_rad"].value == pytest.approx(dynamics["tilt_gain_rad_per_unit"], rel=0.05)
+    assert found["tilt_time_constant_s"].value == pytest.approx(dynamics["tilt_time_constant_s"], rel=0.10)
+    dead_time_s = sim["scenario"]["command_delay_s"] + dynamics["command_dead_time_s"]  # link + firmware
+    assert found["dead_time_s"].value == pytest.approx(dead_time_s, rel=0.10)
     assert found["yaw_rate_rad_s"].value == pytest.approx(sim["control_yaw_rad_s"], rel=0.05)
-    assert found["velocity_time_constant_s"].value == pytest.approx(
-        sim["dynamics"]["velocity_time_constant_s"], rel=0.10)
+    assert found["velocity_time_constant_s"].value == pytest.approx(dynamics["velocity_time_constant_s"], rel=0.10)
 
 
 def test_recording_gives_the_pcmds_sent_and_the_navdata():

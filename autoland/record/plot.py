@@ -237,7 +237,7 @@ STATE_COLORS: dict[str, str] = {
     "IDLE": "#c7c7c7", "DRY_RUN": "#dbdb8d", "TAKEOFF": "#ff7f0e", "CLIMB": "#ffbb78", "APPROACH": "#1f77b4",
     "ACQUIRE": "#aec7e8", "CENTRE": "#2ca02c", "ALIGN": "#98df8a", "DESCEND": "#9467bd", "TOUCHDOWN": "#e377c2",
     "LANDED": "#17becf", "HOLD": "#bcbd22", "REACQUIRE": "#8c564b", "LAND_HERE": "#ff9896", "LINK_LOST": "#d62728",
-    "EMERGENCY": "#f7b6d2", "LOST_CONTROL": "#c49c94", "DONE": "#7f7f7f",
+    "EMERGENCY": "#f7b6d2", "LOST_CONTROL": "#c49c94", "DONE": "#7f7f7f", "EXCITE": "#c5b0d5",
 }
 _UNKNOWN_STATE_COLOR = "#9edae5"  # a state this version does not know (a newer recording)
 TOP_VIEW_MARKER_SIDES = 2.5  # the top view spans this many marker sides around the marker (more if it landed off)
