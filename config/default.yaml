@@ -37,7 +37,7 @@ vision:
   corner_refinement_max_iterations: 30  # OpenCV default (measured: 10-100 alike)
   corner_refinement_min_accuracy: 0.1   # OpenCV default (measured: 0.01-0.5 alike)
   subpix_min_cell_px: 4.0          # measured on ChArUco photos: subpix below 4-px cells tilts the pose (docs/vision.md)
-  use_attitude_hint: true          # issue 4: planar ambiguity resolved by navdata roll/pitch
+  use_attitude_hint: true          # chosen: planar ambiguity resolved by navdata roll/pitch (docs/vision.md)
   attitude_hint_margin_rad: 0.0087 # 0.5 deg: below the navdata attitude's own error, keep the solver's choice
   position_tilt: imu               # docs/vision.md: lateral error 3-4x lower than the solver's tilt
   max_reprojection_error_px: 3.0   # chosen: true detections reproject under 1 px (bench)
@@ -58,7 +58,7 @@ estimator:
   video_delay_s: 0.1               # protocol, section 3 (tum_ardrone: 75-120 ms)
   navdata_delay_s: 0.04            # protocol, section 3 (tum_ardrone: 40-70 ms)
   command_delay_s: 0.1             # protocol, section 3 (tum_ardrone: control effect 100-120 ms)
-  delay_compensation: true         # issue 4: late measurements fused at their capture time
+  delay_compensation: true         # chosen: late measurements fused at their capture time (docs/vision.md)
   history_s: 1.0                   # chosen: 10x the video delay
   history_max_entries: 1024        # chosen: 1 s of 200 Hz navdata plus 30 fps fixes, bounded
   gate_chi2_navdata: 18.47         # chi-square 99.9 %, 4 dof
@@ -220,7 +220,7 @@ control:
     reacquire_max_height_m: 2.5
     reacquire_timeout_s: 6.0
     max_retries: 2
-    link_lost_s: 0.5               # issue 5: no navdata for 0.5 s
+    link_lost_s: 0.5               # chosen: no navdata for 0.5 s (docs/control.md, failure table)
     link_lost_timeout_s: 5.0       # the drone's own com watchdog lands it after 2 s (protocol, section 1)
     battery_land_pct: 15.0         # below this: land where it is
     emergency_s: 1.0
@@ -258,10 +258,10 @@ control:
     nudge_command: 0.1             # chosen: 10 % of the maxima, ~0.4 m/s after 1 s (docs/simulator.md model)
     nudge_s: 0.3                   # chosen: one key press moves a few cm
   outcome:                         # "on the marker", for fly (its estimate) and trials (the truth) alike
-    on_marker_error_m: 0.05        # issue 7: landed on the marker with final error <= 5 cm ...
+    on_marker_error_m: 0.05        # chosen: landed on the marker with final error <= 5 cm ...
     on_marker_yaw_deg: 5.0         # ... and yaw error <= 5 deg
     reset_attempts: 3              # chosen: each waits phases.landed_timeout_s; 2 of ~16 loaded flights needed a 2nd
-  # Baselines beside ours (issue 7): the published precision landings, their defaults.
+  # Baselines beside ours: the published precision landings, their defaults.
   px4:                             # PX4 navigator PrecLand (precland.cpp, precland_params.c)
     hacc_rad_m: 0.2                # PLD_HACC_RAD: descend once this close on each axis ...
     hacc_dwell_s: 2.0              # ... for 2 s (precland.cpp, run_state_horizontal_approach)
@@ -329,7 +329,7 @@ sim:
     max_substep_s: 0.005           # chosen: 200 Hz, the firmware's full-navdata rate
   flight:
     takeoff_spinup_s: 1.0          # estimate: motors spin up before the AR.Drone leaves the floor
-    takeoff_height_m: 1.0          # issue 3: takeoff climbs to about 1 m
+    takeoff_height_m: 1.0          # estimate: the firmware's takeoff climbs to about 1 m
     takeoff_climb_speed_m_s: 0.6   # estimate: ~2 s from floor to 1 m
     land_descent_speed_m_s: 0.4    # estimate: the firmware's own landing
     altitude_min_m: 0.05           # SDK control:altitude_min default 50 mm (assumed, not in docs/protocol.md)
@@ -477,7 +477,7 @@ server:
     restart_downtime_s: 3.0        # ... and is silent this long (chosen; a real reboot takes longer)
 
 record:
-  enabled: true                    # issue 6: every flight is recorded unless --no-record
+  enabled: true                    # chosen: every flight is recorded unless --no-record
   directory: flights               # relative to the working directory
   queue_max_messages: 20000        # ~20 s of 200 Hz navdata + 30 fps video + derived; measured: docs/recording.md
   chunk_size_bytes: 262144         # MCAP chunk; zstd compresses per chunk
@@ -488,7 +488,7 @@ record:
   foxglove_live_backlog: 1024      # foxglove-sdk's default per-client backlog; the oldest is dropped past it
 
 trials:
-  # `autoland trials` (issue 7): seeded lock-step landings; each trial draws every value below
+  # `autoland trials`: seeded lock-step landings; each trial draws every value below
   # uniformly in its [low, high] range. docs/results.md has the figures these produce.
   strategies: [slicing, pid, predictive, px4, ardupilot]
   profiles:
@@ -539,7 +539,7 @@ trials:
       hover_brake_time_constant_s: [0.45, 0.9]  # ASU 0.38-1.15, median 0.68
       flow_scale: [0.75, 1.03]                  # TUD 0.77 / 0.85, odometry 0.57-1.03
       yaw_drift_rad_s: [-0.0035, 0.0035]        # up to 0.2 deg/s either way (TUD 0.15 deg/s)
-    harsh:                         # issue 7: the default with delays and noise doubled, plus gusts
+    harsh:                         # chosen: the default with delays and noise doubled, plus gusts
       start_distance_m: [0.95, 1.05]
       start_bearing_rad: [-0.0873, 0.0873]
       start_heading_rad: [-3.1416, 3.1416]
