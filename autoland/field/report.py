@@ -27,6 +27,11 @@ from autoland.control.outcome import OutcomeParams, on_marker_verdict
 from autoland.field.campaign import CampaignFlight
 from autoland.params import load_config
 from autoland.station.summary import percentile
+from autoland.trials.cells import cm as _cm
+from autoland.trials.cells import degrees as _deg
+from autoland.trials.cells import hertz as _hz
+from autoland.trials.cells import percent as _pct
+from autoland.trials.cells import seconds as _s
 from autoland.trials.report import PAPER_TABLE_1, aggregate_strategy
 from autoland.trials.runner import run_trials
 
@@ -245,24 +250,6 @@ def build_field_report(flights: list[CampaignFlight], criteria: OutcomeParams, *
 # ---------------------------------------------------------------------------------- Markdown
 
 
-def _cm(v):
-    return "–" if v is None else f"{100 * v:.1f} cm"
-
-
-def _s(v):
-    return "–" if v is None else f"{v:.1f} s"
-
-
-def _pct(v):
-    return "–" if v is None else f"{100 * v:.1f} %"
-
-
-def _deg(v):
-    return "–" if v is None else f"{v:.1f}°"
-
-
-def _hz(v):
-    return "–" if v is None else f"{v:.0f} Hz"
 
 
 def _count(v):

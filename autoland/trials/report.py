@@ -10,6 +10,11 @@ from __future__ import annotations
 from collections import Counter
 
 from autoland.station.summary import percentile
+from autoland.trials.cells import cm as _cm
+from autoland.trials.cells import degrees as _deg
+from autoland.trials.cells import hertz as _hz
+from autoland.trials.cells import percent as _pct
+from autoland.trials.cells import seconds as _s
 
 # Sani, Shoaran & Karimian (2019), Table 1: 20 real landings with movement slicing.
 PAPER_TABLE_1 = {
@@ -111,24 +116,6 @@ def strip_wall_times(records: list[dict]) -> list[dict]:
 # ---------------------------------------------------------------------------------- Markdown
 
 
-def _cm(v):
-    return "–" if v is None else f"{100 * v:.1f} cm"
-
-
-def _s(v):
-    return "–" if v is None else f"{v:.1f} s"
-
-
-def _pct(v):
-    return "–" if v is None else f"{100 * v:.1f} %"
-
-
-def _deg(v):
-    return "–" if v is None else f"{v:.1f}°"
-
-
-def _hz(v):
-    return "–" if v is None else f"{v:.0f} Hz"
 
 
 def markdown_table(report: dict) -> str:
