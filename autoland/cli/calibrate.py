@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from autoland.cli.output import UserFacingError
+from autoland.cli.output import UserFacingError, read_gray_image
 from autoland.config import ConfigError
 
 # OpenCV, PyAV, the link and the simulator are imported by the command when it runs, so that the
@@ -39,19 +39,6 @@ def ros_path_for(output: str) -> Path:
     path = Path(output)
     return path.with_name(f"{path.stem}_camera_info{path.suffix or '.yaml'}")
 
-
-def _read_gray(path: str):
-    import cv2
-    import numpy as np
-
-    try:
-        data = np.fromfile(path, dtype=np.uint8)
-    except OSError as exc:
-        raise UserFacingError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    image = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE) if data.size else None
-    if image is None:
-        raise UserFacingError(f"{path}: not a readable image")
-    return image
 
 
 class _Views:
@@ -162,7 +149,7 @@ def calibrate_command(images, output, ros_output, kind, squares, square_size_m, 
     views = _Views(BoardDetector(spec))
     if images:
         for path in images:
-            views.add(_read_gray(path), path)
+            views.add(read_gray_image(path), path)
     elif recording is not None:
         try:
             flight = read_recording(recording)

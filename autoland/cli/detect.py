@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 
 import click
 
-from autoland.cli.output import UserFacingError
+from autoland.cli.output import UserFacingError, read_gray_image
 from autoland.config import ConfigError, build_section, section_to_dict
 
 if TYPE_CHECKING:
@@ -84,19 +84,6 @@ def _camera_for(path: str, image, config: AutolandConfig, camera_file: str | Non
     )
     return camera.scaled_to(width, height), warning
 
-
-def _read_gray(path: str):
-    import cv2
-    import numpy as np
-
-    try:
-        data = np.fromfile(path, dtype=np.uint8)
-    except OSError as exc:
-        raise UserFacingError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    image = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE) if data.size else None
-    if image is None:
-        raise UserFacingError(f"{path}: not a readable image")
-    return image
 
 
 def detect_markers(image, camera, marker, vision, dictionary=None) -> list[dict]:
@@ -186,7 +173,7 @@ def detect_command(images, camera_file, marker_size, dictionary, as_json) -> Non
         has_landing_id = False
     loaded = []
     for path in images:  # every file readable and its calibration usable before any output
-        image = _read_gray(path)
+        image = read_gray_image(path)
         camera, warning = _camera_for(path, image, config, camera_file)
         loaded.append((path, image, camera, warning))
     results = []
