@@ -114,10 +114,13 @@ def test_values_match_booleans_and_text():
 class FakeControlPort:
     """A TCP control port answering each request (the callable given to the reader) as told."""
 
-    def __init__(self, reply: bytes, *, close_after: bool = False, answer_request: int = 1) -> None:
+    def __init__(self, reply: bytes, *, close_after: bool = False, answer_request: int = 1,
+                 hold_open_s: float = 0.6) -> None:
         self.listener = socket.create_server(("127.0.0.1", 0))
         self.address = self.listener.getsockname()
         self.reply, self.close_after, self.answer_request = reply, close_after, answer_request
+        self.hold_open_s = hold_open_s
+        self._closing = threading.Event()
         self.requests = 0
         self._wanted = threading.Event()
         self._thread = threading.Thread(target=self._serve, daemon=True)
@@ -134,9 +137,10 @@ class FakeControlPort:
             if self._wanted.wait(5.0) and self.reply:
                 conn.sendall(self.reply)
             if not self.close_after:
-                time.sleep(0.6)  # open, silent: the reader must end on its own
+                self._closing.wait(self.hold_open_s)  # open, silent: the reader must end on its own
 
     def close(self) -> None:
+        self._closing.set()
         self.listener.close()
         self._thread.join(timeout=3.0)
 
@@ -147,11 +151,15 @@ def fetch(port: FakeControlPort, timeout_s: float = 1.0, max_bytes: int = 65536)
 
 
 def test_reader_ends_at_the_nul_without_waiting():
-    port = FakeControlPort(b"general:a = 1\n\x00trailing")
+    # The other end stays open and silent for 6 s and the reader's silence limit is 5 s: a reader
+    # that missed the NUL would take 5 s; it returns long before (a wide margin for a loaded machine).
+    port = FakeControlPort(b"general:a = 1\n\x00trailing", hold_open_s=6.0)
     try:
         started = time.monotonic()
-        assert fetch(port) == "general:a = 1\n"
-        assert time.monotonic() - started < 0.15
+        text = fetch_config_file(port.address, port.request, timeout_s=10.0, retry_s=0.2, idle_s=5.0,
+                                 max_bytes=65536, clock=time.monotonic)
+        assert text == "general:a = 1\n"
+        assert time.monotonic() - started < 2.5
     finally:
         port.close()
 
