@@ -98,7 +98,7 @@ def test_a_float_written_matches_its_firmware_print(x):
     printed = format_float(x)
     assert values_match(repr(x), printed)
     assert float(printed) == pytest.approx(float32(x), rel=1e-6, abs=1e-30)
-    assert not values_match(repr(x), format_float(x * 1.001 + 1e-3))
+    assert not values_match(repr(x), format_float(x + max(abs(x) * 1e-3, 1e-3)))  # 0.1 % off: a mismatch
 
 
 def test_values_match_booleans_and_text():
