@@ -64,7 +64,7 @@ class SimBoardParams:
 
 # (distance along the optical axis as a multiple of the distance at which the board fills 3/4 of
 #  the image, tilt about x_C deg, tilt about y_C deg, turn about z_C deg, offset x, y of the board
-#  centre as a fraction of the distance): a calibration session's spread, the whole board in view.
+#  centre as a fraction of the distance): the spread of a calibration's views, the whole board in view.
 BOARD_POSES: tuple[tuple[float, float, float, float, float, float], ...] = (
     (1.1, 0.0, 0.0, 0.0, 0.0, 0.0),
     (1.2, 25.0, 0.0, 5.0, 0.0, 0.03),
