@@ -13,6 +13,7 @@ import click
 
 from autoland.cli import fly as fly_cli
 from autoland.cli.output import UserFacingError, write_output
+from autoland.cli.trials import load_trials_config
 from autoland.config import ConfigError
 
 # The runtime stack (OpenCV, the simulator, the trials) is imported by each command when it runs,
@@ -210,15 +211,9 @@ def field_report(campaign, config_path, predict_trials, seed, profile, workers, 
         predict,
         variant_label,
     )
-    from autoland.params import load_config
     from autoland.trials.progress import Progress
 
-    try:
-        config = load_config(config_path)
-    except ConfigError as exc:
-        raise UserFacingError(str(exc)) from None
-    if profile not in config.trials.profiles:
-        raise UserFacingError(f"--profile: expected one of {', '.join(config.trials.profiles)}, got {profile!r}")
+    config = load_trials_config(config_path, profile)
     try:
         flights = read_campaign(campaign)
     except (CampaignError, MeasurementError) as exc:

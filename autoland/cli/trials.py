@@ -47,6 +47,20 @@ def _command_line() -> str | None:
     return "autoland " + " ".join(shlex.quote(a) for a in sys.argv[1:])
 
 
+def load_trials_config(config_path: str | None, profile: str):
+    """The effective config with `profile` among its trials profiles; one line naming what is wrong
+    (`autoland trials`, `tune` and `field report` take the same two options)."""
+    from autoland.params import load_config
+
+    try:
+        config = load_config(config_path)
+    except ConfigError as exc:
+        raise UserFacingError(str(exc)) from None
+    if profile not in config.trials.profiles:
+        raise UserFacingError(f"--profile: expected one of {', '.join(config.trials.profiles)}, got {profile!r}")
+    return config
+
+
 @click.command("trials")
 @click.option("--trials", "trials", type=click.IntRange(1, 1000000), default=20, show_default=True,
               help="Landings per strategy (the paper flew 20).")
@@ -73,17 +87,11 @@ def trials_command(
     trials, strategy, seed, config_path, profile, workers, scheduler, json_path, markdown_path, plot_path
 ) -> None:
     """Fly N seeded landings per strategy in simulated time; print the paper's Table 1 beside ours."""
-    from autoland.params import load_config
     from autoland.trials import report as trials_report
     from autoland.trials.progress import Progress
     from autoland.trials.runner import default_workers, known_strategies, run_trials
 
-    try:
-        config = load_config(config_path)
-    except ConfigError as exc:
-        raise UserFacingError(str(exc)) from None
-    if profile not in config.trials.profiles:
-        raise UserFacingError(f"--profile: expected one of {', '.join(config.trials.profiles)}, got {profile!r}")
+    config = load_trials_config(config_path, profile)
     known = known_strategies()
     names = (
         tuple(s.strip() for s in strategy.split(",") if s.strip()) if strategy is not None else config.trials.strategies

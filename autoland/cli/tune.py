@@ -10,7 +10,7 @@ import click
 import yaml
 
 from autoland.cli.output import UserFacingError, write_output
-from autoland.config import ConfigError
+from autoland.cli.trials import load_trials_config
 from autoland.control.params import STRATEGY_NAMES
 
 # Optuna, Dask and the runtime stack are imported by the command when it runs.
@@ -62,7 +62,6 @@ def tune_command(space_path, config_path, strategy, profile, candidates, trials,
     then time; weights in the space file); the best one and the base config are then flown on the
     held-out seeds, so over-fitting shows.
     """
-    from autoland.params import load_config
     from autoland.trials import tune as tuning
     from autoland.trials.progress import Progress
     from autoland.trials.runner import default_workers, run_trials
@@ -72,11 +71,9 @@ def tune_command(space_path, config_path, strategy, profile, candidates, trials,
         raise UserFacingError("--workers: the Dask cluster's workers run the trials with --scheduler; give one of them")
     try:
         space = load_space(space_path)
-        config = load_config(config_path)
-    except (SpaceError, ConfigError) as exc:
+    except SpaceError as exc:
         raise UserFacingError(str(exc)) from None
-    if profile not in config.trials.profiles:
-        raise UserFacingError(f"--profile: expected one of {', '.join(config.trials.profiles)}, got {profile!r}")
+    config = load_trials_config(config_path, profile)
     for path in (output_path, report_path, json_path, plot_path, storage):
         if path is not None and not Path(path).resolve().parent.is_dir():
             raise UserFacingError(f"{path}: its folder does not exist")
