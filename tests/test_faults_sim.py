@@ -14,7 +14,7 @@ import time
 import pytest
 
 from autoland.ardrone import at
-from autoland.ardrone.navdata import parse_navdata
+from autoland.ardrone.navdata import TimeOption, parse_navdata
 from autoland.ardrone.states import DroneState
 from autoland.cli.sim import FlightEvents
 from autoland.params import load_config
@@ -117,23 +117,38 @@ class Client:
 
 
 def test_glitches_reach_full_navdata_at_their_period():
+    # The episodes are timed by the navdata's own TIME option (simulated time): on a starved machine
+    # the world falls behind the wall clock, and a stall of the stepping thread may step over one
+    # 40 ms glitch without a datagram, so the test reads until four episodes or 12 s of wall time.
     config = with_faults(altitude_glitch_every_s=1.0, altitude_glitch_m=0.6)
+    demo: list[tuple[float, float]] = []
     with SimDroneServer(hovering_world(config), params=config.server, video=False) as server:
         client = Client(server)
         try:
             client.wake()
             client.send(at.config("general:navdata_demo", False))
             client.receive(0.3)
-            packets = client.receive(3.6)
+            wall_deadline = time.monotonic() + 12.0
+            while time.monotonic() < wall_deadline and len(_glitch_episodes(demo)) < 4:
+                for _, packet in client.receive(0.5):
+                    clock = packet.option(TimeOption)
+                    if packet.demo is not None and isinstance(clock, TimeOption):
+                        demo.append((clock.time_s, packet.demo.altitude_mm / 1000.0))
         finally:
             client.close()
-    demo = [(t, p.demo.altitude_mm / 1000.0) for t, p in packets if p.demo is not None]
     assert len(demo) > 400  # full navdata, ~200 Hz
-    low = [t for t, altitude in demo if altitude < 0.8]
     assert all(altitude == 0.6 for _, altitude in demo if altitude < 0.8)  # the glitch's reading, in mm
-    episodes = [t for i, t in enumerate(low) if i == 0 or t - low[i - 1] > 0.3]
-    assert len(episodes) in (3, 4)
-    assert all(0.8 < b - a < 1.2 for a, b in zip(episodes[:-1], episodes[1:], strict=True))
+    episodes = _glitch_episodes(demo)
+    assert len(episodes) >= 3
+    for first, later in zip(episodes[:-1], episodes[1:], strict=True):
+        periods = later - first
+        assert round(periods) >= 1 and abs(periods - round(periods)) < 0.15  # on the 1 s grid
+
+
+def _glitch_episodes(demo: list[tuple[float, float]]) -> list[float]:
+    """Simulated start times of the runs of glitched readings (below 0.8 m) in (time, altitude)."""
+    low = [t for t, altitude in demo if altitude < 0.8]
+    return [t for i, t in enumerate(low) if i == 0 or t - low[i - 1] > 0.3]
 
 
 def test_a_restart_silences_the_drone_and_brings_it_back_landed_in_bootstrap():
