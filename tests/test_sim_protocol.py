@@ -187,6 +187,10 @@ def test_ctrl_4_then_tcp_5559_gives_the_configuration_text(server):
         assert "control:euler_angle_max = 3.0000001e-01" in lines
         assert "control:outdoor = TRUE" in lines and "video:video_channel = 1" in lines
         assert "control:control_vz_max = 7.0000000e+02" in lines  # refused (above 2000 mm/s): unchanged
+        # The server counts a dump once its send returned, which may be just after the client read it.
+        deadline = time.monotonic() + 2.0
+        while server.stats.config_dumps_sent < 2 and time.monotonic() < deadline:
+            time.sleep(0.01)
         assert server.stats.config_dumps_sent == 2
     finally:
         client.close()
