@@ -36,7 +36,7 @@ if _UNKNOWN:
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     for item in items:
-        if item.module is not None and item.module.__name__.rpartition(".")[2] in WALL_CLOCK_MODULES:
+        if item.path.stem in WALL_CLOCK_MODULES:
             item.add_marker(pytest.mark.flaky(reruns=RERUNS_ON_THE_WALL_CLOCK, reruns_delay=1))
 
 
