@@ -87,7 +87,7 @@ estimator:
     max_delay_std_s: 0.04          # chosen: a delay known worse than this is no better than the configured one
     max_relative_std: 0.2          # chosen: the same for gains and time constants
     min_tilt_excitation_rad: 0.005 # chosen: 0.3 deg of commanded tilt, above the attitude noise
-    min_video_excitation_rad: 0.0015 # chosen: 0.09 deg rms of high-passed tilt while the marker is seen, above the 0.06 deg attitude noise
+    min_video_excitation_rad: 0.00015 # measured: image motion (rad rms) the high-passed navdata tilt explains; drawn drones of tuning seeds 1001-1020 0.00036-0.0011, attitude noise alone 0.00006
     min_velocity_excitation: 0.005 # chosen: 0.3 deg of tilt
     min_flow_excitation_m: 0.03    # chosen: 3 cm moved per window, above vision's 1 cm noise
     flow_window_s: 1.5             # chosen: the flow bias (a few cm/s) costs a few cm per window

@@ -86,9 +86,68 @@ def test_synthetic_fits_recover_the_constants(config, seed, loop_delay, gain, ta
     assert abs(tilt.estimates["tilt_gain_rad"] / gain - 1.0) < 0.05
     assert abs(tilt.estimates["tilt_time_constant_s"] / tau - 1.0) < 0.15
     assert 0.0 < tilt.stds["loop_delay_s"] < 0.02
-    fit = fit_video_delay(fix_rows, nav_rows[:, :3], p)
+    fit = fit_video_delay(fix_rows, np.column_stack([nav_rows[:, :3], np.full(nav_rows.shape[0], 1.3)]), p)
     assert not isinstance(fit, str), fit
     assert abs(fit.estimates["relative_video_delay_s"] - video) < 0.015
+
+
+def _video_flight(seed: int, relative_video_delay: float, height_m: float = 0.8):
+    """A centring drone seen from above: tilt steps (held 0.5-1.5 s, through a 0.3 s lag) and the
+    translation they drive (g sin(tilt), drag 1.7 s, integrated twice, in body axes). The marker's
+    direction in the image turns with both (tilt, translation over the height), seen
+    `relative_video_delay` after the navdata saw the tilt. Navdata at 15 Hz with jitter and
+    0.001 rad attitude noise; fixes at 30 Hz with 0.0003 rad (0.2 px) noise."""
+    rng = np.random.default_rng(seed)
+    dt = 0.002
+    t = np.arange(0.0, 12.0, dt)
+    step_index = np.searchsorted(np.cumsum(rng.uniform(0.5, 1.5, 40)), t)
+    tilt = _first_order(t, rng.uniform(-0.03, 0.03, (41, 2))[step_index], 0.3)  # (roll, pitch) FLU, rad
+    acceleration = 9.81 * np.column_stack([np.sin(tilt[:, 1]), -np.sin(tilt[:, 0])])
+    velocity = 1.7 * np.column_stack([_first_order(t, acceleration[:, c], 1.7) for c in (0, 1)])
+    position = np.cumsum(velocity, axis=0) * dt  # body axes, m
+    t_nav = np.arange(0.0, 12.0, 1.0 / 15.0) + rng.uniform(0.0, 0.01, 180)
+    nav_rows = np.column_stack([t_nav] + [np.interp(t_nav, t, tilt[:, c]) + rng.normal(0.0, 0.001, t_nav.size)
+                                          for c in (0, 1)] + [np.full(t_nav.size, height_m)])
+    t_fix = np.arange(3.0, 11.0, 1.0 / 30.0)
+    seen = t_fix - relative_video_delay
+    u = -np.interp(seen, t, tilt[:, 0]) - np.interp(seen, t, position[:, 1]) / height_m
+    v = -np.interp(seen, t, tilt[:, 1]) + np.interp(seen, t, position[:, 0]) / height_m
+    noise = rng.normal(0.0, 3e-4, (t_fix.size, 2))
+    return np.column_stack([t_fix, u + noise[:, 0], v + noise[:, 1]]), nav_rows
+
+
+def test_the_video_delay_fit_is_unbiased_by_the_translation_the_tilt_drives(config):
+    """Seeded synthetic flights with known delays: neither the translation's image motion (larger
+    than the tilt's at periods of a second) nor the navdata's interpolated noise pulls the delay.
+    Bias (median error) within 5 ms, median |error| within 8 ms, every one with an uncertainty."""
+    p = config.estimator.identification
+    errors = []
+    for seed in range(8):
+        for delay in (0.04, 0.1, 0.16):
+            fit = fit_video_delay(*_video_flight(seed, delay), p)
+            assert not isinstance(fit, str), fit
+            assert fit.excitation > p.min_video_excitation_rad
+            assert 0.0 < fit.stds["relative_video_delay_s"] < p.max_delay_std_s
+            errors.append(fit.estimates["relative_video_delay_s"] - delay)
+    assert abs(float(np.median(errors))) < 0.005, errors
+    assert float(np.median(np.abs(errors))) < 0.008, errors
+
+
+def test_a_video_delay_without_tilt_to_see_keeps_the_configured_one(config):
+    """Navdata noise alone, the marker still: the video fit finds no excitation, the identifier
+    keeps the configured video delay and says why."""
+    p = config.estimator.identification
+    rng = np.random.default_rng(3)
+    identifier = FlightIdentifier(p, dead_time_s=0.1, video_delay_s=0.1, navdata_delay_s=0.04,
+                                  camera_intrinsics=(700.0, 700.0, 320.0, 180.0))
+    for t in np.arange(0.0, 12.0, 1.0 / 15.0):
+        roll, pitch = rng.normal(0.0, 0.001, 2)
+        identifier._navdata.append((t, roll, pitch, 0.0, 0.0, 0.0, 1.0, 1.2))
+    for t in np.arange(3.0, 11.0, 1.0 / 30.0):
+        identifier._fixes.append((t, *rng.normal(0.0, 3e-4, 2), 0.0, 0.0, 0.0))
+    video = identifier.update(12.0).video_delay_s
+    assert not video.identified and video.value == 0.1
+    assert "excitation" in video.reason
 
 
 def test_tilt_to_velocity_recovers_k_and_tau_v(config):
@@ -188,9 +247,6 @@ def test_lockstep_flights_identify_the_dead_time_and_tilt_gain_of_drawn_drones(d
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="the video delay's cross-correlation is not robust yet: 25-32 ms low on three of the "
-                          "five drawn drones with the current camera and flow defaults (docs/results.md)",
-                   strict=False)
 def test_lockstep_flights_identify_the_video_delay_of_drawn_drones(drawn_drone_errors):
     """The video delay identified in at least three flights, within 20 ms (median of those); a
     flight that does not identify it keeps the configured value and says why."""

@@ -11,10 +11,13 @@ best point and its neighbours:
   controller's prediction is consistent with the estimator's clock). Samples near a hover command
   (flag 0: the firmware's own hover tilts against its flow) are left out.
 - **video delay**: the marker centre's direction in the image (atan of its offset over the focal
-  length) turns with the drone's tilt, its translation is slow; high-passed (minus its ±0.25 s
-  moving mean) it is regressed on the navdata roll and pitch, high-passed the same way, taken
-  `lag` earlier. The lag with the least residual is the video's delay relative to navdata; the
-  video delay is that plus the configured navdata delay (again the station's convention).
+  length) turns with the drone's tilt and with its translation over the height. Band-passed (a
+  centred mean over ±1 frame minus one over ±0.1 s: the translation, a double integral of the tilt,
+  is mostly stopped), it is regressed on the navdata roll and pitch and on the translation that
+  tilt drives (g sin(tilt) through the drag's lag, integrated twice, over the height), band-passed
+  the same way and taken `lag` earlier. The lag with the least residual (a parabola through its
+  neighbours) is the video's delay relative to navdata; the video delay is that plus the
+  configured navdata delay (again the station's convention).
 - **tilt -> velocity**: the navdata velocity (heading frame) against the first-order response of
   the tilt's horizontal thrust, K sin(tilt) through tau_v, with a constant per axis (wind, flow
   bias): gives the flow-measured K (flow scale times K) and tau_v. The flow scale is the
@@ -41,7 +44,15 @@ if TYPE_CHECKING:
 
 _GRID_STEP_S = 0.005  # the command's zero-order hold is simulated on this grid
 _MIN_SAMPLES = 30  # fewer samples in a fit: not identified
-_HIGH_PASS_HALF_WINDOW_S = 0.25  # the video fit's moving mean: tilt passes, translation does not
+# The video fit's band (the same for image and navdata): a centred mean over ±1 frame at 30 fps
+# (the attitude noise) minus one over ±0.1 s (the translation: its image motion, a double integral
+# of the tilt, is ω² below the tilt's at short periods). Measured on the drawn drones of the tuning
+# seeds 1001-1020 (tests/test_identification.py's lock-step worlds): a plain high-pass over ±0.25 s
+# let the translation through (3x the tilt's image motion there) and put the delay 30 ms low on
+# average (median error 25 ms); this band: median error 4.3 ms, mean +0.3 ms, all 20 identified.
+_LOW_PASS_HALF_WINDOW_S = 0.035
+_HIGH_PASS_HALF_WINDOW_S = 0.1
+_GRAVITY_M_S2 = 9.81
 _SEGMENT_GAP_S = 0.4  # fixes further apart start a new segment
 
 _STATUS_FIELDS = (("dead_time_s", "dead", 1000.0, "ms"), ("tilt_gain_rad", "gain", 180.0 / math.pi, "deg"),
@@ -145,6 +156,22 @@ def _correlation_inflation(residual: np.ndarray) -> float:
         return 1.0
     rho = min(0.95, max(0.0, float(r[1:] @ r[:-1]) / denominator))
     return math.sqrt((1.0 + rho) / (1.0 - rho))
+
+
+def _window_correlation_inflation(residual: np.ndarray, max_lag: int) -> float:
+    """sqrt(1 + 2 sum_k rho_k), k = 1..max_lag, per column and averaged: a residual filtered over
+    a window of samples is correlated over the whole window, not only from one sample to the next."""
+    if residual.shape[0] <= 2 * max_lag + 2:
+        return 1.0
+    factors = []
+    for column in residual.T:
+        r = column - column.mean()
+        denominator = float(r @ r)
+        if denominator <= 0.0:
+            continue
+        rho = [float(r[k:] @ r[:-k]) / denominator for k in range(1, max_lag + 1)]
+        factors.append(max(1.0, 1.0 + 2.0 * sum(rho)))
+    return math.sqrt(float(np.mean(factors))) if factors else 1.0
 
 
 def _parabola_minimum(grid: np.ndarray, cost: np.ndarray, index: int, sigma2: float) -> tuple[float, float]:
@@ -273,18 +300,67 @@ def fit_command_to_tilt(commands: np.ndarray, navdata: np.ndarray, p: Identifica
                n, excitation)
 
 
-def _high_pass(times: np.ndarray, values: np.ndarray, half_window_s: float) -> np.ndarray:
-    """values minus their mean over ±half_window_s (of the same rows), per column."""
+def _moving_mean(times: np.ndarray, values: np.ndarray, half_window_s: float) -> np.ndarray:
+    """The mean over ±half_window_s (of the same rows), per column: centred, no delay."""
     cumulative = np.vstack([np.zeros((1, values.shape[1])), np.cumsum(values, axis=0)])
     low = np.searchsorted(times, times - half_window_s)
     high = np.searchsorted(times, times + half_window_s, side="right")
-    return values - (cumulative[high] - cumulative[low]) / (high - low)[:, None]
+    return (cumulative[high] - cumulative[low]) / (high - low)[:, None]
+
+
+def _high_pass(times: np.ndarray, values: np.ndarray, half_window_s: float) -> np.ndarray:
+    """values minus their mean over ±half_window_s (of the same rows), per column."""
+    return values - _moving_mean(times, values, half_window_s)
+
+
+def _band_pass(times: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """The video fit's filter, the same for the image and the navdata: a centred mean over
+    ±_LOW_PASS_HALF_WINDOW_S (the attitude noise) minus one over ±_HIGH_PASS_HALF_WINDOW_S."""
+    return (_moving_mean(times, values, _LOW_PASS_HALF_WINDOW_S)
+            - _moving_mean(times, values, _HIGH_PASS_HALF_WINDOW_S))
+
+
+def tilt_driven_translation(navdata: np.ndarray, velocity_time_constant_s: float) -> np.ndarray:
+    """The horizontal displacement (body axes, m, up to a constant gain) the navdata tilt drives:
+    acceleration g sin(tilt) (FLU: pitch > 0 forward, roll > 0 to the right, -y), through the drag's
+    lag, integrated twice. navdata rows (t, roll, pitch), in time order; a gap longer than
+    _SEGMENT_GAP_S restarts the integration. Returns rows (x, y)."""
+    t = navdata[:, 0]
+    acceleration = _GRAVITY_M_S2 * np.column_stack([np.sin(navdata[:, 2]), -np.sin(navdata[:, 1])])
+    velocity = np.zeros_like(acceleration)
+    position = np.zeros_like(acceleration)
+    for k in range(1, t.size):
+        dt = float(t[k] - t[k - 1])
+        if dt > _SEGMENT_GAP_S:
+            continue  # a new piece of flight: start at rest, where the last one ended
+        decay = math.exp(-dt / velocity_time_constant_s)
+        mean_acceleration = 0.5 * (acceleration[k] + acceleration[k - 1])
+        velocity[k] = decay * velocity[k - 1] + (1.0 - decay) * velocity_time_constant_s * mean_acceleration
+        position[k] = position[k - 1] + 0.5 * dt * (velocity[k] + velocity[k - 1])
+    return position
+
+
+def _smoothed_on_grid(times: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """values (rows at `times`, in order) linearly interpolated on a _GRID_STEP_S grid and averaged
+    over ±half their median sample period there (centred: no delay). Returns (grid, rows)."""
+    grid = np.arange(times[0], times[-1] + 0.5 * _GRID_STEP_S, _GRID_STEP_S)
+    on_grid = np.column_stack([np.interp(grid, times, values[:, c]) for c in range(values.shape[1])])
+    half_period_s = 0.5 * float(np.median(np.diff(times))) if times.size > 1 else 0.0
+    return grid, _moving_mean(grid, on_grid, half_period_s)
 
 
 def fit_video_delay(fixes: np.ndarray, navdata: np.ndarray, p: IdentificationParams) -> Fit | str:
     """The video's delay relative to navdata: fixes rows (t_recv, angle_u, angle_v) (image direction
-    of the marker centre, rad); navdata rows (t_recv, roll, pitch, further regressors...): the
-    flow-integrated displacement over the height, the translation's part of the image motion."""
+    of the marker centre, rad); navdata rows (t_recv, roll, pitch, height_m) in flight, in time order.
+
+    The marker's direction turns with the tilt and with the drone's translation over the height; the
+    translation is the tilt's own double integral (tilt_driven_translation), its gain free. Both
+    sides are high-passed the same way (minus the moving mean over ±_HIGH_PASS_HALF_WINDOW_S of the
+    fix times): a short window passes the tilt and stops most of the translation (a double
+    integral: ω² lower), so what is left of the translation and its model's error cannot pull the
+    delay towards the earlier tilt the translation integrates. The lag with the least residual, with
+    a parabola through its neighbours (sub-sample), is the video's delay relative to navdata.
+    """
     if fixes.shape[0] < _MIN_SAMPLES or navdata.shape[0] < _MIN_SAMPLES:
         return "too few fixes"
     lags = np.arange(p.relative_video_delay_range_s[0], p.relative_video_delay_range_s[1] + 1e-9, 0.005)
@@ -296,32 +372,46 @@ def fit_video_delay(fixes: np.ndarray, navdata: np.ndarray, p: IdentificationPar
     rows = np.concatenate(segments)
     t_fix = fixes[rows, 0]
     inside = (t_fix - lags[-1] >= navdata[0, 0]) & (t_fix - lags[0] <= navdata[-1, 0])
-    target = np.vstack([_high_pass(fixes[s, 0], fixes[s, 1:3], _HIGH_PASS_HALF_WINDOW_S) for s in segments])
+    target = np.vstack([_band_pass(fixes[s, 0], fixes[s, 1:3]) for s in segments])
     target, t_fix = target[inside], t_fix[inside]
     seg_of_row = np.concatenate([np.full(s.size, k) for k, s in enumerate(segments)])[inside]
     n = t_fix.size
     if n < _MIN_SAMPLES:
         return f"only {n} fixes inside the navdata"
+    translation = tilt_driven_translation(navdata[:, :3], p.nominal.velocity_time_constant_s)
+    # The navdata on a fine grid, averaged over one navdata period: linear interpolation alone halves
+    # the attitude noise between samples and keeps it whole at them, so the residual would prefer
+    # the lags that put the fixes between navdata samples (a ripple of half the navdata period).
+    t_nav, signals = _smoothed_on_grid(navdata[:, 0], np.column_stack([navdata[:, 1:4], translation]))
+    height = np.maximum(signals[:, 2], 0.1)
+    signals = np.delete(signals, 2, axis=1)  # roll, pitch, translation x, y
+
+    def regressors_at(lag: float) -> np.ndarray:
+        shifted = np.column_stack([np.interp(t_fix - lag, t_nav, signals[:, c]) for c in range(signals.shape[1])])
+        passed = np.vstack([_band_pass(t_fix[seg_of_row == s], shifted[seg_of_row == s])
+                            for s in np.unique(seg_of_row)])
+        passed[:, 2:] /= np.interp(t_fix - lag, t_nav, height)[:, None]  # image angle: translation over height
+        return passed
+
     costs = np.empty(lags.size)
     for k, lag in enumerate(lags):
-        shifted = np.column_stack([np.interp(t_fix - lag, navdata[:, 0], navdata[:, c])
-                                   for c in range(1, navdata.shape[1])])
-        regressors = np.vstack([_high_pass(t_fix[seg_of_row == s], shifted[seg_of_row == s], _HIGH_PASS_HALF_WINDOW_S)
-                                for s in np.unique(seg_of_row)])
+        regressors = regressors_at(float(lag))
         coef, *_ = np.linalg.lstsq(regressors, target, rcond=None)
         residual = target - regressors @ coef
         costs[k] = float(np.sum(residual * residual))
     best = int(np.argmin(costs))
-    sigma2 = costs[best] / max(1, 2 * n - 4)
-    shifted = np.column_stack([np.interp(t_fix - lags[best], navdata[:, 0], navdata[:, c])
-                               for c in range(1, navdata.shape[1])])
-    regressors = np.vstack([_high_pass(t_fix[seg_of_row == s], shifted[seg_of_row == s], _HIGH_PASS_HALF_WINDOW_S)
-                            for s in np.unique(seg_of_row)])
+    regressors = regressors_at(float(lags[best]))
     coef, *_ = np.linalg.lstsq(regressors, target, rcond=None)
     residual = target - regressors @ coef
-    inflation2 = _correlation_inflation(residual[:, 0]) ** 2
+    sigma2 = costs[best] / max(1, 2 * n - 2 * regressors.shape[1])
+    frame_period_s = float(np.median(np.diff(t_fix))) if n > 1 else 1.0
+    window_samples = max(1, int(round(_HIGH_PASS_HALF_WINDOW_S / max(frame_period_s, 1e-3))))
+    inflation2 = _window_correlation_inflation(residual, 2 * window_samples) ** 2
     lag, lag_std = _parabola_minimum(lags, costs, best, sigma2 * inflation2)
-    excitation = float(np.sqrt(np.mean(np.sum(regressors[:, :2] * regressors[:, :2], axis=1))))  # rad, high-passed tilt
+    # What the fit had to go on: the image motion the high-passed navdata tilt explains (rad rms);
+    # the tilt's own rms would count its noise (0.001 rad at 15 Hz gives 0.0008 rad through the window).
+    explained = regressors[:, :2] @ coef[:2]
+    excitation = float(np.sqrt(np.mean(np.sum(explained * explained, axis=1))))
     return Fit({"relative_video_delay_s": lag}, {"relative_video_delay_s": lag_std}, n, excitation)
 
 
@@ -550,13 +640,7 @@ class FlightIdentifier:
         in_flight = navdata[navdata[:, 6] > 0.5] if navdata.shape[0] else navdata
         video_fit: Fit | str = "no fixes"
         if fixes.shape[0] and in_flight.shape[0] > 1:
-            # The body-frame displacement integrated from the flow, over the height: the image
-            # moves with it too (heading changes are slow enough to ignore over the fit's window).
-            steps = 0.5 * (in_flight[1:, 4:6] + in_flight[:-1, 4:6]) * np.diff(in_flight[:, 0])[:, None]
-            displacement = np.vstack([np.zeros((1, 2)), np.cumsum(steps, axis=0)])
-            height = np.maximum(in_flight[:, 7], 0.1)
-            rows = np.column_stack([in_flight[:, :3], displacement / height[:, None]])
-            video_fit = fit_video_delay(fixes[:, :3], rows, p)
+            video_fit = fit_video_delay(fixes[:, :3], in_flight[:, [0, 1, 2, 7]], p)
         video = self._judge(self._configured_video_delay_s, video_fit, "relative_video_delay_s",
                             offset=self.navdata_delay_s, value_range=p.video_delay_range_s,
                             max_std=p.max_delay_std_s, min_excitation=p.min_video_excitation_rad)

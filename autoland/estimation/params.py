@@ -47,7 +47,7 @@ class IdentificationParams:
     max_delay_std_s: float = field(metadata={**POSITIVE, "max": 10})
     max_relative_std: float = field(metadata={**POSITIVE, "max": 10})  # of the nominal value
     min_tilt_excitation_rad: float = field(metadata={**NON_NEGATIVE, "max": 1})  # std of the commanded tilt
-    min_video_excitation_rad: float = field(metadata={**NON_NEGATIVE, "max": 1})  # rms of the high-passed tilt
+    min_video_excitation_rad: float = field(metadata={**NON_NEGATIVE, "max": 1})  # image motion the tilt explains, rms
     min_velocity_excitation: float = field(metadata={**NON_NEGATIVE, "max": 1})  # std of sin(tilt)
     min_flow_excitation_m: float = field(metadata={**NON_NEGATIVE, "max": 100})  # rms vision displacement
     flow_window_s: float = field(metadata={**POSITIVE, "max": 100})  # fixes this far apart are compared
