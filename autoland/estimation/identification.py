@@ -11,10 +11,11 @@ best point and its neighbours:
   controller's prediction is consistent with the estimator's clock). Samples near a hover command
   (flag 0: the firmware's own hover tilts against its flow) are left out.
 - **video delay**: the marker centre's direction in the image (atan of its offset over the focal
-  length) turns with the drone's tilt and with its translation over the height. Band-passed (a
-  centred mean over ±1 frame minus one over ±0.1 s: the translation, a double integral of the tilt,
-  is mostly stopped), it is regressed on the navdata roll and pitch and on the translation that
-  tilt drives (g sin(tilt) through the drag's lag, integrated twice, over the height), band-passed
+  length) turns with the drone's tilt, with its translation over the height and, about the
+  optical axis, with its yaw. Band-passed (a centred mean over ±1 frame minus one over ±0.1 s:
+  the translation, a double integral of the tilt, is mostly stopped), it is regressed on the
+  navdata roll and pitch, on the translation that tilt drives (g sin(tilt) through the drag's lag,
+  integrated twice, over the height) and on the navdata yaw times the marker's offset, band-passed
   the same way and taken `lag` earlier. The lag with the least residual (a parabola through its
   neighbours) is the video's delay relative to navdata; the video delay is that plus the
   configured navdata delay (again the station's convention).
@@ -49,7 +50,8 @@ _MIN_SAMPLES = 30  # fewer samples in a fit: not identified
 # of the tilt, is ω² below the tilt's at short periods). Measured on the drawn drones of the tuning
 # seeds 1001-1020 (tests/test_identification.py's lock-step worlds): a plain high-pass over ±0.25 s
 # let the translation through (3x the tilt's image motion there) and put the delay 30 ms low on
-# average (median error 25 ms); this band: median error 4.3 ms, mean +0.3 ms, all 20 identified.
+# average (median error 25 ms); this band: all 20 identified, median error 5.0 ms, mean +2.2 ms,
+# largest 11.8 ms.
 _LOW_PASS_HALF_WINDOW_S = 0.035
 _HIGH_PASS_HALF_WINDOW_S = 0.1
 _GRAVITY_M_S2 = 9.81
@@ -351,15 +353,16 @@ def _smoothed_on_grid(times: np.ndarray, values: np.ndarray) -> tuple[np.ndarray
 
 def fit_video_delay(fixes: np.ndarray, navdata: np.ndarray, p: IdentificationParams) -> Fit | str:
     """The video's delay relative to navdata: fixes rows (t_recv, angle_u, angle_v) (image direction
-    of the marker centre, rad); navdata rows (t_recv, roll, pitch, height_m) in flight, in time order.
+    of the marker centre, rad); navdata rows (t_recv, roll, pitch, height_m[, yaw_rad]) in flight, in
+    time order.
 
-    The marker's direction turns with the tilt and with the drone's translation over the height; the
-    translation is the tilt's own double integral (tilt_driven_translation), its gain free. Both
-    sides are high-passed the same way (minus the moving mean over ±_HIGH_PASS_HALF_WINDOW_S of the
-    fix times): a short window passes the tilt and stops most of the translation (a double
-    integral: ω² lower), so what is left of the translation and its model's error cannot pull the
-    delay towards the earlier tilt the translation integrates. The lag with the least residual, with
-    a parabola through its neighbours (sub-sample), is the video's delay relative to navdata.
+    The marker's direction turns with the tilt, with the drone's translation over the height (the
+    tilt's own double integral, tilt_driven_translation, its gain free) and with the yaw (times the
+    marker's offset in the image). Both sides are band-passed the same way (_band_pass over the fix
+    times): the band passes the tilt and stops most of the translation (a double integral: ω²
+    lower), so what is left of it and its model's error cannot pull the delay towards the earlier
+    tilt the translation integrates. The lag with the least residual, with a parabola through its
+    neighbours (sub-sample), is the video's delay relative to navdata.
     """
     if fixes.shape[0] < _MIN_SAMPLES or navdata.shape[0] < _MIN_SAMPLES:
         return "too few fixes"
@@ -382,15 +385,24 @@ def fit_video_delay(fixes: np.ndarray, navdata: np.ndarray, p: IdentificationPar
     # The navdata on a fine grid, averaged over one navdata period: linear interpolation alone halves
     # the attitude noise between samples and keeps it whole at them, so the residual would prefer
     # the lags that put the fixes between navdata samples (a ripple of half the navdata period).
-    t_nav, signals = _smoothed_on_grid(navdata[:, 0], np.column_stack([navdata[:, 1:4], translation]))
+    columns = [navdata[:, 1:4], translation]
+    if navdata.shape[1] > 4:
+        columns.append(np.unwrap(navdata[:, 4])[:, None])
+    t_nav, signals = _smoothed_on_grid(navdata[:, 0], np.column_stack(columns))
     height = np.maximum(signals[:, 2], 0.1)
-    signals = np.delete(signals, 2, axis=1)  # roll, pitch, translation x, y
+    signals = np.delete(signals, 2, axis=1)  # roll, pitch, translation x, y[, yaw]
+    # A yaw turns the image about the optical axis: the marker moves across its offset, by the
+    # turn times (-angle_v, angle_u) (the segment's own offset, slow next to the band).
+    offsets = np.vstack([_moving_mean(fixes[s, 0], fixes[s, 1:3], _HIGH_PASS_HALF_WINDOW_S) for s in segments])[inside]
 
     def regressors_at(lag: float) -> np.ndarray:
         shifted = np.column_stack([np.interp(t_fix - lag, t_nav, signals[:, c]) for c in range(signals.shape[1])])
         passed = np.vstack([_band_pass(t_fix[seg_of_row == s], shifted[seg_of_row == s])
                             for s in np.unique(seg_of_row)])
-        passed[:, 2:] /= np.interp(t_fix - lag, t_nav, height)[:, None]  # image angle: translation over height
+        passed[:, 2:4] /= np.interp(t_fix - lag, t_nav, height)[:, None]  # image angle: translation over height
+        if passed.shape[1] > 4:
+            turn = passed[:, 4]
+            passed = np.column_stack([passed[:, :4], -turn * offsets[:, 1], turn * offsets[:, 0]])
         return passed
 
     costs = np.empty(lags.size)
@@ -640,7 +652,7 @@ class FlightIdentifier:
         in_flight = navdata[navdata[:, 6] > 0.5] if navdata.shape[0] else navdata
         video_fit: Fit | str = "no fixes"
         if fixes.shape[0] and in_flight.shape[0] > 1:
-            video_fit = fit_video_delay(fixes[:, :3], in_flight[:, [0, 1, 2, 7]], p)
+            video_fit = fit_video_delay(fixes[:, :3], in_flight[:, [0, 1, 2, 7, 3]], p)
         video = self._judge(self._configured_video_delay_s, video_fit, "relative_video_delay_s",
                             offset=self.navdata_delay_s, value_range=p.video_delay_range_s,
                             max_std=p.max_delay_std_s, min_excitation=p.min_video_excitation_rad)
