@@ -71,7 +71,7 @@ estimator:
   initial_velocity_std_m_s: 0.1    # on the floor before takeoff
   identification:                  # docs/control.md, "Identification": the drone measured in flight
     enabled: true
-    apply_video_delay: false       # measured: on, a replay of the flight no longer reproduces it (frames keyed by the configured delay)
+    apply_video_delay: false       # measured: on, no better (tuning seed 2000, predictive: field 11/12 vs 12/12 off, harsh 1/8 vs 1/8); a replay follows it either way (frames keyed by frame number)
     update_period_s: 2.0           # chosen: a fit costs ~50 ms; the constants do not change in flight
     max_samples: 20000             # chosen: 2 min of 15 Hz navdata, 30 fps fixes and 24 Hz commands
     min_height_m: 0.25             # chosen: above the floor's ground effect (paper 4.4: 20 cm)

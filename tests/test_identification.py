@@ -24,6 +24,7 @@ from autoland.record.reader import read_recording
 from autoland.record.recorder import FlightRecorder
 from autoland.sim.world import SimWorld
 from autoland.station.lockstep import LockstepRuntime
+from autoland.station.replay import replay_recording
 from autoland.station.status import format_identification
 from autoland.trials.randomise import draw_conditions
 from autoland.trials.report import aggregate_identification
@@ -335,3 +336,30 @@ def test_a_three_times_gain_0_36_s_dead_time_drone_lands_over_loopback_in_real_t
     assert abs(identified["tilt_gain_rad"]["value"] / drawn.tilt_gain_rad_per_unit - 1.0) < 0.15
     assert identified["dead_time_s"]["identified"] and identified["dead_time_s"]["value"] > 0.25
     assert "id dead " in run.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_a_flight_that_applied_its_identified_video_delay_replays(tmp_path):
+    """`autoland fly --sim` with `apply_video_delay: true` (frames dated by the identified delay from
+    its first fit on) over loopback, recorded; its replay processes the same frames (keyed by their
+    frame numbers, not by a capture time the changed delay moved) and reproduces the flight."""
+    config_path = tmp_path / "apply.yaml"
+    config_path.write_text("estimator:\n  identification:\n    apply_video_delay: true\n")
+    summary_path = tmp_path / "summary.json"
+    run = subprocess.run(
+        [sys.executable, "-m", "autoland", "fly", "--sim", "--strategy", "predictive", "--config", str(config_path),
+         "--record-dir", str(tmp_path), "--summary-json", str(summary_path)],
+        capture_output=True, text=True, timeout=220,
+    )
+    summary = json.loads(summary_path.read_text())
+    assert summary["landed"] and run.returncode in (0, 7), run.stderr[-2000:]
+    video = summary["identified"]["video_delay_s"]
+    assert video["identified"] and video["value"] != video["configured"]  # the frames' dating changed
+    (flight,) = tmp_path.glob("*.mcap")
+    recording = read_recording(flight)
+    report = replay_recording(recording)
+    skipped = report.counters.skipped_before_idr
+    assert report.frames_processed == report.recorded_frames - skipped
+    assert report.fixes == report.recorded_fixes > 50 and report.fix_diff.max_m < 0.01
+    assert report.same_states and report.commands.fraction_within(0.01) >= 0.95

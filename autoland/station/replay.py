@@ -163,15 +163,25 @@ def replay_recording(recording: Recording, config=None, *, realtime: bool = Fals
 
     # What the original station did, and when.
     recorded_markers = recording.values("marker")
-    marker_at: dict[float, float] = {}  # frame key (recorded capture time) -> when the fix reached the autopilot
+    # A frame's key: its PaVE frame number where every marker message has a distinct one (the
+    # real-time station records it), else its capture time as the configured video delay dates it
+    # (a station that applied an identified video delay in flight dated its frames otherwise).
+    frame_numbers = [v.get("frame_number") for _, v in recorded_markers]
+    by_frame_number = (bool(frame_numbers) and all(isinstance(n, int) for n in frame_numbers)
+                       and len(set(frame_numbers)) == len(frame_numbers))
+    marker_at: dict[float, float] = {}  # frame key -> when the fix reached the autopilot
     recorded_fix: dict[float, np.ndarray] = {}
     for t_log, v in recorded_markers:
-        if isinstance(v.get("t_capture_s"), (int, float)):
+        if by_frame_number:
+            key = float(v["frame_number"])
+        elif isinstance(v.get("t_capture_s"), (int, float)):
             key = round(float(v["t_capture_s"]), 6)
-            marker_at[key] = t_log
-            position = _position(v.get("position_g_m"))
-            if v.get("seen") and position is not None:
-                recorded_fix[key] = position
+        else:
+            continue
+        marker_at[key] = t_log
+        position = _position(v.get("position_g_m"))
+        if v.get("seen") and position is not None:
+            recorded_fix[key] = position
     process_all_frames = not marker_at
     recorded_video_delay_s = recorded_config.estimator.video_delay_s
     recorded_navdata_delay_s = recorded_config.estimator.navdata_delay_s
@@ -219,7 +229,7 @@ def replay_recording(recording: Recording, config=None, *, realtime: bool = Fals
             bisect.insort(pending, (max(due, t_recv_s), next(order), sample))
 
     def on_frame(frame: VideoFrame) -> None:
-        key = round(frame.t_recv_s - recorded_video_delay_s, 6)
+        key = float(frame.frame_number) if by_frame_number else round(frame.t_recv_s - recorded_video_delay_s, 6)
         if not process_all_frames and key not in marker_at:
             return  # the original station never processed this frame (it was behind)
         deliver_inputs(frame.t_recv_s)
