@@ -310,11 +310,6 @@ def _moving_mean(times: np.ndarray, values: np.ndarray, half_window_s: float) ->
     return (cumulative[high] - cumulative[low]) / (high - low)[:, None]
 
 
-def _high_pass(times: np.ndarray, values: np.ndarray, half_window_s: float) -> np.ndarray:
-    """values minus their mean over ±half_window_s (of the same rows), per column."""
-    return values - _moving_mean(times, values, half_window_s)
-
-
 def _band_pass(times: np.ndarray, values: np.ndarray) -> np.ndarray:
     """The video fit's filter, the same for the image and the navdata: a centred mean over
     ±_LOW_PASS_HALF_WINDOW_S (the attitude noise) minus one over ±_HIGH_PASS_HALF_WINDOW_S."""
@@ -334,7 +329,7 @@ def tilt_driven_translation(navdata: np.ndarray, velocity_time_constant_s: float
     for k in range(1, t.size):
         dt = float(t[k] - t[k - 1])
         if dt > _SEGMENT_GAP_S:
-            continue  # a new piece of flight: start at rest, where the last one ended
+            continue  # a new piece of flight: start again at rest, from zero
         decay = math.exp(-dt / velocity_time_constant_s)
         mean_acceleration = 0.5 * (acceleration[k] + acceleration[k - 1])
         velocity[k] = decay * velocity[k - 1] + (1.0 - decay) * velocity_time_constant_s * mean_acceleration
