@@ -71,7 +71,7 @@ estimator:
   initial_velocity_std_m_s: 0.1    # on the floor before takeoff
   identification:                  # docs/control.md, "Identification": the drone measured in flight
     enabled: true
-    apply_video_delay: false       # measured: on, a replay of the flight no longer reproduces it (frames keyed by the configured delay)
+    apply_video_delay: false       # measured: on, no better (tuning seed 2000, predictive: field 11/12 vs 12/12 off, harsh 1/8 vs 1/8); a replay follows it either way (frames keyed by frame number)
     update_period_s: 2.0           # chosen: a fit costs ~50 ms; the constants do not change in flight
     max_samples: 20000             # chosen: 2 min of 15 Hz navdata, 30 fps fixes and 24 Hz commands
     min_height_m: 0.25             # chosen: above the floor's ground effect (paper 4.4: 20 cm)
@@ -87,7 +87,7 @@ estimator:
     max_delay_std_s: 0.04          # chosen: a delay known worse than this is no better than the configured one
     max_relative_std: 0.2          # chosen: the same for gains and time constants
     min_tilt_excitation_rad: 0.005 # chosen: 0.3 deg of commanded tilt, above the attitude noise
-    min_video_excitation_rad: 0.0015 # chosen: 0.09 deg rms of high-passed tilt while the marker is seen, above the 0.06 deg attitude noise
+    min_video_excitation_rad: 0.00015 # measured: image motion (rad rms) the high-passed navdata tilt explains; drawn drones of tuning seeds 1001-1020 0.00036-0.0011, attitude noise alone 0.00006
     min_velocity_excitation: 0.005 # chosen: 0.3 deg of tilt
     min_flow_excitation_m: 0.03    # chosen: 3 cm moved per window, above vision's 1 cm noise
     flow_window_s: 1.5             # chosen: the flow bias (a few cm/s) costs a few cm per window
