@@ -6,6 +6,10 @@ the height by eq. 23 in `paper_eq23` mode); marker fixes update the position and
 offset. Late measurements are inserted at their capture time and the later ones re-applied.
 The updates are the closed form of filterpy's for this model's block-diagonal P
 (tests/test_kalman_equivalence.py compares both).
+
+With `disturbance.enabled`, a horizontal disturbance d (wind, gusts, a trim error: an air
+velocity in G) is learnt beside the filter from the mismatch between the tilt model and the
+optical flow (`DisturbanceState`); disabled, none of it runs and the filter is as before.
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ from typing import NamedTuple, cast
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
-from autoland.estimation.params import EstimatorParams
+from autoland.estimation.params import DisturbanceParams, EstimatorParams
 from autoland.frames import wrap_angle
 from autoland.types import MarkerFix, NavSample
 
@@ -173,6 +177,77 @@ def turn_velocity(s: tuple, angle_rad: float) -> tuple:
     )
 
 
+class DisturbanceState(NamedTuple):
+    """Per axis of G, the velocity v and the disturbance d of v' = (K f + d - v) / tau_v, f the
+    horizontal thrust direction (sin of the tilt, navdata's attitude), d' = -d / tau_d + noise
+    (a random walk slowly pulled back to zero: an Ornstein-Uhlenbeck's pull would bias a steady wind).
+    Both axes share one covariance ([[p_vv, p_vd], [p_vd, p_dd]]): their models are the same."""
+
+    t_s: float
+    velocity_g_m_s: tuple[float, float]
+    disturbance_g_m_s: tuple[float, float]
+    p_vv: float
+    p_vd: float
+    p_dd: float
+    thrust_g: tuple[float, float]  # f at t_s (held half of the next interval, trapezoid)
+
+
+def thrust_direction_g(roll_rad: float, pitch_rad: float, yaw_g_rad: float) -> tuple[float, float]:
+    """The thrust's horizontal direction in G of an FLU attitude (pitch > 0 nose down): per unit
+    thrust, what K multiplies (autoland/sim/flight_model.py's force)."""
+    cr, sr = math.cos(roll_rad), math.sin(roll_rad)
+    forward, left = math.sin(pitch_rad) * cr, -sr
+    c, s = math.cos(yaw_g_rad), math.sin(yaw_g_rad)
+    return c * forward - s * left, s * forward + c * left
+
+
+def predict_disturbance(d: DisturbanceState, t_s: float, thrust_g: tuple[float, float], model: tuple[float, float],
+                        params: DisturbanceParams) -> DisturbanceState:
+    """The disturbance state carried to `t_s` (exact first-order lags; the thrust the mean of its
+    two ends, d constant over the step). model = (K m/s per unit sin(tilt), tau_v s)."""
+    dt = t_s - d.t_s
+    if dt <= 0:
+        return d._replace(thrust_g=thrust_g)
+    gain, tau_v = model
+    a = math.exp(-dt / tau_v)
+    b = math.exp(-dt / params.time_constant_s)
+    (vx, vy), (dx, dy) = d.velocity_g_m_s, d.disturbance_g_m_s
+    fx = 0.5 * (d.thrust_g[0] + thrust_g[0])
+    fy = 0.5 * (d.thrust_g[1] + thrust_g[1])
+    velocity = (a * vx + (1 - a) * (gain * fx + dx), a * vy + (1 - a) * (gain * fy + dy))
+    p_vv = (a * a * d.p_vv + 2 * a * (1 - a) * d.p_vd + (1 - a) ** 2 * d.p_dd
+            + params.velocity_process_std_m_s2**2 * dt)
+    p_vd = b * (a * d.p_vd + (1 - a) * d.p_dd)
+    p_dd = b * b * d.p_dd + params.process_std_m_s**2 * dt
+    return DisturbanceState(t_s, velocity, (b * dx, b * dy), p_vv, p_vd, p_dd, thrust_g)
+
+
+def update_disturbance(d: DisturbanceState, flow_g_m_s: tuple[float, float], flow_scale: float,
+                       variance: float) -> DisturbanceState:
+    """The optical flow's update: it measures flow_scale v per axis, with `variance`."""
+    s = flow_scale
+    innovation_variance = s * s * d.p_vv + variance
+    k_v, k_d = s * d.p_vv / innovation_variance, s * d.p_vd / innovation_variance
+    (vx, vy), (dx, dy) = d.velocity_g_m_s, d.disturbance_g_m_s
+    ex, ey = flow_g_m_s[0] - s * vx, flow_g_m_s[1] - s * vy
+    return d._replace(
+        velocity_g_m_s=(vx + k_v * ex, vy + k_v * ey),
+        disturbance_g_m_s=(dx + k_d * ex, dy + k_d * ey),
+        p_vv=d.p_vv - k_v * s * d.p_vv,
+        p_vd=d.p_vd - k_v * s * d.p_vd,
+        p_dd=d.p_dd - k_d * s * d.p_vd,
+    )
+
+
+def turn_disturbance(d: DisturbanceState, angle_rad: float) -> DisturbanceState:
+    """The disturbance state re-expressed after G turned by `angle_rad` about z (P is isotropic)."""
+    c, si = math.cos(angle_rad), math.sin(angle_rad)
+    (vx, vy), (dx, dy), (fx, fy) = d.velocity_g_m_s, d.disturbance_g_m_s, d.thrust_g
+    return d._replace(velocity_g_m_s=(c * vx - si * vy, si * vx + c * vy),
+                      disturbance_g_m_s=(c * dx - si * dy, si * dx + c * dy),
+                      thrust_g=(c * fx - si * fy, si * fx + c * fy))
+
+
 @dataclass(frozen=True)
 class Estimate:
     t_s: float
@@ -186,6 +261,10 @@ class Estimate:
     frame_resets: int  # snaps to vision so far (the first fix, and re-snaps after drift)
     roll_rad: float = 0.0  # latest navdata attitude (gravity-referenced)
     pitch_rad: float = 0.0
+    # The learnt horizontal disturbance in G (an air velocity: the drone drifts at it when it does
+    # not tilt) and its std per axis; None when disabled or not yet learning.
+    disturbance_g_m_s: np.ndarray | None = None
+    disturbance_std_m_s: float | None = None
 
     @property
     def height_m(self) -> float:
@@ -219,6 +298,7 @@ class _Aux(NamedTuple):
     rejections_in_row: int = 0
     frame_resets: int = 0
     last_nav: NavSample | None = None  # last: _apply_navdata replaces it by position
+    disturbance: DisturbanceState | None = None  # None: disabled, or not flying yet
 
 
 class _Entry:
@@ -283,6 +363,15 @@ class LandingEstimator:
         self._order = 0
         self._nav_yaw: list[tuple[float, float]] = []  # (t, navdata yaw), sorted, bounded
         self.counters = EstimatorCounters()
+        nominal = p.identification.nominal
+        # The disturbance's drone model: K per unit sin(tilt), tau_v, the flow scale (adapt_to_drone).
+        self._drone_model = (nominal.velocity_gain_m_s, nominal.velocity_time_constant_s, nominal.flow_scale)
+
+    def adapt_to_drone(self, velocity_gain_m_s: float, velocity_time_constant_s: float, flow_scale: float) -> None:
+        """The disturbance's model from the identified drone (from the next measurement applied on)."""
+        values = (velocity_gain_m_s, velocity_time_constant_s, flow_scale)
+        if all(math.isfinite(v) and v > 0 for v in values):
+            self._drone_model = values
 
     # -- inputs -----------------------------------------------------------------------------------
 
@@ -324,6 +413,9 @@ class LandingEstimator:
         if nav is not None:
             yaw_nav += self._nav_yaw_rate() * min(max(t_s - nav.t_capture_s, 0.0), self.params.marker_timeout_s)
         visible = aux.last_fix_t_s is not None and t_s - aux.last_fix_t_s <= self.params.marker_timeout_s
+        disturbance = std = None
+        if aux.disturbance is not None:
+            disturbance, std = np.array(aux.disturbance.disturbance_g_m_s), math.sqrt(aux.disturbance.p_dd)
         return Estimate(
             t_s=float(t_s),
             position_g_m=x[:3],
@@ -336,6 +428,8 @@ class LandingEstimator:
             frame_resets=aux.frame_resets,
             roll_rad=nav.roll_rad if nav is not None else 0.0,
             pitch_rad=nav.pitch_rad if nav is not None else 0.0,
+            disturbance_g_m_s=disturbance,
+            disturbance_std_m_s=std,
         )
 
     def estimate(self, now_s: float) -> Estimate:
@@ -469,7 +563,28 @@ class LandingEstimator:
         if updated is None:
             return "nav_rejected"
         self._state = updated
+        if p.disturbance.enabled:
+            self._learn_disturbance(nav, yaw_g, velocity_g)
         return "nav_fused"
+
+    def _learn_disturbance(self, nav: NavSample, yaw_g_rad: float, flow_g: tuple[float, float, float]) -> None:
+        """The disturbance state carried to the sample on its attitude, then updated by its flow;
+        started when the drone flies above min_height_m, frozen below (the floor holds it)."""
+        p = self.params.disturbance
+        d = self._aux.disturbance
+        if not (nav.airborne and nav.height_m >= p.min_height_m):
+            return
+        gain, tau_v, flow_scale = self._drone_model
+        thrust = thrust_direction_g(nav.roll_rad, nav.pitch_rad, yaw_g_rad)
+        variance = p.measurement_std_m_s**2
+        if d is None:
+            velocity = (flow_g[0] / flow_scale, flow_g[1] / flow_scale)
+            d = DisturbanceState(nav.t_capture_s, velocity, (0.0, 0.0), variance / flow_scale**2, 0.0,
+                                 p.initial_std_m_s**2, thrust)
+        else:
+            d = predict_disturbance(d, nav.t_capture_s, thrust, (gain, tau_v), p)
+            d = update_disturbance(d, (flow_g[0], flow_g[1]), flow_scale, variance)
+        self._aux = self._aux._replace(disturbance=d)
 
     def _nav_yaw_at(self, t_s: float) -> float:
         """Navdata yaw at a fix's capture time, from the reports captured up to it only (so the
@@ -503,6 +618,8 @@ class LandingEstimator:
         if angle_rad == 0.0:
             return
         self._state = turn_velocity(self._state, angle_rad)
+        if self._aux.disturbance is not None:
+            self._aux = self._aux._replace(disturbance=turn_disturbance(self._aux.disturbance, angle_rad))
 
     def _apply_fix(self, fix: MarkerFix) -> str:
         p = self.params
@@ -518,6 +635,7 @@ class LandingEstimator:
         if not yaw_rejected:
             step = p.yaw_offset_gain * yaw_error
             self._turn_velocity(step)
+            aux = self._aux  # the disturbance turned with the velocity
             yaw_offset = wrap_angle(yaw_offset + step)
         lateral = sigma_lateral**2
         if p.height_mode == "fused":
@@ -539,6 +657,7 @@ class LandingEstimator:
         aux = self._aux
         offset = wrap_angle(fix.yaw_rad - yaw_nav)
         self._turn_velocity(wrap_angle(offset - aux.yaw_offset_rad))
+        aux = self._aux  # the disturbance turned with the velocity
         s = self._state
         lateral = sigma_lateral**2
         # Rows and columns of x, y (and z when fused) zeroed, their variances the fix's.

@@ -66,6 +66,26 @@ class IdentificationParams:
 
 
 @dataclass(frozen=True)
+class DisturbanceParams:
+    """The horizontal disturbance (wind, gusts, a trim error) the estimator learns beside its
+    filter: per axis of G, v' = (K f(tilt) + d - v) / tau_v with f the thrust direction of the
+    navdata attitude, K and tau_v the nominal (or identified) drone, and d an air velocity that
+    wanders (a random walk, slowly pulled back to zero); the optical flow measures flow_scale v
+    (kalman.py, `DisturbanceState`)."""
+
+    enabled: bool
+    time_constant_s: float = field(metadata={**POSITIVE, "max": 1e6})  # d pulled back to zero this slowly
+    process_std_m_s: float = field(metadata={**POSITIVE, "max": 100})  # d's random walk, m/s per sqrt(s)
+    initial_std_m_s: float = field(metadata={**POSITIVE, "max": 100})  # d's std when learning starts
+    velocity_process_std_m_s2: float = field(metadata={**POSITIVE, "max": 100})  # model velocity error /sqrt(s)
+    measurement_std_m_s: float = field(metadata={**POSITIVE, "max": 100})  # one navdata velocity's noise
+    min_height_m: float = field(metadata={**NON_NEGATIVE, "max": 100})  # lower: ground effect, not learnt
+    # The strategies cancel the estimated disturbance (command -gain d / K); off: it is only reported.
+    feed_forward: bool
+    feed_forward_gain: float = field(metadata={"min": 0, "max": 1})  # the fraction of d cancelled
+
+
+@dataclass(frozen=True)
 class EstimatorParams:
     # Eq. 7: Q = diag(q_position I3, q_velocity I3) per step of eq. 4's dt; scaled by the real
     # interval / q_reference_dt_s so that one long step and many short ones agree.
@@ -107,6 +127,7 @@ class EstimatorParams:
     initial_position_std_m: float = field(metadata={**POSITIVE, "max": 100})  # at takeoff, around the guess
     initial_velocity_std_m_s: float = field(metadata={**POSITIVE, "max": 100})
     identification: IdentificationParams
+    disturbance: DisturbanceParams
 
     def validate(self) -> str | None:
         total = self.height_weight_ultrasound + self.height_weight_vision
