@@ -207,6 +207,10 @@ class Autopilot:
     def _adapt(self, identification: Identification) -> None:
         """Our strategies on the identified drone (control.adaptation; docs/control.md)."""
         adaptation = self.control.adaptation
+        if hasattr(self.estimator, "adapt_to_drone"):  # the disturbance's model (estimation/kalman.py)
+            self.estimator.adapt_to_drone(identification.velocity_gain_m_s.value,
+                                          identification.velocity_time_constant_s.value,
+                                          identification.flow_scale.value)
         if not (adaptation.enabled and self.strategy.traits.adapts_to_drone):
             return
         nominal = self.config.estimator.identification.nominal
@@ -507,7 +511,10 @@ class Autopilot:
         if p.marker_lost:
             return self._lost(State.CENTRE)
         horizontal = self.strategy.centre(p.situation(self._blind()))
-        if horizontal.centred:
+        # Centred on a prediction but beyond DESCEND's re-centring radius now: DESCEND would hand
+        # straight back (the machine does not settle within the tick); keep centring.
+        recentre_m = self.control.phases.recentre_radius_m * p.scale
+        if horizontal.centred and (self._blind() or (self._error_m() or 0.0) <= recentre_m):
             yaw_deg = math.degrees(self._yaw_error())
             if self._aligned():
                 return Go(State.DESCEND, f"centred ({self._error_m():.3f} m) and aligned ({yaw_deg:.1f} deg)")

@@ -65,6 +65,9 @@ class Situation:
     # (camera_xy, velocity_xy) the delay-aware estimator predicts for now + the strategy's
     # prediction horizon (StrategyTraits.prediction_horizon_s), None without one.
     predicted: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
+    # The estimator's horizontal disturbance in G (an air velocity, m/s) for the strategies to
+    # cancel; None without one or with estimator.disturbance.feed_forward off.
+    disturbance_g_m_s: np.ndarray | None = None
 
     @property
     def speed_m_s(self) -> float:
@@ -121,6 +124,7 @@ class Percept:
     heights: tuple[HeightPoint, ...] = ()
     received_heights: tuple[HeightPoint, ...] = ()
     navdata_rejected: int = 0  # samples dropped as impossible physics (plausibility.py), this flight
+    disturbance_g_m_s: np.ndarray | None = None  # the estimate's, when fed forward (Situation)
 
     def heights_since(self, t_s: float) -> tuple[HeightPoint, ...]:
         return tuple(point for point in self.heights if point[0] >= t_s)
@@ -159,6 +163,7 @@ class Percept:
             fixes=self.fixes,
             fixes_in_order=self.fixes_in_order,
             predicted=view.predicted,
+            disturbance_g_m_s=self.disturbance_g_m_s,
         )
 
 
@@ -172,6 +177,7 @@ class Perception:
         self._yaw_target_rad = control.yaw_target_rad
         self._marker_lost_s = control.failsafe.marker_lost_s
         self._prediction_horizon_s = prediction_horizon_s
+        self._disturbance = config.estimator.disturbance
         self._configured_horizon_s = prediction_horizon_s
         ox, oy = np.asarray(config.camera.mount_offset_body_m, dtype=float)[:2].tolist()
         self._camera_offset_xy: tuple[float, float] = (ox, oy)
@@ -285,7 +291,15 @@ class Perception:
             heights=tuple(self._heights),
             received_heights=tuple(self._received_heights),
             navdata_rejected=self.plausibility.counts.rejected,
+            disturbance_g_m_s=self._fed_forward_disturbance(estimate),
         )
+
+    def _fed_forward_disturbance(self, estimate: Any) -> np.ndarray | None:
+        """The estimate's disturbance times the feed-forward gain (None when not fed forward)."""
+        disturbance = getattr(estimate, "disturbance_g_m_s", None)
+        if disturbance is None or not self._disturbance.feed_forward:
+            return None
+        return self._disturbance.feed_forward_gain * disturbance
 
     # ------------------------------------------------------------- knowledge
 

@@ -119,7 +119,7 @@ class MovementSlicer(Strategy):
         self._trim_t = s.now_s
         # trim - halt_kv velocity, clipped, on floats (numpy's element-wise products are the same).
         kv = self.p.halt_kv
-        t0, t1 = self.trim.tolist()
+        t0, t1 = (self.trim + self._wind_trim(s)).tolist()
         demand = _clip_norm_xy(t0 - kv * vx, t1 - kv * vy, self.p.max_command)
         return Horizontal(hover=False, demand_g=np.array(demand), centred=centred, note=note)
 
@@ -133,7 +133,7 @@ class MovementSlicer(Strategy):
                 v0, v1 = self._velocity.tolist()
                 x, y = (v0 if elapsed < d0 else 0.0), (v1 if elapsed < d1 else 0.0)
                 if self.p.active_halt:
-                    t0, t1 = self.trim.tolist()
+                    t0, t1 = (self.trim + self._wind_trim(s)).tolist()
                     x, y = x + t0, y + t1  # the slice as in still air
                 self._trim_t = None
                 return Horizontal(hover=False, demand_g=np.array((x, y)), note=f"move slot {self.slices}")
@@ -182,6 +182,14 @@ class MovementSlicer(Strategy):
             velocity = velocity * (self.p.max_drift_m_s / norm)
         return position, velocity
 
+    def _wind_trim(self, s: Situation) -> np.ndarray:
+        """The command that cancels the estimator's disturbance (-d / K, bounded by trim_limit),
+        when the situation carries one; the trim learns what it leaves."""
+        model = self.control.predictive.velocity_model
+        if s.disturbance_g_m_s is None or not model:
+            return np.zeros(2)
+        return _clip_norm(-s.disturbance_g_m_s / model[0], self.p.trim_limit)
+
     def feed_forward(self) -> np.ndarray:
         return self.trim.copy()
 
@@ -199,7 +207,7 @@ class MovementSlicer(Strategy):
             dt = min(0.1, max(0.0, s.now_s - self._trim_t))
             self.trim = _clip_norm(self.trim + self.p.descent_ki * error * dt, self.p.trim_limit)
         self._trim_t = s.now_s
-        demand = self.p.descent_kp * error - self.p.descent_kd * s.velocity_xy_g_m_s + self.trim
+        demand = self.p.descent_kp * error - self.p.descent_kd * s.velocity_xy_g_m_s + self.trim + self._wind_trim(s)
         return _clip_norm(demand, self.p.descent_limit)
 
 
@@ -262,6 +270,7 @@ class Predictive(Strategy):
         self.p = p
         self.horizon_s = control.command_delay_s + p.lookahead_s
         self.kp, self.kd, self.ki = p.kp, p.kd, p.ki  # scheduled on the identified delay (adapt)
+        self._estimated_disturbance: np.ndarray | None = None  # the last situation's (estimator)
         # The estimate's velocity carries the flow's noise (~4 cm/s a report): low-passed, it
         # damps and extrapolates without shaking the drone (kd * noise is a random push).
         self.observer = CommandedVelocityObserver(
@@ -307,6 +316,7 @@ class Predictive(Strategy):
         return demand, error, speed
 
     def _demand_raw(self, s: Situation) -> tuple[np.ndarray, float, float]:
+        self._estimated_disturbance = s.disturbance_g_m_s
         camera_xy, velocity = self._predicted(s)
         error = -camera_xy  # the setpoint is the marker centre
         if s.blind:
@@ -333,7 +343,11 @@ class Predictive(Strategy):
         return _clip_norm(demand, self.p.output_limit), float(np.hypot(*camera_xy)), float(np.hypot(*velocity))
 
     def _disturbance_trim(self) -> np.ndarray:
-        """The command that cancels the observer's draught (-d / K), when enabled."""
+        """The command that cancels the draught (-d / K): the estimator's disturbance when the
+        situation carries one, else the observer's when enabled."""
+        if self._estimated_disturbance is not None and self.p.velocity_model:
+            gain = self.observer.velocity_model[0]
+            return _clip_norm(-self._estimated_disturbance / gain, self.p.integral_limit)
         if not (self.p.disturbance_feed_forward and self.p.velocity_model):
             return np.zeros(2)
         return _clip_norm(-self.observer.disturbance / self.p.velocity_model[0], self.p.integral_limit)
