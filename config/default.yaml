@@ -99,13 +99,14 @@ estimator:
       velocity_time_constant_s: 1.72  # tum_ardrone 1/c1
       flow_scale: 1.0              # the simulator's default: unbiased flow
   disturbance:                     # docs/control.md, "Disturbance": wind and gusts learnt from tilt vs flow
-    enabled: false
+    enabled: false                 # measured (docs/results.md, "The disturbance state"): harsh a little better, default and field final error 0.3-0.7 cm worse
     time_constant_s: 2.0           # the harsh profile's gusts (Ornstein-Uhlenbeck, 2 s); a steady wind is then learnt at ~1/2 (the integral does the rest); measured (harsh seed 1000, 6 trials): 60 s 1/6 landed, 2 s 3/6
     process_std_m_s: 0.2           # the harsh profile's gusts: std 0.2 m/s over 2 s = sqrt(2 / 2 s) 0.2 m/s per sqrt(s)
     initial_std_m_s: 0.2           # chosen: the harsh profile's gusts plus its mean wind, 0.1-0.2 m/s
     velocity_process_std_m_s2: 0.1 # chosen: the tilt model's error, a few cm/s per second
     measurement_std_m_s: 0.1       # chosen: flow noise 0.03 m/s x2.4 harsh, plus the flow scale's error
     min_height_m: 0.25             # chosen: as identification.min_height_m, above the floor's ground effect
+    identified_model: true         # measured (harsh seed 1100, 12 trials): identified K, tau_v, flow scale 1/12 landed, nominal drone 0/12
     feed_forward: true             # chosen: the strategies cancel it when it is enabled
     feed_forward_gain: 1.0         # chosen: the whole of it
 control:

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from autoland.config import ConfigError
 from autoland.control.autopilot import Autopilot
 from autoland.estimation.kalman import LandingEstimator, thrust_direction_g
 from autoland.params import load_config
@@ -141,3 +142,10 @@ def test_a_lockstep_flight_in_a_steady_wind_learns_it():
     # In G once vision fixed it (before, the drone's heading frame, 90 deg off); the flow's bias,
     # the trim and the nominal drone model leave a few cm/s (measured 4.5).
     assert error < 0.07, f"disturbance {estimate.disturbance_g_m_s} vs wind {wind}"
+
+
+@pytest.mark.parametrize("key, value", [("time_constant_s", 0.0), ("process_std_m_s", -0.1),
+                                        ("feed_forward_gain", 1.5)])
+def test_bad_disturbance_values_are_rejected_at_load(key, value):
+    with pytest.raises(ConfigError, match=key):
+        load_config(overrides={"estimator": {"disturbance": {key: value}}})

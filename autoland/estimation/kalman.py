@@ -370,7 +370,7 @@ class LandingEstimator:
     def adapt_to_drone(self, velocity_gain_m_s: float, velocity_time_constant_s: float, flow_scale: float) -> None:
         """The disturbance's model from the identified drone (from the next measurement applied on)."""
         values = (velocity_gain_m_s, velocity_time_constant_s, flow_scale)
-        if all(math.isfinite(v) and v > 0 for v in values):
+        if self.params.disturbance.identified_model and all(math.isfinite(v) and v > 0 for v in values):
             self._drone_model = values
 
     # -- inputs -----------------------------------------------------------------------------------

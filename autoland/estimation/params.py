@@ -80,6 +80,7 @@ class DisturbanceParams:
     velocity_process_std_m_s2: float = field(metadata={**POSITIVE, "max": 100})  # model velocity error /sqrt(s)
     measurement_std_m_s: float = field(metadata={**POSITIVE, "max": 100})  # one navdata velocity's noise
     min_height_m: float = field(metadata={**NON_NEGATIVE, "max": 100})  # lower: ground effect, not learnt
+    identified_model: bool  # K, tau_v and the flow scale from identification (False: the nominal drone's)
     # The strategies cancel the estimated disturbance (command -gain d / K); off: it is only reported.
     feed_forward: bool
     feed_forward_gain: float = field(metadata={"min": 0, "max": 1})  # the fraction of d cancelled
