@@ -42,9 +42,12 @@ from autoland.station.replay import replay_recording  # noqa: E402
 MAX_BYTES = 2_000_000
 # Test data must stay small (<= 2 MB a flight of 30-40 s): video is most of a recording (P-frames
 # of the moving floor, ~1.4 KB each), so the simulated camera streams 15 fps with an IDR every 2 s
-# and a tenth of the renderer's sensor noise (the drone: 30 fps, an IDR every 0.5 s). Everything
-# else is the default config.
-OVERRIDES = {"server": {"video_fps": 15.0, "video_gop": 30}, "sim": {"camera_fps": 15.0, "render": {"noise_std": 0.25}}}
+# a tenth of the renderer's sensor noise and constant quality instead of the drone's 1000 kbps average
+# (which alone is 4 MB a flight; the drone: 30 fps, an IDR every 0.5 s). Everything else is the default config.
+OVERRIDES = {
+    "server": {"video_fps": 15.0, "video_gop": 30},
+    "sim": {"camera_fps": 15.0, "render": {"noise_std": 0.25, "video_bitrate_kbps": 0}},
+}
 
 
 class _Events:
