@@ -214,7 +214,7 @@ control:
     approach_velocity_gain: 0.5    # chosen: about the own hover's brake (docs/control.md, "Identification")
     approach_speed_m_s: 0.3        # chosen: stops within ~0.15 m at 0.5 m/s^2 plus 0.4 s of delay, inside the view
     approach_time_constant_s: 1.2  # chosen: the setpoint slows from 0.36 m out
-    min_gain_factor: 0.75          # measured (field/default seed 1000): 0.5 left offsets the centring never removed
+    min_gain_factor: 0.9           # measured (docs/control.md, "Identification"): 0.75 centred 1 s slower; 0.5 left offsets
     excitation: true               # measured (docs/control.md): the climb's commands are too small to identify the gain
     excitation_command: 0.05       # chosen: 0.6 deg on the nominal drone, 2 deg at 40 deg/unit (moves ~3 cm)
     excitation_step_s: 0.5         # chosen: longer than the 0.45 s of the slowest loop delay

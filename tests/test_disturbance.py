@@ -134,14 +134,26 @@ def test_a_lockstep_flight_in_a_steady_wind_learns_it():
     )
     world = SimWorld(config, 7, scenario)
     pilot = Autopilot(config, "predictive")
-    LockstepRuntime(config, world, pilot).run(max_time_s=19.0)  # the marker in view from ~15 s
-    estimate = pilot.estimate
-    assert estimate is not None and estimate.vision_locked and estimate.disturbance_g_m_s is not None
     wind = np.asarray(scenario.wind_mean_g_m_s)
-    error = float(np.hypot(*(estimate.disturbance_g_m_s - wind)))
+    errors = []  # the disturbance's error at each control step from 17 s (centring, descending)
+    step = pilot.step
+
+    def step_and_look(now_s: float):
+        out = step(now_s)
+        estimate = pilot.estimate
+        if now_s >= 17.0 and estimate is not None and estimate.disturbance_g_m_s is not None:
+            assert estimate.vision_locked
+            errors.append(float(np.hypot(*(estimate.disturbance_g_m_s - wind))))
+        return out
+
+    pilot.step = step_and_look  # type: ignore[method-assign]
+    LockstepRuntime(config, world, pilot).run(max_time_s=21.0)  # the marker in view from ~15 s
+    assert len(errors) > 30
     # In G once vision fixed it (before, the drone's heading frame, 90 deg off); the flow's bias,
-    # the trim and the nominal drone model leave a few cm/s (measured 4.5).
-    assert error < 0.07, f"disturbance {estimate.disturbance_g_m_s} vs wind {wind}"
+    # the trim and the nominal drone model leave a few cm/s while the drone manoeuvres (measured:
+    # median 6.2, worst 10.5 cm/s; a single instant, as this test once took, lands anywhere in that).
+    assert float(np.median(errors)) < 0.07, f"disturbance errors {np.round(errors, 3)}"
+    assert max(errors) < 0.12, f"disturbance errors {np.round(errors, 3)}"
 
 
 @pytest.mark.parametrize("key, value", [("time_constant_s", 0.0), ("process_std_m_s", -0.1),
