@@ -146,7 +146,7 @@ def test_a_lockstep_flight_in_a_steady_wind_learns_it():
             errors.append(float(np.hypot(*(estimate.disturbance_g_m_s - wind))))
         return out
 
-    pilot.step = step_and_look  # type: ignore[method-assign]
+    pilot.step = step_and_look
     LockstepRuntime(config, world, pilot).run(max_time_s=21.0)  # the marker in view from ~15 s
     assert len(errors) > 30
     # In G once vision fixed it (before, the drone's heading frame, 90 deg off); the flow's bias,

@@ -32,6 +32,7 @@ from autoland.control.operator import Operator, OperatorCommand
 from autoland.control.outcome import ControlOutput, Outcome
 from autoland.control.perception import Percept, Perception
 from autoland.control.pid import Pid
+from autoland.control.scheduling import extra_loop_delay_s
 from autoland.control.states import AIRBORNE, State
 from autoland.control.strategies import make_strategy
 from autoland.estimation.identification import FlightIdentifier, Identification
@@ -217,9 +218,9 @@ class Autopilot:
         low, high = adaptation.command_scale_range
         self.command_scale = min(high, max(low, nominal.tilt_gain_rad / identification.tilt_gain_rad.value))
         # Configured values where not identified: those differences are then zero.
-        extra = (identification.dead_time_s.value - self.control.command_delay_s
-                 + identification.tilt_time_constant_s.value - nominal.tilt_time_constant_s)
-        extra = min(adaptation.max_extra_delay_s, max(-self.control.command_delay_s, extra))
+        extra = extra_loop_delay_s(identification.dead_time_s.value, identification.tilt_time_constant_s.value,
+                                   self.control.command_delay_s, nominal.tilt_time_constant_s,
+                                   adaptation.max_extra_delay_s)
         model = None
         configured_model = self.control.predictive.velocity_model
         if len(configured_model) == 2:

@@ -22,6 +22,7 @@ from autoland.control.baseline_px4 import Px4PrecLand
 from autoland.control.params import STRATEGY_NAMES, ControlParams
 from autoland.control.perception import CommandedVelocityObserver, Situation
 from autoland.control.pid import Pid
+from autoland.control.scheduling import gain_factor
 from autoland.control.strategy import Horizontal, Strategy
 
 
@@ -286,10 +287,8 @@ class Predictive(Strategy):
         # Gains scheduled on the loop's delay: the crossover falls as 1 / delay (kd x f, kp x f^2
         # keep the PD's shape, so the phase margin, docs/control.md), never below floor; ki x f
         # only: the integral is there for slow offsets (the flow's bias), not for the crossover.
-        floor = self.control.adaptation.min_gain_factor
-        f = min(1.0, max(floor, nominal_delay_s / max(1e-3, nominal_delay_s + extra_delay_s)))
-        if not self.control.adaptation.schedule_gains:
-            f = 1.0
+        adaptation = self.control.adaptation
+        f = gain_factor(extra_delay_s, nominal_delay_s, adaptation.min_gain_factor, adaptation.schedule_gains)
         self.kp, self.kd, self.ki = self.p.kp * f * f, self.p.kd * f, self.p.ki * f
         self.horizon_s = self.control.command_delay_s + self.p.lookahead_s + extra_delay_s
         self.observer.command_delay_s = self.control.command_delay_s + extra_delay_s
