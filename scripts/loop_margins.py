@@ -22,6 +22,8 @@ from autoland.trials.margins import drone_loop, summarise
 
 def _row(name: str, label: str, summary) -> str:
     pm, gm, wc = summary.phase_margin_deg, summary.gain_margin_db, summary.crossover_rad_s
+    if summary.unstable == summary.drones:  # no stable drone: nothing to rank
+        return f"| {name} | {label} | {summary.drones} | {summary.unstable} | – | – | – |"
     return (f"| {name} | {label} | {summary.drones} | {summary.unstable} | {pm[0]:.0f}° / {pm[1]:.0f}° / {pm[2]:.0f}° "
             f"| {gm[0]:.1f} / {gm[1]:.1f} / {gm[2]:.1f} dB | {wc[0]:.2f}–{wc[1]:.2f} |")
 

@@ -157,6 +157,12 @@ def test_the_script_prints_a_row_per_run_and_flight(tmp_path):
     rows = [line for line in out.stdout.splitlines() if line.startswith("| field |")]
     assert [row.split("|")[2].strip() for row in rows] == ["identified, scheduled", "configured, not identified"]
     assert rows[0].split("|")[3].strip() == "8" and rows[0].split("|")[4].strip() == "0"
+    slow = tmp_path / "slow.json"  # 0.4 s more delay and 3x the gain: every drone unstable unidentified
+    slow.write_text(json.dumps({"trials": [_record(dead=0.5, tilt=3 * 0.2094) for _ in range(3)]}))
+    out = subprocess.run([sys.executable, str(REPO / "scripts" / "loop_margins.py"), str(slow)],
+                         capture_output=True, text=True, cwd=REPO, timeout=60)
+    unidentified = [line for line in out.stdout.splitlines() if "not identified" in line]
+    assert unidentified == ["| slow | configured, not identified | 3 | 3 | – | – | – |"]
     broken = tmp_path / "broken.json"
     broken.write_text("{")
     out = subprocess.run([sys.executable, str(REPO / "scripts" / "loop_margins.py"), str(broken)],
