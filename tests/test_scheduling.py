@@ -12,7 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autoland.control.scheduling import extra_loop_delay_s, gain_factor, pd_loop_margins
+from autoland.control.scheduling import command_scale, extra_loop_delay_s, gain_factor, pd_loop_margins
 from autoland.params import load_config
 from autoland.trials.margins import RESIDUAL_DELAY_S, MarginsInputError, drone_loop, summarise
 
@@ -56,6 +56,9 @@ def test_the_schedule_stays_within_its_floor_and_one():
     assert gain_factor(0.02, 0.2, 0.5) == pytest.approx(0.2 / 0.22)
     assert gain_factor(0.4, 0.2, 0.9) == 0.9
     assert gain_factor(0.4, 0.2, 0.9, schedule=False) == 1.0
+    assert command_scale(0.2094, 3 * 0.2094, (0.25, 2.0)) == pytest.approx(1 / 3)
+    assert command_scale(0.2094, 0.05, (0.25, 2.0)) == 2.0  # a drone that barely tilts: at most twice
+    assert command_scale(0.2094, 2.0, (0.25, 2.0)) == 0.25
     assert extra_loop_delay_s(0.3, 0.17, 0.1, 0.1, 0.4) == pytest.approx(0.27)
     assert extra_loop_delay_s(0.9, 0.3, 0.1, 0.1, 0.4) == 0.4
     assert extra_loop_delay_s(0.0, 0.0, 0.1, 0.1, 0.4) == -0.1

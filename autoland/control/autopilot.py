@@ -32,7 +32,7 @@ from autoland.control.operator import Operator, OperatorCommand
 from autoland.control.outcome import ControlOutput, Outcome
 from autoland.control.perception import Percept, Perception
 from autoland.control.pid import Pid
-from autoland.control.scheduling import extra_loop_delay_s
+from autoland.control.scheduling import command_scale, extra_loop_delay_s
 from autoland.control.states import AIRBORNE, State
 from autoland.control.strategies import make_strategy
 from autoland.estimation.identification import FlightIdentifier, Identification
@@ -215,8 +215,8 @@ class Autopilot:
         if not (adaptation.enabled and self.strategy.traits.adapts_to_drone):
             return
         nominal = self.config.estimator.identification.nominal
-        low, high = adaptation.command_scale_range
-        self.command_scale = min(high, max(low, nominal.tilt_gain_rad / identification.tilt_gain_rad.value))
+        self.command_scale = command_scale(nominal.tilt_gain_rad, identification.tilt_gain_rad.value,
+                                           adaptation.command_scale_range)
         # Configured values where not identified: those differences are then zero.
         extra = extra_loop_delay_s(identification.dead_time_s.value, identification.tilt_time_constant_s.value,
                                    self.control.command_delay_s, nominal.tilt_time_constant_s,

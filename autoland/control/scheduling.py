@@ -1,7 +1,7 @@
 """Predictive's gains on the identified drone, and the margins its horizontal loop keeps.
 
-Pure: numbers in, numbers out. The autopilot (`Autopilot._adapt`) and the predictive strategy
-(`Predictive.adapt`) take the schedule from here; docs/control.md ("Margins") and
+Pure: numbers in, numbers out. The autopilot (`Autopilot._adapt`: command scale, extra delay) and
+the predictive strategy (`Predictive.adapt`: gain factor) take the schedule from here; docs/control.md ("Margins") and
 scripts/loop_margins.py take the margins.
 
 The loop model (per axis of G, linear, docs/control.md):
@@ -18,6 +18,14 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
+
+def command_scale(nominal_tilt_gain_rad: float, identified_tilt_gain_rad: float,
+                  scale_range: tuple[float, float]) -> float:
+    """Horizontal demand → PCMD: nominal / identified tilt gain, clipped to `scale_range`, so a unit
+    of demand tilts the drone as it tilted the nominal one."""
+    low, high = scale_range
+    return min(high, max(low, nominal_tilt_gain_rad / identified_tilt_gain_rad))
 
 
 def extra_loop_delay_s(dead_time_s: float, tilt_time_constant_s: float, command_delay_s: float,

@@ -14,7 +14,13 @@ import statistics
 from collections.abc import Iterable
 from dataclasses import dataclass
 
-from autoland.control.scheduling import LoopMargins, extra_loop_delay_s, gain_factor, pd_loop_margins
+from autoland.control.scheduling import (
+    LoopMargins,
+    command_scale,
+    extra_loop_delay_s,
+    gain_factor,
+    pd_loop_margins,
+)
 from autoland.params import AutolandConfig
 
 RESIDUAL_DELAY_S = 0.05  # docs/control.md, "Margins": the nominal drone's uncovered delay
@@ -67,8 +73,7 @@ def drone_loop(record: dict, config: AutolandConfig, identified: bool = True,
                   + truth["tilt_time_constant_s"] - nominal.tilt_time_constant_s)
     nominal_delay_s = control.command_delay_s + nominal.tilt_time_constant_s
     if identified and adaptation.enabled:
-        low, high = adaptation.command_scale_range
-        scale = min(high, max(low, nominal.tilt_gain_rad / used["tilt_gain_rad"]))
+        scale = command_scale(nominal.tilt_gain_rad, used["tilt_gain_rad"], adaptation.command_scale_range)
         covered = extra_loop_delay_s(used["dead_time_s"], used["tilt_time_constant_s"], control.command_delay_s,
                                      nominal.tilt_time_constant_s, adaptation.max_extra_delay_s)
         f = gain_factor(covered, nominal_delay_s, adaptation.min_gain_factor, adaptation.schedule_gains)
