@@ -319,8 +319,8 @@ def test_a_three_times_gain_0_36_s_dead_time_drone_lands_over_loopback_in_real_t
     assert drawn.tilt_gain_rad_per_unit == pytest.approx(3.0 * 0.2094, rel=0.02)
     # Real time on a shared machine: a flight's timing is not the lock-step's. Every flight must land
     # (no crash, no loss of control); one of four on the marker. Measured on an idle machine, 3 of 5
-    # flights on the marker (the others 5.1-5.3 cm off; at the gain floor of 0.75, 2 of 3); a loaded
-    # CI run once put two running 6.1 and 6.3 cm off, one 8.6 cm.
+    # flights on the marker (the others 5.1-5.3 cm off; at the gain floor of 0.75, 2 of 3); loaded CI
+    # runs once put both of two flights 6.1 and 6.3 cm off, and another one 8.6 cm off.
     for attempt in range(4):
         summary_path = tmp_path / f"summary{attempt}.json"
         run = subprocess.run(
