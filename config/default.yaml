@@ -147,7 +147,7 @@ control:
                                    # lost lower than precision_height_m while centred also goes on blind
     blind_early_radius_m: 0.06     # = recentre_radius_m: lost below 0.55 m this close goes on blind
     blind_descent_command: 0.4     # 0.28 m/s: 0.35 m to the cut in under a second
-    precision_descent_command: 0.35  # measured (docs/control.md): predictive seed 1000, 40 trials: 0.2 2.41 cm 9.94 s (before the observer); 0.25 1.63 cm 9.52 s; 0.35 1.58 cm 9.37 s
+    precision_descent_command: 0.35  # slicing and pid (predictive has its own); measured (docs/control.md): predictive seed 1000, 40 trials: 0.2 2.41 cm 9.94 s (before the observer); 0.25 1.63 cm 9.52 s; 0.35 1.58 cm 9.37 s
     vertical_brake: 1.0            # gaz per m/s of vertical speed while centring
     level_below_m: 0.2             # paper, section 4.4: near-ground effect below 20 cm
     level_keeps_trim: true         # measured (docs/control.md): dropping the trim at 20 cm pushed the drone cm/s; kept: 3 of 40 trials 0.5-0.9 cm closer
@@ -197,7 +197,8 @@ control:
     precision_radii_m: [0.02, 0.03]  # = phases' centre / hold radii (measured: 1 / 1.5 cm was worse, 92.5 %, 2.69 cm)
     blind_position_time_constant_s: 2.0  # measured (seed 1000, 40 trials, with the observer): 0.5 1.73 cm, 1 1.67, 2 1.63, 5 1.61 cm, time equal
     descent_target_m: -0.5
-    descent_limit: 0.7              # measured (seed 1000, 40 trials): 0.5 (the old clamp) 9.81 s, 0.6 9.28 s; with the observer 0.6 1.63 cm 9.52 s, 0.7 1.56 cm 9.20 s
+    descent_limit: 0.9              # measured (docs/control.md, "Descent speed"): 0.7 -> 0.9 with precision_descent_command 0.35 -> 0.45, 0.2 s faster, error equal
+    precision_descent_command: 0.45 # as phases.precision_descent_command, predictive's own (docs/control.md, "Descent speed")
     descend_yaw_tolerance_rad: 0.35  # 20 deg: the rest is aligned while descending
     yaw: {kp: 1.5, ki: 0.0, kd: 0.05, output_limit: 1.0, integral_limit: 0.0}  # tau 0.4 s vs eq. 27's 1.15 s
     approach_limit: 0.35

@@ -150,7 +150,7 @@ class DescentController:
             slow = 1.0 if error <= radius or hold <= radius else (hold - error) / (hold - radius)
             limit = traits.descent_limit * slow
             if height <= ph.precision_height_m:
-                limit = min(limit, ph.precision_descent_command)
+                limit = min(limit, traits.precision_descent_command)
             climb = max(-limit, min(limit, climb))
         self.levelled = self.levelled or lowest < ph.level_below_m  # latched: the ultrasound is noisy there
         if self.levelled:

@@ -180,6 +180,9 @@ class PredictiveParams:
     # height setpoint of the descent PID (below the floor: keeps sinking)
     descent_target_m: float = field(metadata={"min": -100, "max": 100})
     descent_limit: float = field(metadata=FRACTION)
+    # Its cap between phases.precision_height_m and phases.blind_height_m (the phases' own
+    # precision_descent_command for the other strategies).
+    precision_descent_command: float = field(metadata=FRACTION)
     # CENTRE hands over to DESCEND inside the (height-scaled) hold radius with this yaw error
     # left: the yaw keeps being aligned while descending.
     descend_yaw_tolerance_rad: float = field(metadata={**POSITIVE, "max": 3.1416})

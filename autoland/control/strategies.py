@@ -257,6 +257,7 @@ class Predictive(Strategy):
             approach_limit=p.approach_limit,
             descent_target_m=p.descent_target_m,
             descent_limit=p.descent_limit,
+            precision_descent_command=p.precision_descent_command,
             yaw_tolerance_to_descend_rad=p.descend_yaw_tolerance_rad,
             halts_on_acquire=False,
             concurrent_align=True,

@@ -26,6 +26,7 @@ class StrategyTraits:
     approach_limit: float  # the approach PIDs' x, y output limit
     descent_target_m: float  # height setpoint of the descent PID (eq. 28)
     descent_limit: float  # the descent's gaz clamp
+    precision_descent_command: float  # the clamp between the precision and the blind heights
     yaw_tolerance_to_descend_rad: float  # CENTRE goes to ALIGN first beyond this yaw error
     halts_on_acquire: bool = True  # ACQUIRE waits for stillness before CENTRE
     concurrent_align: bool = False  # CENTRE also runs the yaw PID while Figure 7 allows it
@@ -54,6 +55,7 @@ class StrategyTraits:
             approach_limit=control.approach.output_limit,
             descent_target_m=control.descent_target_m,
             descent_limit=control.descent.output_limit,
+            precision_descent_command=control.phases.precision_descent_command,
             yaw_tolerance_to_descend_rad=control.phases.align_tolerance_rad,
         )
         return dataclasses.replace(traits, **changes)
