@@ -343,18 +343,19 @@ def test_wind_trim_removes_the_steady_offset_and_lands_without_stalling(config):
 
 
 class _HideHighInDescend:
-    """Hide the marker from the first DESCEND step below 0.68 m, for `for_s` seconds (None: for
-    good): the stand-in sinks ~0.2 m in the 0.5 s until it counts as lost, so the autopilot
-    finds it lost at ~0.5 m: under the precision height (0.55 m), above predictive's
-    lost_high_height_m (0.42 m)."""
+    """Hide the marker from the first DESCEND step below `below_m`, for `for_s` seconds (None: for
+    good): the stand-in sinks in the 0.5 s until it counts as lost (predictive ~0.26 m from
+    0.75 m, pid ~0.2 m from 0.68 m), so the autopilot finds it lost at ~0.5 m: under the
+    precision height (0.55 m), above predictive's lost_high_height_m (0.42 m)."""
 
-    def __init__(self, for_s: float | None):
+    def __init__(self, for_s: float | None, below_m: float = 0.75):
         self.for_s = for_s
+        self.below_m = below_m
         self.start: float | None = None  # when the marker was first hidden
 
     def __call__(self, t, pilot) -> bool:
         if self.start is None and pilot.state == "DESCEND" and pilot.estimate is not None \
-                and pilot.estimate.position_g_m[2] < 0.68:
+                and pilot.estimate.position_g_m[2] < self.below_m:
             self.start = t
         return self.start is not None and (self.for_s is None or t < self.start + self.for_s)
 
@@ -385,7 +386,7 @@ def test_predictive_descends_blind_when_a_marker_lost_high_stays_away(config):
 
 
 def test_other_strategies_descend_blind_from_a_marker_lost_high(config):
-    hidden = _HideHighInDescend(for_s=1.3)
+    hidden = _HideHighInDescend(for_s=1.3, below_m=0.68)
     pilot, drone, log = fly(config, "pid", hide_marker=hidden)
     blind = _gaz_between(log, hidden.start + config.control.failsafe.marker_lost_s + 0.1, hidden.start + 1.3)
     assert blind and all(gaz == -config.control.phases.blind_descent_command for gaz in blind)
