@@ -75,7 +75,8 @@ class PhaseParams:
     # position is the last fix plus the navdata optical flow integrated since its capture.
     blind_descent_command: float = field(metadata=FRACTION)
     # Between precision_height_m and blind_height_m the descent is capped at this gaz fraction:
-    # vision is at its best there, and the blind part should start centred.
+    # vision is at its best there, and the blind part should start centred (slicing and pid;
+    # predictive has its own, control.predictive.precision_descent_command).
     precision_descent_command: float = field(metadata=FRACTION)
     # Paper, section 4.4: "near ground effect" below 20 cm; the flow is wild there, so the last
     # centimetres before the cut are flown level rather than corrected on it.
