@@ -1,8 +1,8 @@
 """Predictive's gains on the identified drone, and the margins its horizontal loop keeps.
 
 Pure: numbers in, numbers out. The autopilot (`Autopilot._adapt`: command scale, extra delay) and
-the predictive strategy (`Predictive.adapt`: gain factor) take the schedule from here; docs/control.md ("Margins") and
-scripts/loop_margins.py take the margins.
+the predictive strategy (`Predictive.adapt`: gain factor) take the schedule from here;
+docs/control.md ("Margins") and scripts/loop_margins.py take the margins.
 
 The loop model (per axis of G, linear, docs/control.md):
 
